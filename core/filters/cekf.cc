@@ -2,8 +2,11 @@
 
 #include <Eigen/Cholesky>
 #include <cmath>
+#include <limits>
 
+#include "core/common/byte_io.h"
 #include "core/filters/rfid_common.h"
+#include "core/filters/state_io.h"
 
 namespace locd {
 
@@ -22,6 +25,41 @@ StatusOr<std::unique_ptr<Estimator>> Cekf::Create(std::shared_ptr<const SiteMap>
 }
 
 std::unique_ptr<Estimator> Cekf::Clone() const { return std::unique_ptr<Estimator>(new Cekf(*this)); }
+
+void Cekf::DoSaveState(ByteWriter& w) const {
+  RfidKalmanFilter::DoSaveState(w);
+  w.U32(static_cast<uint32_t>(contacts_.n));
+  for (int k = 0; k < contacts_.n; ++k) {
+    w.U32(contacts_.c[k].tag);
+    w.F64(contacts_.c[k].last_seen);
+    w.U32(static_cast<uint32_t>(contacts_.c[k].missed));
+  }
+  w.I64(stats_.updates);
+  w.I64(stats_.case2_rows);
+  w.I64(stats_.case3_rows);
+}
+
+Status Cekf::DoLoadState(ByteReader& r) {
+  LOCD_RETURN_IF_ERROR(RfidKalmanFilter::DoLoadState(r));
+  const size_t num_tags = map_->tags().size();
+  ReadSmallInt(r, kMaxContacts, &contacts_.n, "contacts");
+  for (int k = 0; k < contacts_.n && r.ok(); ++k) {
+    Contact& c = contacts_.c[k];
+    ReadIndex(r, num_tags, &c.tag, "contact tag");
+    ReadFinite(r, &c.last_seen, "contact last_seen");
+    ReadSmallInt(r, std::numeric_limits<int>::max(), &c.missed, "contact missed");
+  }
+  ReadCounter(r, &stats_.updates, "stats.updates");
+  ReadCounter(r, &stats_.case2_rows, "stats.case2_rows");
+  ReadCounter(r, &stats_.case3_rows, "stats.case3_rows");
+  return r.status();
+}
+
+Status Cekf::AdoptState(Estimator& loaded) {
+  LOCD_RETURN_IF_ERROR(CheckAdoptable(typeid(Cekf), loaded));
+  *this = static_cast<Cekf&>(loaded);
+  return Status::Ok();
+}
 
 Cekf::Contact* Cekf::Contacts::FindOrInsert(TagIndex i) {
   for (int k = 0; k < n; ++k)

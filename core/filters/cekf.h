@@ -82,8 +82,14 @@ class Cekf : public RfidKalmanFilter {
        const Options& options)
       : RfidKalmanFilter(std::move(map), cfg, region), options_(options) {}
   Cekf(const Cekf&) = default;
+  Cekf& operator=(const Cekf&) = default;
 
   Status Update(double t, const RfidScan& z) override;
+  // Snapshot: the common RFID state, then contacts (u32 n, n x {tag u32, last_seen f64,
+  // missed u32}) and stats (3 i64). CekfHt chains these.
+  void DoSaveState(ByteWriter& w) const override;
+  Status DoLoadState(ByteReader& r) override;
+  Status AdoptState(Estimator& loaded) override;
   void OnTrackingStarted(double t, const RfidScan& z) override;
   void OnTrackingStopped() override { contacts_.n = 0; }
 

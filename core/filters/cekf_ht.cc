@@ -4,7 +4,9 @@
 #include <cmath>
 #include <numbers>
 
+#include "core/common/byte_io.h"
 #include "core/filters/rfid_common.h"
+#include "core/filters/state_io.h"
 
 namespace locd {
 namespace {
@@ -28,6 +30,64 @@ StatusOr<std::unique_ptr<Estimator>> CekfHt::Create(std::shared_ptr<const SiteMa
 }
 
 std::unique_ptr<Estimator> CekfHt::Clone() const { return std::unique_ptr<Estimator>(new CekfHt(*this)); }
+
+void CekfHt::DoSaveState(ByteWriter& w) const {
+  Cekf::DoSaveState(w);
+  w.Mat(xl_);
+  w.F64(path_);
+  w.Bool(have_prev_);
+  w.Mat(prev_antenna_);
+  w.F64(prev_path_);
+  WriteIndices(w, prev_scan_.tags);
+  w.U32(static_cast<uint32_t>(passes_.n));
+  for (int k = 0; k < passes_.n; ++k) {
+    const Pass& p = passes_.p[k];
+    w.U32(p.tag);
+    w.Bool(p.entry_known);
+    w.Mat(p.entry);
+    w.F64(p.entry_travel);
+    w.F64(p.entry_path);
+    w.F64(p.entry_heading);
+    w.Mat(p.last);
+    w.F64(p.last_path);
+  }
+  w.I64(ht_stats_.chord_updates);
+  w.I64(ht_stats_.along_updates);
+  w.I64(ht_stats_.chord_skipped);
+}
+
+Status CekfHt::DoLoadState(ByteReader& r) {
+  LOCD_RETURN_IF_ERROR(Cekf::DoLoadState(r));
+  const size_t num_tags = map_->tags().size();
+  ReadFinite(r, &xl_, "local pose");
+  ReadFinite(r, &path_, "path");
+  r.Bool(&have_prev_);
+  ReadFinite(r, &prev_antenna_, "previous antenna position");
+  ReadFinite(r, &prev_path_, "previous path");
+  ReadIndices(r, num_tags, &prev_scan_.tags, "previous scan");
+  ReadSmallInt(r, kMaxContacts, &passes_.n, "passes");
+  for (int k = 0; k < passes_.n && r.ok(); ++k) {
+    Pass& p = passes_.p[k];
+    ReadIndex(r, num_tags, &p.tag, "pass tag");
+    r.Bool(&p.entry_known);
+    ReadFinite(r, &p.entry, "pass entry");
+    ReadFinite(r, &p.entry_travel, "pass entry_travel");
+    ReadFinite(r, &p.entry_path, "pass entry_path");
+    ReadFinite(r, &p.entry_heading, "pass entry_heading");
+    ReadFinite(r, &p.last, "pass last");
+    ReadFinite(r, &p.last_path, "pass last_path");
+  }
+  ReadCounter(r, &ht_stats_.chord_updates, "ht_stats.chord_updates");
+  ReadCounter(r, &ht_stats_.along_updates, "ht_stats.along_updates");
+  ReadCounter(r, &ht_stats_.chord_skipped, "ht_stats.chord_skipped");
+  return r.status();
+}
+
+Status CekfHt::AdoptState(Estimator& loaded) {
+  LOCD_RETURN_IF_ERROR(CheckAdoptable(typeid(CekfHt), loaded));
+  *this = static_cast<CekfHt&>(loaded);
+  return Status::Ok();
+}
 
 Vec2 CekfHt::AntennaLocal(const Vec3& xl) const {
   const Pose2& a = region_.antenna();

@@ -88,6 +88,12 @@ class CekfHt final : public Cekf {
   void OnTrackingStarted(double t, const RfidScan& z) override;
   void OnPredicted(const OdometryIncrement& u) override;
   void OnTrackingStopped() override;
+  // Snapshot: Cekf's, then xl (3 f64), path, have_prev (bool), prev_antenna (2), prev_path,
+  // prev_scan (u32 count + tags), passes (u32 n, n x {tag u32, entry_known bool, entry 2,
+  // entry_travel, entry_path, entry_heading, last 2, last_path}) and ht_stats (3 i64).
+  void DoSaveState(ByteWriter& w) const override;
+  Status DoLoadState(ByteReader& r) override;
+  Status AdoptState(Estimator& loaded) override;
 
   Vec2 AntennaLocal(const Vec3& xl) const;
   // Chord update of tag `pass.tag` at the first unread cycle into (x, P). Returns 0 (skipped),

@@ -15,4 +15,10 @@ std::unique_ptr<Estimator> DeadReckoning::Clone() const {
   return std::unique_ptr<Estimator>(new DeadReckoning(*this));
 }
 
+Status DeadReckoning::AdoptState(Estimator& loaded) {
+  LOCD_RETURN_IF_ERROR(CheckAdoptable(typeid(DeadReckoning), loaded));
+  *this = static_cast<DeadReckoning&>(loaded);
+  return Status::Ok();
+}
+
 }  // namespace locd

@@ -29,6 +29,7 @@ class DeadReckoning final : public RfidKalmanFilter {
   DeadReckoning(const DeadReckoning&) = default;
 
   Status Update(double t, const RfidScan& z) override { return Status::Ok(); }
+  Status AdoptState(Estimator& loaded) override;
 };
 
 }  // namespace locd

@@ -7,6 +7,8 @@
 #include <limits>
 #include <numbers>
 
+#include "core/common/byte_io.h"
+#include "core/filters/state_io.h"
 #include "core/models/rssi_model.h"
 
 namespace locd {
@@ -137,6 +139,55 @@ Status EkfWifi::SetState(const State& x, const StateCov& Sigma) {
   x_(4) = WrapAngle(x_(4));
   Sigma_ = Sigma;
   constraint_pending_ = false;
+  return Status::Ok();
+}
+
+// ---------------------------------------------------------------------------------------
+// Snapshots. Record: status (u8), reason (str), x (5 f64), Σ (25), constraint_pending
+// (bool), t_motion, t_update, loglik, init_buf (u32 n <= kMaxInitReadings, n x {t f64,
+// ap u32, rssi f64}).
+
+void EkfWifi::DoSaveState(ByteWriter& w) const {
+  WriteTrackStatus(w, status_);
+  w.Str(reason_);
+  w.Mat(x_);
+  w.Mat(Sigma_);
+  w.Bool(constraint_pending_);
+  w.F64(t_motion_);
+  w.F64(t_update_);
+  w.F64(loglik_);
+  w.U32(static_cast<uint32_t>(init_buf_.size()));
+  for (const TimedReading& e : init_buf_) {
+    w.F64(e.t);
+    w.U32(e.r.ap);
+    w.F64(e.r.rssi_dbm);
+  }
+}
+
+Status EkfWifi::DoLoadState(ByteReader& r) {
+  ReadTrackStatus(r, &status_);
+  r.Str(&reason_);
+  ReadFinite(r, &x_, "state");
+  ReadFinite(r, &Sigma_, "covariance");
+  r.Bool(&constraint_pending_);
+  ReadTime(r, &t_motion_, "motion time");
+  ReadTime(r, &t_update_, "update time");
+  ReadFinite(r, &loglik_, "log-likelihood");
+  uint32_t n = 0;
+  if (!r.Count(&n, kMaxInitReadings, 20, "init buffer")) return r.status();
+  std::vector<TimedReading> buf(n);
+  for (TimedReading& e : buf) {
+    ReadFinite(r, &e.t, "init buffer time");
+    ReadIndex(r, map_->access_points().size(), &e.r.ap, "init buffer access point");
+    ReadFinite(r, &e.r.rssi_dbm, "init buffer rssi");
+  }
+  init_buf_ = std::move(buf);
+  return r.status();
+}
+
+Status EkfWifi::AdoptState(Estimator& loaded) {
+  LOCD_RETURN_IF_ERROR(CheckAdoptable(typeid(EkfWifi), loaded));
+  *this = static_cast<EkfWifi&>(loaded);
   return Status::Ok();
 }
 

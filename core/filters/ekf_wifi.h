@@ -54,6 +54,9 @@
 //   previous state is kept, INTERNAL is returned and the status becomes diverged with the
 //   reason; a diverged filter ignores IMU increments and re-initializes from scans (or
 //   SetPose).
+// * Snapshots (SaveState / LoadState): status, reason, x^+ and Σ of the current step, the
+//   pending-constraint flag, the motion/update times, the log-likelihood and the readings
+//   buffered for the initial fix; the options and noise come from the configuration.
 // * Bad input (non-finite increment or RSSI, AP index outside the map, duplicate AP in a
 //   scan): INVALID_ARGUMENT naming the field, state unchanged. Zero or negative time steps
 //   are rejected by Estimator::Apply.
@@ -166,10 +169,14 @@ class EkfWifi : public Estimator {
   Status Correct(double t, const WifiScan& z) override;
   Status DoSetPose(double t, const Vec3& pose, const Mat3& cov) override;
   void DoReset() override;
+  void DoSaveState(ByteWriter& w) const override;
+  Status DoLoadState(ByteReader& r) override;
+  Status AdoptState(Estimator& loaded) override;
 
  private:
   EkfWifi(std::shared_ptr<const SiteMap> map, const ImuNoiseConfig& noise, const Options& opts);
   EkfWifi(const EkfWifi&) = default;
+  EkfWifi& operator=(const EkfWifi&) = default;
 
   struct TimedReading {
     double t;

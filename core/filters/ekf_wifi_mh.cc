@@ -3,6 +3,10 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <string>
+
+#include "core/common/byte_io.h"
+#include "core/filters/state_io.h"
 
 namespace locd {
 namespace {
@@ -243,6 +247,45 @@ void EkfWifiMh::DoReset() {
   comps_.resize(1);
   comps_[0].f->Reset();
   comps_[0].logw = 0;
+}
+
+// ---------------------------------------------------------------------------------------
+// Snapshots. Record: u32 n (1..kHypotheses), then per hypothesis its log weight (f64) and
+// its EkfWifi's state record (str, Estimator::SaveState).
+
+void EkfWifiMh::DoSaveState(ByteWriter& w) const {
+  w.U32(static_cast<uint32_t>(comps_.size()));
+  std::string rec;
+  for (const Component& c : comps_) {
+    w.F64(c.logw);
+    rec.clear();
+    c.f->SaveState(&rec);
+    w.Str(rec);
+  }
+}
+
+Status EkfWifiMh::DoLoadState(ByteReader& r) {
+  uint32_t n = 0;
+  if (!r.Count(&n, kHypotheses, 12, "hypotheses")) return r.status();
+  if (n == 0) return Status::InvalidArgument("hypotheses: none");
+  std::vector<Component> comps;
+  comps.reserve(n);
+  std::string rec;
+  for (uint32_t j = 0; j < n; ++j) {
+    double logw = 0;
+    if (!ReadFinite(r, &logw, "hypothesis " + std::to_string(j) + " log weight") || !r.Str(&rec)) return r.status();
+    std::unique_ptr<EkfWifi> f = CloneEkf(*comps_[0].f);  // same configuration
+    LOCD_RETURN_IF_ERROR(f->LoadState(rec).WithPrefix("hypothesis " + std::to_string(j)));
+    comps.push_back({std::move(f), logw});
+  }
+  comps_ = std::move(comps);
+  return Status::Ok();
+}
+
+Status EkfWifiMh::AdoptState(Estimator& loaded) {
+  LOCD_RETURN_IF_ERROR(CheckAdoptable(typeid(EkfWifiMh), loaded));
+  *this = std::move(static_cast<EkfWifiMh&>(loaded));
+  return Status::Ok();
 }
 
 // ---------------------------------------------------------------------------------------

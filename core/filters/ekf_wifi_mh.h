@@ -26,6 +26,9 @@
 // * estimate(): the mixture's moments (circular mean for θ), status tracking, the reason
 //   says how many hypotheses are alive. While initializing it is EkfWifi's.
 //
+// Snapshots (SaveState / LoadState) hold every hypothesis: its log weight and its EkfWifi's
+// own complete state record (each component keeps its own time bookkeeping).
+//
 // Bad input is rejected (by the first component, before any other is touched) and leaves
 // the bank unchanged. A component that fails numerically is dropped; if it was the last one
 // the bank reports INTERNAL and diverged like EkfWifi.
@@ -71,6 +74,9 @@ class EkfWifiMh : public Estimator {
   Status Correct(double t, const WifiScan& z) override;
   Status DoSetPose(double t, const Vec3& pose, const Mat3& cov) override;
   void DoReset() override;
+  void DoSaveState(ByteWriter& w) const override;
+  Status DoLoadState(ByteReader& r) override;
+  Status AdoptState(Estimator& loaded) override;
 
  private:
   struct Component {
@@ -80,6 +86,7 @@ class EkfWifiMh : public Estimator {
 
   explicit EkfWifiMh(std::unique_ptr<EkfWifi> first);
   EkfWifiMh(const EkfWifiMh& o);
+  EkfWifiMh& operator=(EkfWifiMh&&) = default;
 
   // Applies one event to every component, reweights, prunes, merges, splits.
   Status ApplyToAll(const ResolvedEvent& e);

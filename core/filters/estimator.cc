@@ -2,6 +2,11 @@
 
 #include <Eigen/Cholesky>
 #include <cmath>
+#include <cstdio>
+#include <memory>
+
+#include "core/common/byte_io.h"
+#include "core/filters/state_io.h"
 
 namespace locd {
 
@@ -60,6 +65,65 @@ void Estimator::Reset() {
   DoReset();
   last_t_ = kNever;
   for (double& s : last_sensor_t_) s = kNever;
+}
+
+void Estimator::SaveState(std::string* out) const {
+  ByteWriter w(out);
+  w.U32(kStateMagic);
+  w.U32(kStateVersion);
+  w.Str(kind());
+  w.F64(last_t_);
+  for (double s : last_sensor_t_) w.F64(s);
+  DoSaveState(w);
+}
+
+Status Estimator::LoadState(std::string_view in) {
+  ByteReader r(in);
+  uint32_t magic = 0, version = 0;
+  std::string kind;
+  if (!r.U32(&magic)) return r.status().WithPrefix("estimator state");
+  if (magic != kStateMagic) {
+    char hex[16];
+    std::snprintf(hex, sizeof hex, "0x%08x", magic);
+    return Status::InvalidArgument("not an estimator state (magic " + std::string(hex) + ")");
+  }
+  if (!r.U32(&version)) return r.status().WithPrefix("estimator state");
+  if (version != kStateVersion)
+    return Status::InvalidArgument("estimator state version " + std::to_string(version) + ", this build reads " +
+                                   std::to_string(kStateVersion));
+  if (!r.Str(&kind)) return r.status().WithPrefix("estimator state");
+  if (kind != this->kind())
+    return Status::InvalidArgument("state of kind '" + kind + "' cannot be loaded into '" + std::string(this->kind()) +
+                                   "'");
+  std::unique_ptr<Estimator> scratch = Clone();
+  ReadTime(r, &scratch->last_t_, "last event time");
+  static constexpr const char* kSensor[4] = {"last odometry time", "last imu time", "last rfid time",
+                                             "last wifi time"};
+  for (int k = 0; k < 4; ++k)
+    if (ReadTime(r, &scratch->last_sensor_t_[k], kSensor[k]) && scratch->last_sensor_t_[k] > scratch->last_t_)
+      r.Fail(std::string(kSensor[k]) + " is after the last event time");
+  LOCD_RETURN_IF_ERROR(r.status().WithPrefix("estimator state"));
+  const Status st = scratch->DoLoadState(r);
+  if (!st.ok())
+    return st.code() == StatusCode::kInvalidArgument ? st.WithPrefix("estimator state of kind '" + kind + "'") : st;
+  if (!r.empty())
+    return Status::InvalidArgument("estimator state of kind '" + kind + "': " + std::to_string(r.remaining()) +
+                                   " trailing bytes");
+  return AdoptState(*scratch);
+}
+
+Status Estimator::DoLoadState(ByteReader&) {
+  return Status::Unimplemented("filter '" + std::string(kind()) + "' does not support state snapshots");
+}
+
+Status Estimator::AdoptState(Estimator&) {
+  return Status::Unimplemented("filter '" + std::string(kind()) + "' does not support state snapshots");
+}
+
+Status Estimator::CheckAdoptable(const std::type_info& cls, const Estimator& loaded) const {
+  if (typeid(*this) != cls || typeid(loaded) != cls)
+    return Status::Internal("filter '" + std::string(kind()) + "': AdoptState of a base class cannot copy this class");
+  return Status::Ok();
 }
 
 Status Estimator::Predict(double, const OdometryIncrement&) {

@@ -9,14 +9,21 @@
 // kDiverged with the reason until the filter re-initializes (RFID filters: two-tag global
 // localization again; Wi-Fi: SetPose or re-initialization from scans).
 //
+// Snapshots: SaveState / LoadState write and restore the full dynamic state (format in
+// docs/formats.md, "Estimator state (snapshots)"), so that a restarted daemon continues
+// every device's filter bit for bit: an estimator restored from a snapshot gives exactly the
+// outputs the saved one would have given for the same later events.
+//
 // Thread safety: not thread-safe; one device's estimator is owned by one worker thread.
 #pragma once
 
 #include <Eigen/Cholesky>
+#include <cstdint>
 #include <limits>
 #include <memory>
 #include <string>
 #include <string_view>
+#include <typeinfo>
 
 #include "core/common/geometry.h"
 #include "core/common/status.h"
@@ -26,6 +33,9 @@ namespace locd {
 
 enum class TrackStatus { kInitializing, kTracking, kDiverged };
 const char* TrackStatusName(TrackStatus s);  // "initializing", "tracking", "diverged"
+
+class ByteReader;
+class ByteWriter;
 
 struct Estimate {
   double t = 0;                  // time of the last applied event
@@ -40,8 +50,11 @@ struct Estimate {
 
 class Estimator {
  public:
+  // Snapshot record header: magic "LCDS" (little-endian u32) and format version.
+  static constexpr uint32_t kStateMagic = 0x5344434c;
+  static constexpr uint32_t kStateVersion = 1;
+
   virtual ~Estimator() = default;
-  Estimator& operator=(const Estimator&) = delete;
 
   // Applies one resolved event. Rejects (INVALID_ARGUMENT) a timestamp before the last
   // applied event's, or not after the last event of the same sensor (zero or negative step).
@@ -62,9 +75,47 @@ class Estimator {
 
   double last_time() const { return last_t_; }
 
+  // Appends to *out a snapshot of the full dynamic state: magic, version, kind(), the time
+  // bookkeeping of Apply, then the filter's own state (everything that can influence a later
+  // output; not the configuration or the map, which LoadState's caller supplies).
+  void SaveState(std::string* out) const;
+
+  // Restores a snapshot written by SaveState. *this must have been created for the same kind,
+  // configuration and map as the saved estimator (the daemon calls MakeEstimator with the
+  // stored DeviceConfig); afterwards it behaves bit for bit as the saved one would have.
+  // Returns INVALID_ARGUMENT for a record of another format, of another version ("estimator
+  // state version 2, this build reads 1"), of another kind ("state of kind 'pf' cannot be
+  // loaded into 'cekf'"), a truncated or corrupt record (non-finite values, bad enum values,
+  // trailing bytes), or one that does not fit the configuration or the map (PF particle
+  // count, tag or access point indices); UNIMPLEMENTED for an estimator without snapshot
+  // support. On error the estimator is unchanged.
+  Status LoadState(std::string_view in);
+
  protected:
   Estimator() = default;
   Estimator(const Estimator&) = default;
+  // Protected: assignment through a base reference would slice. Used by AdoptState.
+  Estimator& operator=(const Estimator&) = default;
+
+  // Snapshot hooks, called by SaveState / LoadState after the common header.
+  //
+  // DoSaveState appends the subclass's dynamic state. DoLoadState reads it back; it runs on a
+  // scratch Clone() of the estimator being restored, so it may assign members as it decodes
+  // and give up half-way. It validates everything (finiteness, enum values, counts against
+  // the configuration, indices against the map) and returns INVALID_ARGUMENT naming the
+  // field, or r.status() for what the reader detected (truncation). After it succeeded,
+  // AdoptState(scratch) makes *this a copy of the scratch object, which has the same dynamic
+  // type (CheckAdoptable); every class with own state overrides all three.
+  //
+  // Defaults: DoSaveState writes nothing, DoLoadState and AdoptState return UNIMPLEMENTED
+  // ("filter 'x' does not support state snapshots").
+  virtual void DoSaveState(ByteWriter& w) const {}
+  virtual Status DoLoadState(ByteReader& r);
+  virtual Status AdoptState(Estimator& loaded);
+  // OK iff *this and `loaded` are both exactly of class `cls` (so that an AdoptState that
+  // assigns as `cls` copies everything); INTERNAL otherwise (a subclass without its own
+  // AdoptState).
+  Status CheckAdoptable(const std::type_info& cls, const Estimator& loaded) const;
 
   // Default implementations return FAILED_PRECONDITION naming the filter and sensor.
   virtual Status Predict(double t, const OdometryIncrement& u);

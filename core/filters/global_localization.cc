@@ -2,7 +2,9 @@
 
 #include <cmath>
 
+#include "core/common/byte_io.h"
 #include "core/filters/rfid_common.h"
+#include "core/filters/state_io.h"
 
 namespace locd {
 namespace {
@@ -18,6 +20,25 @@ const Mat2 kS = (Mat2() << 0, -1, 1, 0).finished();  // d/da R(a) = S R(a)
 
 constexpr double kMinTravel = 1e-6;    // m per read period below which the reader "stood still"
 constexpr double kMinBaseline = 1e-3;  // m
+
+void SaveDetection(ByteWriter& w, const GlobalLocalization::Detection& d) {
+  w.U32(d.tag);
+  w.Mat(d.xl);
+  w.Mat(d.zhat);
+  w.Mat(d.C);
+  w.Bool(d.entry);
+  w.Mat(d.xl_prev);
+}
+
+bool LoadDetection(ByteReader& r, size_t num_tags, GlobalLocalization::Detection* d) {
+  ReadIndex(r, num_tags, &d->tag, "detection tag");
+  ReadFinite(r, &d->xl, "detection local pose");
+  ReadFinite(r, &d->zhat, "detection z");
+  ReadFinite(r, &d->C, "detection covariance");
+  r.Bool(&d->entry);
+  ReadFinite(r, &d->xl_prev, "detection previous local pose");
+  return r.ok();
+}
 
 }  // namespace
 
@@ -134,6 +155,55 @@ std::optional<GlobalLocalization::Result> GlobalLocalization::Correct(const Rfid
   xl_prev_scan_ = xl_;
   prev_scan_.tags = z.tags;
   return out;
+}
+
+// State record: xl (3 f64), Pl (9), have_prev_scan (bool), xl_prev_scan (3), prev_scan (u32
+// count + tag indices), has_first (bool) [+ first detection: tag u32, xl 3, zhat 2, C 4, entry
+// bool, xl_prev 3].
+void GlobalLocalization::SaveState(ByteWriter& w) const {
+  w.Mat(xl_);
+  w.Mat(Pl_);
+  w.Bool(have_prev_scan_);
+  w.Mat(xl_prev_scan_);
+  WriteIndices(w, prev_scan_.tags);
+  w.Bool(first_.has_value());
+  if (first_) SaveDetection(w, *first_);
+}
+
+bool GlobalLocalization::LoadState(ByteReader& r, size_t num_tags) {
+  GlobalLocalization next = *this;
+  ReadFinite(r, &next.xl_, "global localization local pose");
+  ReadFinite(r, &next.Pl_, "global localization local covariance");
+  r.Bool(&next.have_prev_scan_);
+  ReadFinite(r, &next.xl_prev_scan_, "global localization previous local pose");
+  ReadIndices(r, num_tags, &next.prev_scan_.tags, "global localization previous scan");
+  bool has_first = false;
+  r.Bool(&has_first);
+  next.first_.reset();
+  if (has_first) LoadDetection(r, num_tags, &next.first_.emplace());
+  if (!r.ok()) return false;
+  *this = std::move(next);
+  return true;
+}
+
+void GlobalLocalization::SaveResult(ByteWriter& w, const Result& res) {
+  w.Mat(res.x);
+  w.Mat(res.P);
+  SaveDetection(w, res.first);
+  SaveDetection(w, res.second);
+  w.Mat(res.P_odometry);
+}
+
+bool GlobalLocalization::LoadResult(ByteReader& r, size_t num_tags, Result* res) {
+  Result x;
+  ReadFinite(r, &x.x, "global localization result pose");
+  ReadFinite(r, &x.P, "global localization result covariance");
+  LoadDetection(r, num_tags, &x.first);
+  LoadDetection(r, num_tags, &x.second);
+  ReadFinite(r, &x.P_odometry, "global localization result odometry covariance");
+  if (!r.ok()) return false;
+  *res = x;
+  return true;
 }
 
 std::string GlobalLocalization::reason(const SiteMap& map) const {

@@ -61,6 +61,9 @@
 
 namespace locd {
 
+class ByteReader;
+class ByteWriter;
+
 class GlobalLocalization {
  public:
   // One first read of a tag: local pose, and the moments of z used for it.
@@ -99,6 +102,15 @@ class GlobalLocalization {
 
   const std::optional<Detection>& first() const { return first_; }
   const Vec3& local_pose() const { return xl_; }
+
+  // Snapshot of the mutable state (estimator state records, see Estimator::SaveState).
+  // LoadState reads what SaveState wrote, checking tag indices against `num_tags`; on failure
+  // it fails `r` and returns false, leaving *this unchanged.
+  void SaveState(ByteWriter& w) const;
+  bool LoadState(ByteReader& r, size_t num_tags);
+  // The same for a Result (the filters keep the one that started tracking).
+  static void SaveResult(ByteWriter& w, const Result& res);
+  static bool LoadResult(ByteReader& r, size_t num_tags, Result* res);
 
   // The closed-form pose of eq. 13 from two detections (exposed for tests).
   static Vec3 PoseFrom(const DetectionRegion& region, const Vec2& ti, const Vec2& tj, const Detection& di,

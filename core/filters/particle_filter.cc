@@ -5,7 +5,9 @@
 #include <cmath>
 #include <numbers>
 
+#include "core/common/byte_io.h"
 #include "core/filters/rfid_common.h"
+#include "core/filters/state_io.h"
 
 namespace locd {
 namespace {
@@ -481,6 +483,60 @@ void ParticleFilter::DoReset() {
   m_ = Moments();
   rng_ = PfRandom(seed_);
   stats_ = Stats();
+}
+
+// State record: particle count (u32), t, status (u8), reason (str), global localization,
+// stats (3 i64), RNG engine state (4 u64), moments (mean 3 f64, cov 9), then while tracking
+// the particle arrays x, y, th, c, s, w (N f64 each).
+void ParticleFilter::DoSaveState(ByteWriter& w) const {
+  w.U32(static_cast<uint32_t>(n_));
+  w.F64(t_);
+  WriteTrackStatus(w, status_);
+  w.Str(reason_);
+  gl_.SaveState(w);
+  w.I64(stats_.resamples);
+  w.I64(stats_.reinits);
+  w.I64(stats_.ignored_negative);
+  for (uint64_t v : rng_.state()) w.U64(v);
+  w.Mat(m_.mean);
+  w.Mat(m_.cov);
+  if (status_ != TrackStatus::kTracking) return;
+  for (const std::vector<double>* v : {&p_.x, &p_.y, &p_.th, &p_.c, &p_.s, &p_.w}) w.F64Array(v->data(), n_);
+}
+
+Status ParticleFilter::DoLoadState(ByteReader& r) {
+  uint32_t n = 0;
+  if (!r.U32(&n)) return r.status();
+  if (n != static_cast<uint32_t>(n_))
+    return Status::InvalidArgument("state has " + std::to_string(n) + " particles, this filter has " +
+                                   std::to_string(n_) + " (filter.particles)");
+  ReadFinite(r, &t_, "time");
+  ReadTrackStatus(r, &status_);
+  r.Str(&reason_);
+  gl_.LoadState(r, map_->tags().size());
+  ReadCounter(r, &stats_.resamples, "stats.resamples");
+  ReadCounter(r, &stats_.reinits, "stats.reinits");
+  ReadCounter(r, &stats_.ignored_negative, "stats.ignored_negative");
+  PfRandom::State rng{};
+  for (uint64_t& v : rng) r.U64(&v);
+  if (r.ok() && !rng_.SetState(rng)) r.Fail("rng: all-zero engine state");
+  ReadFinite(r, &m_.mean, "moments mean");
+  ReadFinite(r, &m_.cov, "moments covariance");
+  if (!r.ok() || status_ != TrackStatus::kTracking) return r.status();
+  for (std::vector<double>* v : {&p_.x, &p_.y, &p_.th, &p_.c, &p_.s, &p_.w}) {
+    if (!r.F64Array(v->data(), n_)) return r.status();
+    for (int j = 0; j < n_; ++j)
+      if (!std::isfinite((*v)[j])) return Status::InvalidArgument("particle " + std::to_string(j) + ": not finite");
+  }
+  for (int j = 0; j < n_; ++j)
+    if (p_.w[j] < 0) return Status::InvalidArgument("particle " + std::to_string(j) + ": negative weight");
+  return Status::Ok();
+}
+
+Status ParticleFilter::AdoptState(Estimator& loaded) {
+  LOCD_RETURN_IF_ERROR(CheckAdoptable(typeid(ParticleFilter), loaded));
+  *this = std::move(static_cast<ParticleFilter&>(loaded));
+  return Status::Ok();
 }
 
 }  // namespace locd

@@ -41,6 +41,11 @@
 // passes CheckCovariance; otherwise INTERNAL, diverged with the reason, global localization
 // restarts. Bad input returns INVALID_ARGUMENT and changes nothing.
 //
+// Snapshots (SaveState / LoadState) hold the particles (x, y, theta, the incrementally rotated
+// (cos, sin) and the weights, only while tracking: otherwise the next tracking period draws
+// a fresh set), the RNG's engine state, the moments, global localization and the counters.
+// The particle count must match cfg.filter.particles. The scratch buffers are not saved.
+//
 // Randomness: PfRandom seeded with cfg.filter.seed (bit-identical replays). No heap allocation
 // per step once the buffers have grown (the scratch list of nearby tags reaches its size after
 // a few cycles).
@@ -89,6 +94,7 @@ class ParticleFilter final : public Estimator {
   int particles() const { return n_; }
   const Stats& stats() const { return stats_; }
   // Test hook: the next update fails the health check as if a particle were non-finite.
+  // Not part of state snapshots (LoadState keeps it).
   void InjectNumericalFailureForTest() { inject_failure_ = true; }
 
  private:
@@ -106,11 +112,15 @@ class ParticleFilter final : public Estimator {
 
   ParticleFilter(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg, const DetectionRegion& region);
   ParticleFilter(const ParticleFilter&) = default;
+  ParticleFilter& operator=(ParticleFilter&&) = default;
 
   Status Predict(double t, const OdometryIncrement& u) override;
   Status Correct(double t, const RfidScan& z) override;
   Status DoSetPose(double t, const Vec3& pose, const Mat3& cov) override;
   void DoReset() override;
+  void DoSaveState(ByteWriter& w) const override;
+  Status DoLoadState(ByteReader& r) override;
+  Status AdoptState(Estimator& loaded) override;
 
   // Draws all particles from N(x0, P0) into p_ (weights 1/N).
   void SampleGaussian(const Vec3& x0, const Mat3& P0);

@@ -7,17 +7,32 @@
 //     the fast path (~99% of draws) uses one engine draw and one multiply; its tables are
 //     built once with exp/log/sqrt (correctly rounded sqrt; glibc's exp/log are the only
 //     libm dependence, as in the motion model's sin/cos).
+// The engine state (four u64) is the whole state: Normal() keeps nothing between calls (no
+// cached second variate), so state() / SetState() save and restore the stream exactly.
 //
 // Thread safety: a PfRandom is not thread-safe; the tables are immutable and shared.
 #pragma once
 
+#include <array>
 #include <cstdint>
 
 namespace locd {
 
 class PfRandom {
  public:
+  using State = std::array<uint64_t, 4>;
+
   explicit PfRandom(uint64_t seed);
+
+  // The engine state; SetState(state()) continues the same stream. SetState returns false
+  // and changes nothing for the all-zero state (xoshiro's only fixed point, never reached
+  // from a seed).
+  State state() const { return {s_[0], s_[1], s_[2], s_[3]}; }
+  bool SetState(const State& s) {
+    if ((s[0] | s[1] | s[2] | s[3]) == 0) return false;
+    for (int i = 0; i < 4; ++i) s_[i] = s[i];
+    return true;
+  }
 
   uint64_t Next() {
     const uint64_t result = Rotl(s_[0] + s_[3], 23) + s_[0];

@@ -2,7 +2,9 @@
 
 #include <Eigen/Cholesky>
 
+#include "core/common/byte_io.h"
 #include "core/filters/rfid_common.h"
+#include "core/filters/state_io.h"
 
 namespace locd {
 
@@ -13,6 +15,25 @@ StatusOr<std::unique_ptr<Estimator>> Qekf::Create(std::shared_ptr<const SiteMap>
 }
 
 std::unique_ptr<Estimator> Qekf::Clone() const { return std::unique_ptr<Estimator>(new Qekf(*this)); }
+
+void Qekf::DoSaveState(ByteWriter& w) const {
+  RfidKalmanFilter::DoSaveState(w);
+  w.I64(stats_.updates);
+  w.I64(stats_.tag_updates);
+}
+
+Status Qekf::DoLoadState(ByteReader& r) {
+  LOCD_RETURN_IF_ERROR(RfidKalmanFilter::DoLoadState(r));
+  ReadCounter(r, &stats_.updates, "stats.updates");
+  ReadCounter(r, &stats_.tag_updates, "stats.tag_updates");
+  return r.status();
+}
+
+Status Qekf::AdoptState(Estimator& loaded) {
+  LOCD_RETURN_IF_ERROR(CheckAdoptable(typeid(Qekf), loaded));
+  *this = static_cast<Qekf&>(loaded);
+  return Status::Ok();
+}
 
 Status Qekf::Update(double t, const RfidScan& z) {
   constexpr int kMaxRows = 2 * kMaxTags;

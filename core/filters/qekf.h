@@ -46,6 +46,10 @@ class Qekf final : public RfidKalmanFilter {
   Qekf(const Qekf&) = default;
 
   Status Update(double t, const RfidScan& z) override;
+  // Snapshot: the common RFID state, then stats (2 i64).
+  void DoSaveState(ByteWriter& w) const override;
+  Status DoLoadState(ByteReader& r) override;
+  Status AdoptState(Estimator& loaded) override;
 
   Stats stats_;
 };

@@ -3,7 +3,9 @@
 #include <cmath>
 #include <utility>
 
+#include "core/common/byte_io.h"
 #include "core/filters/rfid_common.h"
+#include "core/filters/state_io.h"
 
 namespace locd {
 
@@ -124,6 +126,34 @@ void RfidKalmanFilter::DoReset() {
   reason_ = gl_.reason(*map_);
   inject_failure_ = false;
   OnTrackingStopped();
+}
+
+// State record: x (3 f64), P (9), t, status (u8), reason (str), global localization
+// (GlobalLocalization::SaveState), has_result (bool) [+ GlobalLocalization::SaveResult].
+void RfidKalmanFilter::DoSaveState(ByteWriter& w) const {
+  w.Mat(x_);
+  w.Mat(P_);
+  w.F64(t_);
+  WriteTrackStatus(w, status_);
+  w.Str(reason_);
+  gl_.SaveState(w);
+  w.Bool(gl_result_.has_value());
+  if (gl_result_) GlobalLocalization::SaveResult(w, *gl_result_);
+}
+
+Status RfidKalmanFilter::DoLoadState(ByteReader& r) {
+  const size_t num_tags = map_->tags().size();
+  ReadFinite(r, &x_, "pose");
+  ReadFinite(r, &P_, "covariance");
+  ReadFinite(r, &t_, "time");
+  ReadTrackStatus(r, &status_);
+  r.Str(&reason_);
+  gl_.LoadState(r, num_tags);
+  bool has_result = false;
+  r.Bool(&has_result);
+  gl_result_.reset();
+  if (has_result) GlobalLocalization::LoadResult(r, num_tags, &gl_result_.emplace());
+  return r.status();
 }
 
 }  // namespace locd

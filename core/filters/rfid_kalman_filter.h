@@ -41,7 +41,7 @@ class RfidKalmanFilter : public Estimator {
   TrackStatus status() const { return status_; }
 
   // Test hook: the next state commit (motion or measurement update) fails the health check
-  // as if P had a non-finite entry.
+  // as if P had a non-finite entry. Not part of state snapshots (LoadState keeps it).
   void InjectNumericalFailureForTest() { inject_failure_ = true; }
 
  protected:
@@ -49,6 +49,13 @@ class RfidKalmanFilter : public Estimator {
   // functions check both).
   RfidKalmanFilter(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg, const DetectionRegion& region);
   RfidKalmanFilter(const RfidKalmanFilter&) = default;
+  RfidKalmanFilter& operator=(const RfidKalmanFilter&) = default;
+
+  // Snapshot of the state below (x, P, t, status, reason, global localization and its
+  // result). Subclasses with state of their own override all three hooks; their DoSaveState
+  // and DoLoadState call these first.
+  void DoSaveState(ByteWriter& w) const override;
+  Status DoLoadState(ByteReader& r) override;
 
   // Measurement update of one read cycle while tracking. Implementations compute the new
   // state into temporaries, call CommitState() and commit their own bookkeeping only if it
