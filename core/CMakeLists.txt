@@ -5,6 +5,7 @@ target_sources(locd_core PRIVATE
   map/site_map.cc
   events/events.cc
   filters/estimator.cc
+  filters/filter_spec.cc
 )
 # Per-area source lists (each a target_sources(locd_core ...) call).
 include(${CMAKE_CURRENT_SOURCE_DIR}/rfid.cmake OPTIONAL)

@@ -1,4 +1,5 @@
-# locd_proto: C++ messages and gRPC stubs generated from proto/locd/v1/*.proto.
+# locd_proto: C++ messages and gRPC stubs generated from proto/locd/v1/*.proto (the messages
+# alone: locd_proto_messages).
 # Consumers include "locd/v1/<file>.pb.h" / ".grpc.pb.h" (the generated directory is public).
 set(LOCD_PROTO_FILES
   locd/v1/resources.proto
@@ -27,8 +28,8 @@ foreach(proto ${LOCD_PROTO_FILES})
   list(APPEND LOCD_PROTO_FILES_ABS ${CMAKE_CURRENT_SOURCE_DIR}/${proto})
 endforeach()
 
-set(LOCD_PROTO_SRCS)
-set(LOCD_PROTO_HDRS)
+set(LOCD_PROTO_MSG_SRCS)
+set(LOCD_PROTO_GRPC_SRCS)
 foreach(proto ${LOCD_PROTO_FILES})
   string(REGEX REPLACE "\\.proto$" "" stem ${proto})
   set(outs
@@ -48,16 +49,27 @@ foreach(proto ${LOCD_PROTO_FILES})
     DEPENDS ${LOCD_PROTO_FILES_ABS} gRPC::grpc_cpp_plugin
     COMMENT "protoc ${proto}"
     VERBATIM)
-  list(APPEND LOCD_PROTO_SRCS ${LOCD_PROTO_GEN_DIR}/${stem}.pb.cc ${LOCD_PROTO_GEN_DIR}/${stem}.grpc.pb.cc)
-  list(APPEND LOCD_PROTO_HDRS ${LOCD_PROTO_GEN_DIR}/${stem}.pb.h ${LOCD_PROTO_GEN_DIR}/${stem}.grpc.pb.h)
+  list(APPEND LOCD_PROTO_MSG_SRCS ${LOCD_PROTO_GEN_DIR}/${stem}.pb.cc ${LOCD_PROTO_GEN_DIR}/${stem}.pb.h)
+  list(APPEND LOCD_PROTO_GRPC_SRCS ${LOCD_PROTO_GEN_DIR}/${stem}.grpc.pb.cc ${LOCD_PROTO_GEN_DIR}/${stem}.grpc.pb.h)
 endforeach()
 
+# locd_proto_messages: the messages only (protobuf, no gRPC), for gRPC-free code such as
+# locd_convert.
+add_library(locd_proto_messages STATIC)
+target_sources(locd_proto_messages PRIVATE ${LOCD_PROTO_MSG_SRCS})
+target_include_directories(locd_proto_messages PUBLIC ${LOCD_PROTO_GEN_DIR})
+target_compile_features(locd_proto_messages PUBLIC cxx_std_20)
+target_link_libraries(locd_proto_messages PUBLIC protobuf::libprotobuf)
+set_target_properties(locd_proto_messages PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
+# locd_proto: the messages and the gRPC service stubs.
 add_library(locd_proto STATIC)
-target_sources(locd_proto PRIVATE ${LOCD_PROTO_SRCS} ${LOCD_PROTO_HDRS})
-target_include_directories(locd_proto PUBLIC ${LOCD_PROTO_GEN_DIR})
-target_compile_features(locd_proto PUBLIC cxx_std_20)
-target_link_libraries(locd_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
+target_sources(locd_proto PRIVATE ${LOCD_PROTO_GRPC_SRCS})
+target_link_libraries(locd_proto PUBLIC locd_proto_messages gRPC::grpc++)
 set_target_properties(locd_proto PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
+# locd_convert: core <-> locd.v1 conversions shared by the server and the clients (no gRPC).
+add_subdirectory(convert)
 
 # The .proto sources, for tools that want them (e.g. Python stubs via grpc_tools.protoc).
 set(LOCD_PROTO_DIR ${CMAKE_CURRENT_SOURCE_DIR} CACHE INTERNAL "proto/ source directory")

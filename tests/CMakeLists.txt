@@ -12,11 +12,13 @@ function(locd_add_test name)
 endfunction()
 
 locd_add_test(core_common_test SOURCES core/common_test.cc)
+locd_add_test(core_filter_spec_test SOURCES core/filter_spec_test.cc)
 
 include(${CMAKE_CURRENT_SOURCE_DIR}/rfid.cmake OPTIONAL)
 include(${CMAKE_CURRENT_SOURCE_DIR}/wifi.cmake OPTIONAL)
 include(${CMAKE_CURRENT_SOURCE_DIR}/sim.cmake OPTIONAL)
 if(LOCD_BUILD_SERVER)
+  include(${CMAKE_CURRENT_SOURCE_DIR}/proto.cmake OPTIONAL)
   include(${CMAKE_CURRENT_SOURCE_DIR}/server.cmake OPTIONAL)
   include(${CMAKE_CURRENT_SOURCE_DIR}/clients.cmake OPTIONAL)
 endif()

@@ -37,21 +37,37 @@ const char* PayloadName(const EventPayload& p) {
   }
 }
 
-StatusOr<ResolvedEvent> Resolve(const Event& e, const SiteMap& map) {
+Status ValidateEvent(const Event& e) {
   if (!std::isfinite(e.t)) return Status::InvalidArgument("t: not finite");
   if (e.t < 0) return Status::InvalidArgument("t: negative timestamp");
-  ResolvedEvent out;
-  out.t = e.t;
   if (const auto* o = std::get_if<OdometryIncrement>(&e.payload)) {
     LOCD_RETURN_IF_ERROR(CheckBound(o->dx, kMaxOdometryStep, "odometry.dx"));
     LOCD_RETURN_IF_ERROR(CheckBound(o->dy, kMaxOdometryStep, "odometry.dy"));
     LOCD_RETURN_IF_ERROR(CheckBound(o->dtheta, kMaxAngleStep, "odometry.dtheta"));
     LOCD_RETURN_IF_ERROR(CheckBound(o->dphi_e, kMaxAngleStep, "odometry.dphi_e"));
-    out.payload = *o;
   } else if (const auto* u = std::get_if<ImuIncrement>(&e.payload)) {
     LOCD_RETURN_IF_ERROR(CheckBound(u->dvx, kMaxVelocityStep, "imu.dvx"));
     LOCD_RETURN_IF_ERROR(CheckBound(u->dvy, kMaxVelocityStep, "imu.dvy"));
     LOCD_RETURN_IF_ERROR(CheckBound(u->dtheta, kMaxAngleStep, "imu.dtheta"));
+  } else if (const auto* w = std::get_if<WifiScanEvent>(&e.payload)) {
+    for (size_t i = 0; i < w->readings.size(); ++i) {
+      const double rssi = w->readings[i].rssi_dbm;
+      if (std::isfinite(rssi) && rssi >= kMinRssi && rssi <= kMaxRssi) continue;
+      const std::string field = "wifi.readings[" + std::to_string(i) + "].rssi_dbm";
+      LOCD_RETURN_IF_ERROR(CheckFinite(rssi, field));
+      return Status::InvalidArgument(field + ": " + std::to_string(rssi) + " outside [-150, 30] dBm");
+    }
+  }
+  return Status::Ok();
+}
+
+StatusOr<ResolvedEvent> Resolve(const Event& e, const SiteMap& map) {
+  LOCD_RETURN_IF_ERROR(ValidateEvent(e));
+  ResolvedEvent out;
+  out.t = e.t;
+  if (const auto* o = std::get_if<OdometryIncrement>(&e.payload)) {
+    out.payload = *o;
+  } else if (const auto* u = std::get_if<ImuIncrement>(&e.payload)) {
     out.payload = *u;
   } else if (const auto* r = std::get_if<RfidScanEvent>(&e.payload)) {
     RfidScan s;
@@ -74,16 +90,11 @@ StatusOr<ResolvedEvent> Resolve(const Event& e, const SiteMap& map) {
       const std::string field = "wifi.readings[" + std::to_string(i) + "]";
       auto idx = map.ResolveAp(w.readings[i].ap_id);
       if (!idx.ok()) return idx.status().WithPrefix(field + ".ap_id");
-      const double rssi = w.readings[i].rssi_dbm;
-      LOCD_RETURN_IF_ERROR(CheckFinite(rssi, field + ".rssi_dbm"));
-      if (rssi < kMinRssi || rssi > kMaxRssi)
-        return Status::InvalidArgument(field + ".rssi_dbm: " + std::to_string(rssi) +
-                                       " outside [-150, 30] dBm");
       for (const WifiReading& prev : s.readings)
         if (prev.ap == *idx)
           return Status::InvalidArgument(field + ": duplicate access point '" +
                                          w.readings[i].ap_id + "'");
-      s.readings.push_back({*idx, rssi});
+      s.readings.push_back({*idx, w.readings[i].rssi_dbm});
     }
     out.payload = std::move(s);
   }

@@ -70,9 +70,13 @@ struct ResolvedEvent {
   ResolvedPayload payload;
 };
 
-// Validates an event (finite numbers, non-negative finite time, plausible magnitudes,
-// known ids, no duplicate ids within a scan) and resolves ids against `map`. Errors name the
-// field, e.g. "rfid.tag_ids[1]: unknown RFID tag id 'T9-9'" or "odometry.dx: not finite".
+// Validates what an event can be checked for without a map: finite numbers, non-negative
+// finite time, plausible magnitudes, RSSI within [-150, 30] dBm. Errors name the field, e.g.
+// "odometry.dx: not finite". Every wire conversion (proto/convert EventFromProto) applies it.
+Status ValidateEvent(const Event& e);
+
+// ValidateEvent, then resolves ids against `map` (known ids, no duplicate ids within a scan).
+// Errors name the field, e.g. "rfid.tag_ids[1]: unknown RFID tag id 'T9-9'".
 StatusOr<ResolvedEvent> Resolve(const Event& e, const SiteMap& map);
 
 // Device time is carried as integer nanoseconds on the wire (google.protobuf.Timestamp) and

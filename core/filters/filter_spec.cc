@@ -1,0 +1,61 @@
+#include "core/filters/filter_spec.h"
+
+#include <charconv>
+
+namespace locd {
+
+std::vector<std::string> KnownFilterKinds() {
+  return {"odometry", "cekf", "cekf_ht", "qekf", "pf", "ekf_wifi", "ekf_wifi_mh"};
+}
+
+bool IsKnownFilterKind(std::string_view kind) {
+  for (const std::string& k : KnownFilterKinds())
+    if (k == kind) return true;
+  return false;
+}
+
+Status CheckFilterKind(std::string_view kind) {
+  if (IsKnownFilterKind(kind)) return Status::Ok();
+  std::string list;
+  for (const std::string& k : KnownFilterKinds()) list += (list.empty() ? "" : ", ") + k;
+  return Status::InvalidArgument("unknown kind '" + std::string(kind) + "' (known: " + list + ")");
+}
+
+Status CheckParticleCount(int64_t n) {
+  if (n < 1 || n > kMaxParticles)
+    return Status::InvalidArgument("particle count must be an integer in [1, " + std::to_string(kMaxParticles) + "]");
+  return Status::Ok();
+}
+
+StatusOr<FilterSpec> ParseFilterSpec(std::string_view spec) {
+  const std::string what = "filter '" + std::string(spec) + "'";
+  const size_t colon = spec.find(':');
+  const std::string_view kind = spec.substr(0, colon);
+  LOCD_RETURN_IF_ERROR(CheckFilterKind(kind).WithPrefix(what));
+  FilterSpec out;
+  out.kind = std::string(kind);
+  if (colon == std::string_view::npos) return out;
+  const std::string_view arg = spec.substr(colon + 1);
+  if (kind == "pf") {
+    int64_t n = 0;
+    const auto [p, ec] = std::from_chars(arg.data(), arg.data() + arg.size(), n);
+    if (ec != std::errc() || p != arg.data() + arg.size()) n = 0;  // not an integer: out of range below
+    LOCD_RETURN_IF_ERROR(CheckParticleCount(n).WithPrefix(what));
+    out.particles = static_cast<int>(n);
+  } else if ((kind == "ekf_wifi" || kind == "ekf_wifi_mh") && (arg == "unconstrained" || arg == "constrained")) {
+    out.speed_constraint = arg == "constrained";
+  } else {
+    return Status::InvalidArgument(what + ": '" + std::string(kind) + "' takes no option '" + std::string(arg) + "'");
+  }
+  return out;
+}
+
+Status ParseFilterSpec(std::string_view spec, FilterConfig* out) {
+  LOCD_ASSIGN_OR_RETURN(FilterSpec s, ParseFilterSpec(spec));
+  out->kind = s.kind;
+  if (s.particles) out->particles = *s.particles;
+  if (s.speed_constraint) out->speed_constraint = *s.speed_constraint;
+  return Status::Ok();
+}
+
+}  // namespace locd

@@ -1,0 +1,57 @@
+// Filter specs as written on command lines and in `locctl apply` files: "cekf", "pf:1000",
+// "ekf_wifi", "ekf_wifi:unconstrained". One parser for locsim, locctl (apply, simulate) and the
+// benchmarks; it needs no estimator code, so it lives in locd_core.
+//
+// Syntax: KIND[:OPTION] where KIND is one of KnownFilterKinds() and OPTION is
+//   - for "pf": the particle count, a decimal integer in [1, kMaxParticles];
+//   - for "ekf_wifi" and "ekf_wifi_mh": "constrained" or "unconstrained" (the storage-area
+//     speed constraint);
+// no other kind takes an option. Case-sensitive, no white space.
+//
+// Thread safety: free functions over values.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/common/status.h"
+#include "core/filters/device_config.h"
+
+namespace locd {
+
+// Filter kinds MakeEstimator (core/filters/factory.h) builds, e.g. {"odometry", "cekf", "qekf",
+// "pf", "ekf_wifi", ...}.
+std::vector<std::string> KnownFilterKinds();
+// Returns true iff `kind` is one of KnownFilterKinds().
+bool IsKnownFilterKind(std::string_view kind);
+// INVALID_ARGUMENT "unknown kind 'kalman' (known: odometry, cekf, ...)" unless IsKnownFilterKind.
+Status CheckFilterKind(std::string_view kind);
+
+// Largest particle count a filter spec or an apply file may ask for.
+inline constexpr int kMaxParticles = 1'000'000;
+
+// INVALID_ARGUMENT "particle count must be an integer in [1, 1000000]" unless
+// 1 <= n <= kMaxParticles.
+Status CheckParticleCount(int64_t n);
+
+// What a spec says: the kind, and the options it sets (absent = not given).
+struct FilterSpec {
+  std::string kind;
+  std::optional<int> particles;          // "pf:N"
+  std::optional<bool> speed_constraint;  // "ekf_wifi:constrained" / ":unconstrained"
+};
+
+// Parses a spec. INVALID_ARGUMENT naming the spec, e.g.
+//   "filter 'kalman': unknown kind 'kalman' (known: odometry, cekf, ...)",
+//   "filter 'pf:12x': particle count must be an integer in [1, 1000000]",
+//   "filter 'cekf:3': 'cekf' takes no option '3'".
+StatusOr<FilterSpec> ParseFilterSpec(std::string_view spec);
+
+// Parses `spec` and sets kind (and particles / speed_constraint where the spec gives them) of
+// `out`; other fields (seed) are kept. On error `out` is unchanged.
+Status ParseFilterSpec(std::string_view spec, FilterConfig* out);
+
+}  // namespace locd
