@@ -20,6 +20,7 @@
 #include <cstdint>
 #include <string>
 #include <string_view>
+#include <type_traits>
 
 #include "core/common/status.h"
 
@@ -73,12 +74,7 @@ class ByteReader {
   // Each read returns true, stores the value and advances iff the reader has not failed and
   // enough bytes remain; otherwise the reader fails ("truncated ...") and the output is left
   // unchanged.
-  bool U8(uint8_t* v) {
-    uint64_t x;
-    if (!Le(1, &x)) return false;
-    *v = static_cast<uint8_t>(x);
-    return true;
-  }
+  bool U8(uint8_t* v) { return Read(1, v); }
   // One byte, 0 or 1; any other value fails the reader.
   bool Bool(bool* v) {
     uint8_t b;
@@ -87,25 +83,10 @@ class ByteReader {
     *v = b == 1;
     return true;
   }
-  bool U32(uint32_t* v) {
-    uint64_t x;
-    if (!Le(4, &x)) return false;
-    *v = static_cast<uint32_t>(x);
-    return true;
-  }
-  bool U64(uint64_t* v) { return Le(8, v); }
-  bool I64(int64_t* v) {
-    uint64_t x;
-    if (!Le(8, &x)) return false;
-    *v = static_cast<int64_t>(x);
-    return true;
-  }
-  bool F64(double* v) {
-    uint64_t x;
-    if (!Le(8, &x)) return false;
-    *v = std::bit_cast<double>(x);
-    return true;
-  }
+  bool U32(uint32_t* v) { return Read(4, v); }
+  bool U64(uint64_t* v) { return Read(8, v); }
+  bool I64(int64_t* v) { return Read(8, v); }
+  bool F64(double* v) { return Read(8, v); }
   // n doubles into v[0..n), all or nothing.
   bool F64Array(double* v, size_t n) {
     if (!Need(n, 8)) return false;
@@ -169,12 +150,18 @@ class ByteReader {
                   ", " + std::to_string(remaining()) + " left");
     return true;
   }
-  bool Le(int bytes, uint64_t* v) {
+  // A little-endian integer of `bytes` bytes into *v (a double: its bit pattern).
+  template <typename T>
+  bool Read(int bytes, T* v) {
     if (!Need(bytes, 1)) return false;
     uint64_t x = 0;
     for (int i = 0; i < bytes; ++i) x |= static_cast<uint64_t>(static_cast<unsigned char>(in_[pos_ + i])) << (8 * i);
     pos_ += bytes;
-    *v = x;
+    if constexpr (std::is_same_v<T, double>) {
+      *v = std::bit_cast<double>(x);
+    } else {
+      *v = static_cast<T>(x);
+    }
     return true;
   }
 
