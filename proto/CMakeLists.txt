@@ -8,6 +8,7 @@ set(LOCD_PROTO_FILES
   locd/v1/admin.proto
   locd/v1/query.proto
   locd/v1/watch.proto
+  locd/store/v1/store.proto
 )
 
 set(LOCD_PROTO_GEN_DIR ${CMAKE_CURRENT_BINARY_DIR}/gen)

@@ -1,14 +1,20 @@
 # locd_server: the daemon as a library (services, engine, catalog, auth, config, demo hook);
 # locd: the executable. Tests and the clients' demo fleet link locd_server.
 find_package(OpenSSL REQUIRED)
+find_package(RocksDB REQUIRED)
 
 add_library(locd_server STATIC)
 target_sources(locd_server PRIVATE
   names.cc
   auth.cc
+  ordering.cc
+  ingest.cc
   device.cc
   device_pipeline.cc
+  store.cc
+  commit_log.cc
   engine.cc
+  recovery.cc
   watch_hub.cc
   catalog.cc
   convert.cc
@@ -24,8 +30,8 @@ target_sources(locd_server PRIVATE
 target_include_directories(locd_server PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_features(locd_server PUBLIC cxx_std_20)
 target_link_libraries(locd_server
-  PUBLIC locd_core locd_proto gRPC::grpc++ spdlog::spdlog Threads::Threads
-  PRIVATE gRPC::grpc++_reflection OpenSSL::Crypto yaml-cpp locd_warnings)
+  PUBLIC locd_core locd_proto locd_convert gRPC::grpc++ spdlog::spdlog Threads::Threads
+  PRIVATE gRPC::grpc++_reflection OpenSSL::Crypto yaml-cpp RocksDB::rocksdb locd_warnings)
 # The estimators (core/rfid.cmake, core/wifi.cmake, core/sim.cmake). Without them the server
 # builds but refuses to create devices (tests inject their own estimator factory).
 if(TARGET locd_filters)

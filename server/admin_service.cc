@@ -21,13 +21,13 @@ namespace {
 void FillTenant(const TenantInfo& t, v1::Tenant* out) {
   out->set_name(TenantResource(t.id));
   out->set_display_name(t.display_name);
-  SetTimestamp(t.create_ns, out->mutable_create_time());
+  convert::SetTimestampNanos(t.create_ns, out->mutable_create_time());
 }
 
 void FillSite(const SiteInfo& s, v1::Site* out) {
   out->set_name(SiteResource(s.tenant, s.id));
   out->set_display_name(s.display_name);
-  SetTimestamp(s.create_ns, out->mutable_create_time());
+  convert::SetTimestampNanos(s.create_ns, out->mutable_create_time());
   out->set_map_revision(s.map_revision);
   out->set_device_count(s.device_count);
 }
@@ -36,11 +36,11 @@ void FillKey(const ApiKeyInfo& k, v1::ApiKey* out) {
   out->set_name(ApiKeyResource(k.tenant, k.id));
   out->set_display_name(k.display_name);
   out->set_role(RoleToProto(k.role));
-  SetTimestamp(k.create_unix_ns, out->mutable_create_time());
+  convert::SetTimestampNanos(k.create_unix_ns, out->mutable_create_time());
 }
 
 void SetDeleteTime(v1::DeleteResponse* r) {
-  SetTimestamp(std::chrono::duration_cast<std::chrono::nanoseconds>(
+  convert::SetTimestampNanos(std::chrono::duration_cast<std::chrono::nanoseconds>(
                    std::chrono::system_clock::now().time_since_epoch())
                    .count(),
                r->mutable_delete_time());
@@ -151,7 +151,7 @@ class AdminService final : public v1::Admin::CallbackService {
     }
     *pose = Vec3(req.x(), req.y(), req.theta());
     if (req.has_time()) {
-      LOCD_ASSIGN_OR_RETURN(int64_t t, NanosFromTimestamp(req.time(), "time"));
+      LOCD_ASSIGN_OR_RETURN(int64_t t, convert::NanosFromTimestamp(req.time(), "time"));
       *t_ns = t;
     }
     LOCD_ASSIGN_OR_RETURN(*dev, env_.catalog->FindDevice(n.tenant, n.site, n.device));
@@ -202,7 +202,7 @@ class AdminService final : public v1::Admin::CallbackService {
     LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, t, Access::kAdmin));
     std::optional<SiteMapSpec> spec;
     if (req.has_map()) {
-      LOCD_ASSIGN_OR_RETURN(SiteMapSpec s, SiteMapFromProto(req.map()));
+      LOCD_ASSIGN_OR_RETURN(SiteMapSpec s, convert::SiteMapFromProto(req.map()));
       spec = std::move(s);
     }
     LOCD_ASSIGN_OR_RETURN(SiteInfo info, env_.catalog->CreateSite(t, req.site_id(), req.site().display_name(),
@@ -248,7 +248,7 @@ class AdminService final : public v1::Admin::CallbackService {
                           v1::SiteMap* resp) {
     LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteMapName(req.map().name(), "map.name"));
     LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kAdmin));
-    LOCD_ASSIGN_OR_RETURN(SiteMapSpec spec, SiteMapFromProto(req.map()));
+    LOCD_ASSIGN_OR_RETURN(SiteMapSpec spec, convert::SiteMapFromProto(req.map()));
     LOCD_ASSIGN_OR_RETURN(MapInfo info, env_.catalog->ReplaceMap(n.tenant, n.site, std::move(spec), req.validate_only()));
     SiteMapToProto(n.tenant, n.site, info, resp);
     return Status::Ok();
@@ -258,7 +258,7 @@ class AdminService final : public v1::Admin::CallbackService {
   Status DoCreateDevice(grpc::CallbackServerContext* ctx, const v1::CreateDeviceRequest& req, v1::Device* resp) {
     LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteName(req.parent(), "parent"));
     LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kAdmin));
-    LOCD_ASSIGN_OR_RETURN(DeviceSpec spec, DeviceSpecFromProto(req.device()));
+    LOCD_ASSIGN_OR_RETURN(DeviceSpec spec, convert::DeviceSpecFromProto(req.device()));
     LOCD_ASSIGN_OR_RETURN(DeviceInfo info, env_.catalog->CreateDevice(n.tenant, n.site, req.device_id(), spec));
     DeviceToProto(*info.device, info.spec, info.update_ns, resp);
     return Status::Ok();
@@ -275,7 +275,7 @@ class AdminService final : public v1::Admin::CallbackService {
     LOCD_ASSIGN_OR_RETURN(auto site, env_.catalog->FindSite(n.tenant, n.site));
     auto devices = site->Devices();
     if (req.kind() != v1::DEVICE_KIND_UNSPECIFIED)
-      std::erase_if(devices, [&](const std::shared_ptr<Device>& d) { return KindToProto(d->spec().kind) != req.kind(); });
+      std::erase_if(devices, [&](const std::shared_ptr<Device>& d) { return convert::DeviceKindToProto(d->spec().kind) != req.kind(); });
     std::string next;
     LOCD_RETURN_IF_ERROR(Paginate(&devices, req.page_size(), req.page_token(),
                                   [](const std::shared_ptr<Device>& d) { return d->id; }, &next));
@@ -302,7 +302,7 @@ class AdminService final : public v1::Admin::CallbackService {
           return Status::InvalidArgument("update_mask.paths[" + std::to_string(i) + "]: unknown or read-only field '" + p + "'");
       }
     }
-    LOCD_ASSIGN_OR_RETURN(DeviceSpec spec, DeviceSpecFromProto(merged));
+    LOCD_ASSIGN_OR_RETURN(DeviceSpec spec, convert::DeviceSpecFromProto(merged));
     LOCD_ASSIGN_OR_RETURN(DeviceInfo info, env_.catalog->UpdateDevice(dev->tenant, dev->site, dev->id, spec));
     DeviceToProto(*info.device, info.spec, info.update_ns, resp);
     return Status::Ok();

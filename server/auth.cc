@@ -113,10 +113,30 @@ StatusOr<ApiKeyInfo> KeyStore::Insert(std::string_view tenant, Role role,
   e.info.display_name = std::string(display_name);
   e.info.role = role;
   e.info.create_unix_ns = NowNs();
+  {
+    std::lock_guard<std::mutex> l(mu_);
+    if (by_hash_.count(h)) return Status::AlreadyExists("api key: secret already in use");
+  }
+  if (persist_) LOCD_RETURN_IF_ERROR(persist_(h, &e.info));
   std::lock_guard<std::mutex> l(mu_);
-  if (by_hash_.count(h)) return Status::AlreadyExists("api key: secret already in use");
   by_hash_[h] = e;
   return e.info;
+}
+
+void KeyStore::SetPersist(Persist persist) { persist_ = std::move(persist); }
+
+void KeyStore::Restore(const ApiKeyInfo& info, const std::string& hash) {
+  std::lock_guard<std::mutex> l(mu_);
+  Entry e;
+  e.info = info;
+  by_hash_[hash] = e;
+}
+
+std::string KeyStore::HashOf(std::string_view tenant, std::string_view id) const {
+  std::lock_guard<std::mutex> l(mu_);
+  for (const auto& [h, e] : by_hash_)
+    if (!e.global && e.info.tenant == tenant && e.info.id == id) return h;
+  return {};
 }
 
 StatusOr<ApiKeyInfo> KeyStore::Create(std::string_view tenant, Role role,
@@ -157,6 +177,9 @@ std::vector<ApiKeyInfo> KeyStore::List(std::string_view tenant) const {
 }
 
 Status KeyStore::Delete(std::string_view tenant, std::string_view id) {
+  const std::string h = HashOf(tenant, id);
+  if (h.empty()) return Status::NotFound("api key '" + ApiKeyResource(tenant, id) + "' not found");
+  if (persist_) LOCD_RETURN_IF_ERROR(persist_(h, nullptr));
   std::lock_guard<std::mutex> l(mu_);
   for (auto it = by_hash_.begin(); it != by_hash_.end(); ++it) {
     if (!it->second.global && it->second.info.tenant == tenant && it->second.info.id == id) {

@@ -14,6 +14,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -86,6 +87,15 @@ class KeyStore {
   // Removes every key of `tenant`.
   void DeleteTenant(std::string_view tenant);
 
+  // Durability: `persist` is called (without the store's lock) before a key is created
+  // (info set) or deleted (info null), with the SHA-256 of its secret; an error aborts the
+  // change. Restore() puts back a key read from the store.
+  using Persist = std::function<Status(const std::string& hash, const ApiKeyInfo* info)>;
+  void SetPersist(Persist persist);
+  void Restore(const ApiKeyInfo& info, const std::string& hash);
+  // The SHA-256 of the secret of tenants/t/apiKeys/id (empty if unknown).
+  std::string HashOf(std::string_view tenant, std::string_view id) const;
+
  private:
   struct Entry {
     ApiKeyInfo info;
@@ -99,6 +109,7 @@ class KeyStore {
   // Protected by mu_: SHA-256 (hex) of the secret -> entry.
   std::unordered_map<std::string, Entry> by_hash_;
   std::string bootstrap_hash_;  // Protected by mu_
+  Persist persist_;             // set before serving
 };
 
 // Extracts the secret from an "authorization" header value "Bearer <secret>" (scheme

@@ -5,6 +5,8 @@
 
 #include <Eigen/Cholesky>
 
+#include "locd/store/v1/store.pb.h"
+#include "proto/convert/convert.h"
 #include "server/auth.h"
 #include "server/engine.h"
 #include "server/names.h"
@@ -49,7 +51,68 @@ bool SameConfig(const DeviceSpec& a, const DeviceSpec& b) {
          x.filter.speed_constraint == y.filter.speed_constraint && x.filter.seed == y.filter.seed;
 }
 
+std::string PrefixEnd(std::string p) {
+  p.push_back('\xff');
+  return p;
+}
+
+void PutSite(const Site& site, const std::string& display_name, const MapInfo& map, WriteSet* w) {
+  store::v1::SiteRecord r;
+  r.set_format_version(Store::kFormatVersion);
+  r.set_tenant(site.tenant);
+  r.set_id(site.id);
+  r.set_display_name(display_name);
+  r.set_create_ns(site.create_ns);
+  r.set_map_revision(map.revision);
+  r.set_map_update_ns(map.update_ns);
+  w->Put(WriteSet::kCatalog, Catalog::SiteKey(site.tenant, site.id), r.SerializeAsString());
+}
+
+void PutMap(const std::string& tenant, const std::string& site, const MapInfo& map, WriteSet* w) {
+  if (map.revision == 0) return;
+  store::v1::MapRecord r;
+  r.set_format_version(Store::kFormatVersion);
+  r.set_revision(map.revision);
+  r.set_update_ns(map.update_ns);
+  convert::SiteMapSpecToProto(map.map->spec(), r.mutable_map());
+  w->Put(WriteSet::kCatalog, Catalog::MapKey(tenant, site, map.revision), r.SerializeAsString());
+}
+
+void PutDevice(const Device& d, const DeviceSpec& spec, int64_t update_ns, uint64_t install_lsn, WriteSet* w) {
+  store::v1::DeviceRecord r;
+  r.set_format_version(Store::kFormatVersion);
+  r.set_tenant(d.tenant);
+  r.set_site(d.site);
+  r.set_id(d.id);
+  r.set_create_ns(d.create_ns);
+  r.set_update_ns(update_ns);
+  convert::DeviceSpecToProto(spec, r.mutable_spec());
+  r.set_install_lsn(install_lsn);
+  w->Put(WriteSet::kCatalog, Catalog::DeviceKey(d.tenant, d.site, d.id), r.SerializeAsString());
+}
+
+// Deletes every catalog key of a site (its record, maps, devices).
+void DeleteSiteKeys(const std::string& tenant, const std::string& site, WriteSet* w) {
+  w->Delete(WriteSet::kCatalog, Catalog::SiteKey(tenant, site));
+  const std::string maps = "m/" + tenant + "/" + site + "/";
+  const std::string devs = "d/" + tenant + "/" + site + "/";
+  w->DeleteRange(WriteSet::kCatalog, maps, PrefixEnd(maps));
+  w->DeleteRange(WriteSet::kCatalog, devs, PrefixEnd(devs));
+}
+
 }  // namespace
+
+std::string Catalog::TenantKey(const std::string& t) { return "t/" + t; }
+std::string Catalog::SiteKey(const std::string& t, const std::string& s) { return "s/" + t + "/" + s; }
+std::string Catalog::MapKey(const std::string& t, const std::string& s, int64_t revision) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(revision));
+  return "m/" + t + "/" + s + "/" + buf;
+}
+std::string Catalog::DeviceKey(const std::string& t, const std::string& s, const std::string& d) {
+  return "d/" + t + "/" + s + "/" + d;
+}
+std::string Catalog::KeyKey(const std::string& hash) { return "k/" + hash; }
 
 Status ValidateDeviceConfig(const DeviceConfig& cfg) {
   const auto& r = cfg.reader;
@@ -133,6 +196,14 @@ StatusOr<TenantInfo> Catalog::CreateTenant(const std::string& id, const std::str
   if (tenants_.count(id)) return Status::AlreadyExists("tenant '" + TenantResource(id) + "' already exists");
   Tenant t;
   t.info = TenantInfo{id, display_name, NowNs()};
+  LOCD_RETURN_IF_ERROR(engine_->WriteCatalog([&t](uint64_t, WriteSet* w) {
+    store::v1::TenantRecord r;
+    r.set_format_version(Store::kFormatVersion);
+    r.set_id(t.info.id);
+    r.set_display_name(t.info.display_name);
+    r.set_create_ns(t.info.create_ns);
+    w->Put(WriteSet::kCatalog, TenantKey(t.info.id), r.SerializeAsString());
+  }));
   tenants_.emplace(id, t);
   return t.info;
 }
@@ -159,18 +230,32 @@ void Catalog::RemoveSiteLocked(Site* site) {
     for (auto& [id, d] : site->devices_) devices.push_back(d);
     site->devices_.clear();
   }
-  for (auto& d : devices) {
-    d->deleted.store(true);
-    engine_->RemoveDevice(d);
-  }
+  for (auto& d : devices) d->deleted.store(true);
   hub_->CloseSite(site->name, Status::NotFound("site '" + site->name + "' was deleted"));
 }
+
+namespace {
+std::vector<std::shared_ptr<Device>> DevicesOfSites(const std::vector<Site*>& sites) {
+  std::vector<std::shared_ptr<Device>> out;
+  for (Site* s : sites)
+    for (auto& d : s->Devices()) out.push_back(d);
+  return out;
+}
+}  // namespace
 
 Status Catalog::DeleteTenant(const std::string& id) {
   std::lock_guard<std::mutex> l(mu_);
   auto it = tenants_.find(id);
   if (it == tenants_.end()) return Status::NotFound("tenant '" + TenantResource(id) + "' not found");
-  for (auto& [sid, site] : it->second.sites) RemoveSiteLocked(site.get());
+  std::vector<Site*> sites;
+  for (auto& [sid, site] : it->second.sites) sites.push_back(site.get());
+  const std::vector<ApiKeyInfo> keys = keys_->List(id);
+  LOCD_RETURN_IF_ERROR(engine_->RemoveDevices(DevicesOfSites(sites), [&](uint64_t, WriteSet* w) {
+    w->Delete(WriteSet::kCatalog, TenantKey(id));
+    for (Site* s : sites) DeleteSiteKeys(id, s->id, w);
+    for (const auto& k : keys) w->Delete(WriteSet::kCatalog, KeyKey(keys_->HashOf(k.tenant, k.id)));
+  }));
+  for (Site* s : sites) RemoveSiteLocked(s);
   tenants_.erase(it);
   keys_->DeleteTenant(id);
   return Status::Ok();
@@ -191,6 +276,10 @@ StatusOr<SiteInfo> Catalog::CreateSite(const std::string& tenant, const std::str
   if (it->second.sites.count(id))
     return Status::AlreadyExists("site '" + SiteResource(tenant, id) + "' already exists");
   auto site = std::make_shared<Site>(tenant, id, display_name, NowNs(), map);
+  LOCD_RETURN_IF_ERROR(engine_->WriteCatalog([&](uint64_t, WriteSet* w) {
+    PutSite(*site, display_name, map, w);
+    PutMap(tenant, id, map, w);
+  }));
   it->second.sites.emplace(id, site);
   return site->info();
 }
@@ -223,6 +312,9 @@ Status Catalog::DeleteSite(const std::string& tenant, const std::string& id) {
   if (it == tenants_.end()) return Status::NotFound("tenant '" + TenantResource(tenant) + "' not found");
   auto s = it->second.sites.find(id);
   if (s == it->second.sites.end()) return Status::NotFound("site '" + SiteResource(tenant, id) + "' not found");
+  LOCD_RETURN_IF_ERROR(engine_->RemoveDevices(DevicesOfSites({s->second.get()}), [&](uint64_t, WriteSet* w) {
+    DeleteSiteKeys(tenant, id, w);
+  }));
   RemoveSiteLocked(s->second.get());
   it->second.sites.erase(s);
   return Status::Ok();
@@ -246,19 +338,24 @@ StatusOr<MapInfo> Catalog::ReplaceMap(const std::string& tenant, const std::stri
   std::shared_ptr<const SiteMap> map = m.value();
   std::lock_guard<std::mutex> l(site->mu_);
   if (site->deleted_) return Status::NotFound("site '" + site->name + "' not found");
-  std::vector<std::pair<std::shared_ptr<Device>, std::unique_ptr<Estimator>>> rebuilt;
+  std::vector<Engine::Rebind> rebuilt;
   for (const auto& [id, d] : site->devices_) {
-    auto est = Build(id, d->spec().config, map);
+    DeviceSpec spec = d->spec();
+    auto est = Build(id, spec.config, map);
     if (!est.ok()) {
       const Status st = est.status();
       return Status::FailedPrecondition("map: not usable by " + st.message());
     }
-    rebuilt.emplace_back(d, std::move(est).value());
+    rebuilt.push_back({d, std::move(spec), std::move(est).value()});
   }
   if (validate_only) return MapInfo{map, site->map_.revision, site->map_.update_ns};
-  site->map_ = MapInfo{map, site->map_.revision + 1, NowNs()};
-  for (auto& [d, est] : rebuilt)
-    engine_->RebindDevice(d, std::move(est), map, site->map_.revision, /*keep_pose=*/true, std::nullopt);
+  const MapInfo next{map, site->map_.revision + 1, NowNs()};
+  LOCD_RETURN_IF_ERROR(engine_->RebindDevices(std::move(rebuilt), map, next.revision, /*keep_pose=*/true,
+                                              [&](uint64_t, WriteSet* w) {
+                                                PutSite(*site, site->display_name_, next, w);
+                                                PutMap(tenant, site_id, next, w);
+                                              }));
+  site->map_ = next;
   return site->map_;
 }
 
@@ -295,7 +392,11 @@ StatusOr<DeviceInfo> Catalog::CreateDevice(const std::string& tenant, const std:
   const int64_t now = NowNs();
   auto dev = std::make_shared<Device>(tenant, site_id, id, engine_->ShardFor(name), spec, now);
   // Install before publishing the device, so its first events queue behind the install.
-  engine_->InstallDevice(dev, std::move(est), site->map_.map, site->map_.revision);
+  LOCD_RETURN_IF_ERROR(engine_->InstallDevice(dev, spec, std::move(est), site->map_.map, site->map_.revision,
+                                              [&](uint64_t lsn, WriteSet* w) {
+                                                dev->install_lsn.store(lsn);
+                                                PutDevice(*dev, spec, now, lsn, w);
+                                              }));
   site->devices_.emplace(id, dev);
   return DeviceInfo{dev, spec, now};
 }
@@ -319,30 +420,64 @@ StatusOr<DeviceInfo> Catalog::UpdateDevice(const std::string& tenant, const std:
   auto dev = it->second;
   const DeviceSpec old = dev->spec();
   const int64_t now = NowNs();
+  auto write = [&](uint64_t, WriteSet* w) { PutDevice(*dev, spec, now, dev->install_lsn.load(), w); };
   if (!SameConfig(old, spec)) {
     LOCD_ASSIGN_OR_RETURN(auto est, Build(id, spec.config, site->map_.map));
-    dev->SetSpec(spec, now);
-    engine_->RebindDevice(dev, std::move(est), site->map_.map, site->map_.revision, /*keep_pose=*/false, spec.kind);
+    std::vector<Engine::Rebind> one;
+    one.push_back({dev, spec, std::move(est)});
+    LOCD_RETURN_IF_ERROR(
+        engine_->RebindDevices(std::move(one), site->map_.map, site->map_.revision, /*keep_pose=*/false, write));
   } else {
-    dev->SetSpec(spec, now);
+    LOCD_RETURN_IF_ERROR(engine_->WriteCatalog(write));
   }
+  dev->SetSpec(spec, now);
   return DeviceInfo{dev, spec, now};
 }
 
 Status Catalog::DeleteDevice(const std::string& tenant, const std::string& site_id, const std::string& id) {
   LOCD_ASSIGN_OR_RETURN(auto site, FindSite(tenant, site_id));
-  std::shared_ptr<Device> dev;
-  {
-    std::lock_guard<std::mutex> l(site->mu_);
-    auto it = site->devices_.find(id);
-    if (it == site->devices_.end())
-      return Status::NotFound("device '" + DeviceResource(tenant, site_id, id) + "' not found");
-    dev = it->second;
-    site->devices_.erase(it);
-  }
+  std::lock_guard<std::mutex> l(site->mu_);
+  auto it = site->devices_.find(id);
+  if (it == site->devices_.end())
+    return Status::NotFound("device '" + DeviceResource(tenant, site_id, id) + "' not found");
+  std::shared_ptr<Device> dev = it->second;
+  LOCD_RETURN_IF_ERROR(engine_->RemoveDevices({dev}, [&](uint64_t, WriteSet* w) {
+    w->Delete(WriteSet::kCatalog, DeviceKey(tenant, site_id, id));
+    w->Delete(WriteSet::kSnapshot, dev->name);
+    const std::string h = dev->name + '\0';
+    w->DeleteRange(WriteSet::kHistory, h, PrefixEnd(h));
+  }));
+  site->devices_.erase(it);
   dev->deleted.store(true);
-  engine_->RemoveDevice(dev);
   return Status::Ok();
+}
+
+void Catalog::RestoreTenant(const TenantInfo& t) {
+  std::lock_guard<std::mutex> l(mu_);
+  tenants_[t.id].info = t;
+}
+
+Status Catalog::RestoreSite(const std::string& tenant, const std::string& id, const std::string& display_name,
+                            int64_t create_ns, MapInfo map) {
+  std::lock_guard<std::mutex> l(mu_);
+  auto it = tenants_.find(tenant);
+  if (it == tenants_.end()) return Status::Internal("site '" + SiteResource(tenant, id) + "' of an unknown tenant");
+  if (!map.map) map.map = EmptyMap();
+  it->second.sites[id] = std::make_shared<Site>(tenant, id, display_name, create_ns, std::move(map));
+  return Status::Ok();
+}
+
+StatusOr<std::shared_ptr<Device>> Catalog::RestoreDevice(const std::string& tenant, const std::string& site_id,
+                                                         const std::string& id, DeviceSpec spec, int64_t create_ns,
+                                                         int64_t update_ns, uint64_t install_lsn) {
+  LOCD_ASSIGN_OR_RETURN(auto site, FindSite(tenant, site_id));
+  const std::string name = DeviceResource(tenant, site_id, id);
+  auto dev = std::make_shared<Device>(tenant, site_id, id, engine_->ShardFor(name), spec, create_ns);
+  dev->SetSpec(std::move(spec), update_ns);
+  dev->install_lsn.store(install_lsn);
+  std::lock_guard<std::mutex> l(site->mu_);
+  site->devices_[id] = dev;
+  return dev;
 }
 
 }  // namespace locd::server

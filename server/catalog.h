@@ -26,6 +26,7 @@ namespace locd::server {
 
 class Engine;
 class KeyStore;
+class Store;
 class WatchHub;
 
 // Builds a device's estimator (core MakeEstimator in the product; tests may inject another).
@@ -92,6 +93,8 @@ class Site {
 
 class Catalog {
  public:
+  // Every change is committed through engine->WriteCatalog / the device commands before it
+  // is visible (durable when the engine's log has a store).
   Catalog(Engine* engine, WatchHub* hub, KeyStore* keys, EstimatorFactory factory);
   Catalog(const Catalog&) = delete;
   Catalog& operator=(const Catalog&) = delete;
@@ -128,6 +131,22 @@ class Catalog {
 
   // Validates a spec as CreateDevice would (defaults applied to spec->config.filter.kind).
   Status NormalizeSpec(DeviceSpec* spec) const;
+
+  // Recovery (server/recovery.cc): puts back what the store holds, without logging it.
+  void RestoreTenant(const TenantInfo& t);
+  Status RestoreSite(const std::string& tenant, const std::string& id, const std::string& display_name,
+                     int64_t create_ns, MapInfo map);
+  StatusOr<std::shared_ptr<Device>> RestoreDevice(const std::string& tenant, const std::string& site,
+                                                  const std::string& id, DeviceSpec spec, int64_t create_ns,
+                                                  int64_t update_ns, uint64_t install_lsn);
+  const EstimatorFactory& factory() const { return factory_; }
+
+  // Catalog keys (store.proto).
+  static std::string TenantKey(const std::string& t);
+  static std::string SiteKey(const std::string& t, const std::string& s);
+  static std::string MapKey(const std::string& t, const std::string& s, int64_t revision);
+  static std::string DeviceKey(const std::string& t, const std::string& s, const std::string& d);
+  static std::string KeyKey(const std::string& hash);
 
  private:
   struct Tenant {

@@ -102,6 +102,17 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   s.engine.workers = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 
   app.add_option("--listen", s.listen, "HOST:PORT to listen on")->capture_default_str();
+  std::string data_dir;
+  bool ephemeral = false;
+  std::string sync = "always";
+  int snapshot_s = static_cast<int>(s.engine.snapshot_interval.count() / 1000);
+  app.add_option("--data-dir", data_dir, "durable state directory (default: locd-data; --demo: ephemeral unless given)");
+  app.add_flag("--ephemeral", ephemeral, "keep all state in memory only: a restart forgets everything");
+  app.add_option("--sync", sync, "when an ingest ack is sent: always (after fsync), interval:MS, none")
+      ->capture_default_str();
+  app.add_option("--snapshot-interval", snapshot_s, "seconds between device snapshots (0 = only at shutdown)")
+      ->check(CLI::Range(0, 86400))
+      ->capture_default_str();
   app.add_flag("--demo", cfg->demo, "provision a demo tenant and site and run a simulated fleet");
   app.add_flag("--insecure-dev", s.insecure_dev, "accept calls without an API key (development only)");
   app.add_option("--admin-key", s.admin_key, "bootstrap global admin key (>= 16 characters)");
@@ -218,6 +229,34 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   s.engine.idle_flush = std::chrono::milliseconds(idle_ms);
   s.engine.pipeline.history_interval_ns = static_cast<int64_t>(history_interval * 1e9);
   s.shutdown_grace = std::chrono::milliseconds(grace_ms);
+  s.engine.snapshot_interval = std::chrono::milliseconds(int64_t{snapshot_s} * 1000);
+  if (sync == "always") {
+    s.sync = SyncMode::kAlways;
+  } else if (sync == "none") {
+    s.sync = SyncMode::kNone;
+  } else if (sync.rfind("interval:", 0) == 0) {
+    char* end = nullptr;
+    const long ms = std::strtol(sync.c_str() + 9, &end, 10);
+    if (end == sync.c_str() + 9 || *end != '\0' || ms < 1 || ms > 600000) {
+      *message = "locd: --sync interval:MS needs MS in 1..600000, got '" + sync + "'";
+      return 2;
+    }
+    s.sync = SyncMode::kInterval;
+    s.sync_interval = std::chrono::milliseconds(ms);
+  } else {
+    *message = "locd: --sync must be always, interval:MS or none, got '" + sync + "'";
+    return 2;
+  }
+  if (ephemeral && !data_dir.empty()) {
+    *message = "locd: --ephemeral and --data-dir exclude each other";
+    return 2;
+  }
+  if (ephemeral || (cfg->demo && data_dir.empty())) {
+    s.data_dir.clear();
+    cfg->ephemeral = true;
+  } else {
+    s.data_dir = data_dir.empty() ? "locd-data" : data_dir;
+  }
   if (!tls_cert.empty() || !tls_key.empty() || !tls_client_ca.empty()) {
     if (tls_cert.empty() || tls_key.empty()) {
       *message = "locd: --tls-cert and --tls-key go together";

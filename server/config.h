@@ -17,6 +17,7 @@ namespace locd::server {
 struct LocdConfig {
   ServerOptions server;
   bool demo = false;
+  bool ephemeral = false;  // no data dir: --ephemeral, or --demo without --data-dir
   DemoOptions demo_options;
   std::string log_format = "text";  // text | json
   std::string log_level = "info";   // trace debug info warn error critical off

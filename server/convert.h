@@ -1,5 +1,7 @@
-// Conversions between locd.v1 protobuf messages and core/server types, and Status ->
-// grpc::Status. Only the gRPC edge (services) includes this header.
+// Conversions between locd.v1 protobuf messages and server types, and Status ->
+// grpc::Status. Only the gRPC edge (services) includes this header. The conversions of core
+// types (events, maps, device configuration, timestamps) are in proto/convert/convert.h
+// (namespace locd::convert), shared with the clients.
 //
 // Thread safety: free functions over values; thread-safe.
 #pragma once
@@ -18,6 +20,7 @@
 #include "locd/v1/query.pb.h"
 #include "locd/v1/resources.pb.h"
 #include "locd/v1/watch.pb.h"
+#include "proto/convert/convert.h"
 #include "server/auth.h"
 #include "server/catalog.h"
 #include "server/device.h"
@@ -28,15 +31,11 @@ namespace locd::server {
 grpc::Status ToGrpc(const Status& s);
 int GrpcCode(StatusCode c);
 
-void SetTimestamp(int64_t unix_ns, google::protobuf::Timestamp* ts);
-// INVALID_ARGUMENT naming `field` for nanos outside [0, 1e9) or a negative time.
-StatusOr<int64_t> NanosFromTimestamp(const google::protobuf::Timestamp& ts, const std::string& field);
-
-StatusOr<SiteMapSpec> SiteMapFromProto(const v1::SiteMap& m);
+// A stored map revision as a SiteMap: convert::SiteMapSpecToProto plus name, revision,
+// update_time and tag_count.
 void SiteMapToProto(const std::string& tenant, const std::string& site, const MapInfo& info, v1::SiteMap* out);
 
-// Applies the proto's fields onto core defaults; INVALID_ARGUMENT naming the field.
-StatusOr<DeviceSpec> DeviceSpecFromProto(const v1::Device& d);
+// A device as a Device: convert::DeviceSpecToProto plus name, times and effective_filter.
 void DeviceToProto(const Device& dev, const DeviceSpec& spec, int64_t update_ns, v1::Device* out);
 
 void PoseToProto(const PoseSnapshot& p, v1::Pose* out);
@@ -44,11 +43,6 @@ void PoseToProto(const PoseSnapshot& p, v1::Pose* out);
 void HistoryToProto(const PoseSnapshot& latest, const HistoryEntry& h, const SiteMap* map, v1::Pose* out);
 void ZoneEventToProto(const ZoneEventRecord& z, v1::ZoneEvent* out);
 
-// Converts one wire event to a core event (time through integer nanoseconds). Errors name the
-// field within the event ("time: required"); callers prefix the event's position.
-StatusOr<Event> EventFromProto(const v1::Event& e, int64_t* t_ns);
-
-v1::DeviceKind KindToProto(DeviceKind k);
 v1::Role RoleToProto(Role r);
 StatusOr<Role> RoleFromProto(v1::Role r, const std::string& field);
 v1::TrackStatus TrackStatusToProto(TrackStatus s);

@@ -61,8 +61,12 @@ StatusOr<DemoSetup> ProvisionDemo(LocdServer& server, const DemoOptions& o) {
   s.site_name = SiteResource(o.tenant, o.site);
   s.map = DemoMap();
   Catalog& cat = server.catalog();
-  LOCD_RETURN_IF_ERROR(cat.CreateTenant(o.tenant, "Demo tenant").status());
-  LOCD_RETURN_IF_ERROR(cat.CreateSite(o.tenant, o.site, "Demo warehouse (40 m x 30 m)", &s.map).status());
+  // With a data dir the demo's state persists: a restart finds it and reuses it.
+  auto exists = [](const Status& st) { return st.ok() || st.code() == StatusCode::kAlreadyExists; };
+  Status st = cat.CreateTenant(o.tenant, "Demo tenant").status();
+  if (!exists(st)) return st;
+  st = cat.CreateSite(o.tenant, o.site, "Demo warehouse (40 m x 30 m)", &s.map).status();
+  if (!exists(st)) return st;
   for (int i = 0; i < o.vehicles + o.handhelds; ++i) {
     const bool vehicle = i < o.vehicles;
     DeviceSpec spec;
@@ -72,15 +76,23 @@ StatusOr<DemoSetup> ProvisionDemo(LocdServer& server, const DemoOptions& o) {
     spec.config.filter.seed = static_cast<uint64_t>(i + 1);
     spec.config.filter.kind = DefaultFilterKind(spec.kind);  // DeviceConfig defaults to "cekf"
     const std::string id = (vehicle ? "agv-" : "hh-") + std::to_string(n);
-    LOCD_ASSIGN_OR_RETURN(DeviceInfo info, cat.CreateDevice(o.tenant, o.site, id, spec));
-    s.devices.push_back({id, info.device->name, info.spec.kind, info.spec.config});
+    auto info = cat.CreateDevice(o.tenant, o.site, id, spec);
+    if (info.ok()) {
+      s.devices.push_back({id, info->device->name, info->spec.kind, info->spec.config});
+      continue;
+    }
+    if (info.status().code() != StatusCode::kAlreadyExists) return info.status();
+    LOCD_ASSIGN_OR_RETURN(auto dev, cat.FindDevice(o.tenant, o.site, id));
+    const DeviceSpec existing = dev->spec();
+    s.devices.push_back({id, dev->name, existing.kind, existing.config});
   }
   if (o.key.empty()) {
     std::string secret;
     LOCD_RETURN_IF_ERROR(server.keys().Create(o.tenant, Role::kAdmin, "demo key", &secret).status());
     s.key = secret;
   } else {
-    LOCD_RETURN_IF_ERROR(server.keys().CreateWithSecret(o.tenant, Role::kAdmin, "demo key", o.key).status());
+    st = server.keys().CreateWithSecret(o.tenant, Role::kAdmin, "demo key", o.key).status();
+    if (!exists(st)) return st;
     s.key = o.key;
   }
   return s;

@@ -65,30 +65,35 @@ Device::Device(std::string tenant_, std::string site_, std::string id_, int shar
 Device::~Device() = default;
 
 DeviceSpec Device::spec() const {
-  std::lock_guard<std::mutex> l(mu_);
+  MutexLock l(&mu_);
   return spec_;
 }
 
 int64_t Device::update_ns() const {
-  std::lock_guard<std::mutex> l(mu_);
+  MutexLock l(&mu_);
   return update_ns_;
 }
 
 void Device::SetSpec(DeviceSpec spec, int64_t update_ns) {
-  std::lock_guard<std::mutex> l(mu_);
+  MutexLock l(&mu_);
   spec_ = std::move(spec);
   update_ns_ = update_ns;
 }
 
 std::shared_ptr<const PoseSnapshot> Device::latest() const {
-  std::lock_guard<std::mutex> l(mu_);
+  MutexLock l(&mu_);
   return latest_;
+}
+
+OrderingState Device::published_ordering() const {
+  MutexLock l(&mu_);
+  return ordering_;
 }
 
 DeviceStatsSnapshot Device::stats() const {
   DeviceStatsSnapshot s;
   {
-    std::lock_guard<std::mutex> l(mu_);
+    MutexLock l(&mu_);
     s = stats_;
   }
   s.duplicates_dropped += pre_duplicates.load(std::memory_order_relaxed);
@@ -98,13 +103,13 @@ DeviceStatsSnapshot Device::stats() const {
 }
 
 size_t Device::history_size() const {
-  std::lock_guard<std::mutex> l(mu_);
+  MutexLock l(&mu_);
   return history_.size();
 }
 
 bool Device::History(int64_t start_ns, int64_t end_ns, size_t max_points, std::vector<HistoryEntry>* out,
                      int64_t* oldest_ns, int64_t* newest_ns) const {
-  std::lock_guard<std::mutex> l(mu_);
+  MutexLock l(&mu_);
   *oldest_ns = history_.empty() ? 0 : history_.front().t_ns;
   *newest_ns = history_.empty() ? 0 : history_.back().t_ns;
   auto it = std::lower_bound(history_.begin(), history_.end(), start_ns,
@@ -117,7 +122,7 @@ bool Device::History(int64_t start_ns, int64_t end_ns, size_t max_points, std::v
 }
 
 bool Device::HistoryAt(int64_t t_ns, HistoryEntry* out, int64_t* oldest_ns) const {
-  std::lock_guard<std::mutex> l(mu_);
+  MutexLock l(&mu_);
   *oldest_ns = history_.empty() ? 0 : history_.front().t_ns;
   auto it = std::upper_bound(history_.begin(), history_.end(), t_ns,
                              [](int64_t t, const HistoryEntry& h) { return t < h.t_ns; });
@@ -126,19 +131,52 @@ bool Device::HistoryAt(int64_t t_ns, HistoryEntry* out, int64_t* oldest_ns) cons
   return true;
 }
 
-void Device::Publish(std::shared_ptr<const PoseSnapshot> latest, std::vector<HistoryEntry>* new_history,
-                     size_t capacity, const DeviceStatsSnapshot& stats) {
-  std::lock_guard<std::mutex> l(mu_);
-  if (latest) latest_ = std::move(latest);
-  for (auto& h : *new_history) history_.push_back(std::move(h));
-  new_history->clear();
+void Device::Apply(PipelineOutput& out, size_t capacity) {
+  MutexLock l(&mu_);
+  if (out.latest) latest_ = out.latest;
+  if (out.history_cleared) {
+    history_.clear();
+    history_superseded_ = true;
+    history_ready_ = true;
+  }
+  for (auto& h : out.new_history) history_.push_back(std::move(h));
+  out.new_history.clear();
   while (history_.size() > capacity) history_.pop_front();
-  stats_ = stats;
+  history_end_ = out.history_end;
+  stats_ = out.stats;
+  ordering_ = out.ordering;
 }
 
-void Device::ClearHistory() {
-  std::lock_guard<std::mutex> l(mu_);
-  history_.clear();
+bool Device::history_ready() const {
+  MutexLock l(&mu_);
+  return history_ready_;
+}
+
+void Device::set_history_ready(bool ready) {
+  MutexLock l(&mu_);
+  history_ready_ = ready;
+}
+
+void Device::LoadHistory(std::vector<HistoryEntry> older, size_t capacity) {
+  MutexLock l(&mu_);
+  if (!history_superseded_)
+    for (auto it = older.rbegin(); it != older.rend() && history_.size() < capacity; ++it)
+      history_.push_front(std::move(*it));
+  history_ready_ = true;
+}
+
+uint64_t Device::history_end() const {
+  MutexLock l(&mu_);
+  return history_end_;
+}
+
+std::vector<HistoryEntry> Device::HistorySince(uint64_t begin_index, uint64_t* end_index) const {
+  MutexLock l(&mu_);
+  *end_index = history_end_;
+  const uint64_t first = history_end_ - history_.size();
+  std::vector<HistoryEntry> out;
+  for (uint64_t i = std::max(first, begin_index); i < history_end_; ++i) out.push_back(history_[i - first]);
+  return out;
 }
 
 }  // namespace locd::server

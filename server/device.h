@@ -1,13 +1,13 @@
-// A device as the server sees it: constant identity, configuration (mutable by admins), the
-// latest estimate and the bounded history (for queries), and the worker-owned pipeline.
+// A device as the server sees it: constant identity, configuration (mutable by admins), and
+// the read side — the latest estimate, the bounded history and the stats that its shard's
+// DevicePipeline publishes (server/device_pipeline.h). The pipeline itself belongs to the shard.
 //
 // Thread safety:
 // - Identity fields are constant after construction.
-// - Configuration, latest pose, history and stats are protected by mu_; the shard worker
-//   writes them once per processed batch, query reactions copy them out.
-// - The atomics are published by the worker (release) and read by ingest reactions (acquire)
-//   for cheap pre-checks; the worker's own state is authoritative.
-// - pipeline is touched only by the owning shard's worker thread.
+// - Configuration, latest pose, history, stats and the published ordering state are protected
+//   by mu_; the shard worker writes them once per processed batch (Apply), query and ingest
+//   reactions copy them out.
+// - The refusal counters are atomics counted by ingest reactions.
 #pragma once
 
 #include <atomic>
@@ -20,24 +20,21 @@
 #include <vector>
 
 #include "core/filters/device_config.h"
+#include "core/filters/device_spec.h"
 #include "core/filters/estimator.h"
+#include "server/ordering.h"
+#include "server/thread_annotations.h"
 
 namespace locd::server {
 
-class DevicePipeline;
+struct PipelineOutput;
 
-enum class DeviceKind { kVehicle, kHandheld };
+using locd::DeviceKind;
+using locd::DeviceSpec;
 const char* DeviceKindName(DeviceKind k);  // "vehicle", "handheld"
 
 // Default filter kind of a device kind: "cekf" for vehicles, "ekf_wifi" for handhelds.
 const char* DefaultFilterKind(DeviceKind k);
-
-// What an admin configures.
-struct DeviceSpec {
-  std::string display_name;
-  DeviceKind kind = DeviceKind::kVehicle;
-  DeviceConfig config;  // config.filter.kind is the effective kind (defaults applied)
-};
 
 // An immutable estimate of one device, shared between queries and watchers.
 struct PoseSnapshot {
@@ -112,11 +109,10 @@ class Device {
   const int shard;
   const int64_t create_ns;
 
-  // Published by the worker for the reactions' pre-checks.
-  std::atomic<uint64_t> pub_accepted_seq{0};
-  std::atomic<int64_t> pub_latest_event_ns{std::numeric_limits<int64_t>::min()};
-  std::atomic<int64_t> pub_watermark_ns{std::numeric_limits<int64_t>::min()};
   std::atomic<bool> deleted{false};
+  // LSN of the device's Install record (its catalog record keeps it). Set once by the catalog
+  // under the site's lock before the device is visible.
+  std::atomic<uint64_t> install_lsn{0};
   // Counted by ingest reactions: events dropped or refused before reaching the worker.
   std::atomic<uint64_t> pre_duplicates{0};
   std::atomic<uint64_t> refused_late{0};
@@ -139,24 +135,36 @@ class Device {
   bool HistoryAt(int64_t t_ns, HistoryEntry* out, int64_t* oldest_ns) const;
   size_t history_size() const;
 
-  // Worker side: publishes a new latest estimate, appends history entries (dropping the
-  // oldest beyond `capacity`), and replaces the stats — all under one lock.
-  void Publish(std::shared_ptr<const PoseSnapshot> latest, std::vector<HistoryEntry>* new_history,
-               size_t capacity, const DeviceStatsSnapshot& stats);
-  // Worker side: clears the history (ResetDevice).
-  void ClearHistory();
+  // The ordering state the worker last published (the ingest pre-check runs on it).
+  OrderingState published_ordering() const;
 
-  // Owned and touched only by the shard worker of `shard`.
-  std::unique_ptr<DevicePipeline> pipeline;
+  // Worker side: takes one pipeline output — latest estimate, history entries (the oldest
+  // beyond `capacity` are dropped), stats, ordering state — under one lock.
+  void Apply(PipelineOutput& out, size_t capacity);
+
+  // History after a restart: false until the retained history was loaded from the store
+  // (queries of history answer UNAVAILABLE meanwhile, never a partial history).
+  bool history_ready() const;
+  // Puts `older` (oldest first, all before the retained entries) in front of the history and
+  // marks it ready.
+  void LoadHistory(std::vector<HistoryEntry> older, size_t capacity);
+  void set_history_ready(bool ready);
+  // Index one past the newest history entry ever made (store keys), and the retained entries
+  // [end - size, end) — for snapshots.
+  uint64_t history_end() const;
+  std::vector<HistoryEntry> HistorySince(uint64_t begin_index, uint64_t* end_index) const;
 
  private:
-  mutable std::mutex mu_;
-  // Protected by mu_.
-  DeviceSpec spec_;
-  int64_t update_ns_;
-  std::shared_ptr<const PoseSnapshot> latest_;
-  std::deque<HistoryEntry> history_;  // time order
-  DeviceStatsSnapshot stats_;
+  mutable Mutex mu_;
+  DeviceSpec spec_ LOCD_GUARDED_BY(mu_);
+  int64_t update_ns_ LOCD_GUARDED_BY(mu_);
+  std::shared_ptr<const PoseSnapshot> latest_ LOCD_GUARDED_BY(mu_);
+  std::deque<HistoryEntry> history_ LOCD_GUARDED_BY(mu_);  // time order
+  uint64_t history_end_ LOCD_GUARDED_BY(mu_) = 0;
+  bool history_ready_ LOCD_GUARDED_BY(mu_) = true;
+  bool history_superseded_ LOCD_GUARDED_BY(mu_) = false;  // reset while loading: drop the load
+  DeviceStatsSnapshot stats_ LOCD_GUARDED_BY(mu_);
+  OrderingState ordering_ LOCD_GUARDED_BY(mu_);
 };
 
 }  // namespace locd::server

@@ -1,28 +1,12 @@
 #include "server/device_pipeline.h"
 
 #include <algorithm>
-#include <chrono>
-#include <cstdio>
 
+#include "locd/store/v1/store.pb.h"
+#include "proto/convert/convert.h"
 #include "server/watch_hub.h"
 
 namespace locd::server {
-namespace {
-
-int64_t NowUnixNs() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(
-             std::chrono::system_clock::now().time_since_epoch())
-      .count();
-}
-
-std::string FormatSeconds(int64_t ns) {
-  if (ns == DevicePipeline::kNever) return "-inf";
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.9f s", SecondsFromNanos(ns));
-  return buf;
-}
-
-}  // namespace
 
 void DeviceBatchOutcome::Reject(const std::string& device, uint64_t seq, Status st) {
   ++rejected;
@@ -30,70 +14,113 @@ void DeviceBatchOutcome::Reject(const std::string& device, uint64_t seq, Status 
     rejected_list.push_back({device, seq, std::move(st)});
 }
 
-StatusOr<ResolvedEvent> ReResolve(const ResolvedEvent& e, const SiteMap& from, const SiteMap& to) {
+void DeviceSink::Publish(PipelineOutput&& out) {
+  std::shared_ptr<const PoseSnapshot> latest = out.latest;
+  device_->Apply(out, capacity_);
+  if (hub_ != nullptr && hub_->HasSubscribers(device_->site_name)) {
+    for (const auto& z : out.zone_events) hub_->PublishZoneEvent(device_->site_name, z);
+    if (latest) hub_->PublishPose(device_->site_name, latest);
+  }
+}
+
+Event Unresolve(const ResolvedEvent& e, const SiteMap& map) {
   if (const auto* r = std::get_if<RfidScan>(&e.payload)) {
     RfidScanEvent raw;
-    for (TagIndex i : r->tags) raw.tag_ids.push_back(from.tag(i).id);
-    return Resolve(Event{e.t, std::move(raw)}, to);
+    raw.tag_ids.reserve(r->tags.size());
+    for (TagIndex i : r->tags) raw.tag_ids.push_back(map.tag(i).id);
+    return Event{e.t, std::move(raw)};
   }
   if (const auto* w = std::get_if<WifiScan>(&e.payload)) {
     WifiScanEvent raw;
-    for (const auto& rd : w->readings) raw.readings.push_back({from.access_point(rd.ap).id, rd.rssi_dbm});
-    return Resolve(Event{e.t, std::move(raw)}, to);
+    raw.readings.reserve(w->readings.size());
+    for (const auto& rd : w->readings) raw.readings.push_back({map.access_point(rd.ap).id, rd.rssi_dbm});
+    return Event{e.t, std::move(raw)};
   }
+  if (const auto* o = std::get_if<OdometryIncrement>(&e.payload)) return Event{e.t, *o};
+  return Event{e.t, std::get<ImuIncrement>(e.payload)};
+}
+
+StatusOr<ResolvedEvent> ReResolve(const ResolvedEvent& e, const SiteMap& from, const SiteMap& to) {
+  if (std::holds_alternative<RfidScan>(e.payload) || std::holds_alternative<WifiScan>(e.payload))
+    return Resolve(Unresolve(e, from), to);
   return e;
 }
 
-DevicePipeline::DevicePipeline(Device* device, std::unique_ptr<Estimator> estimator,
+DevicePipeline::DevicePipeline(DeviceIdentity identity, DeviceSpec spec, std::unique_ptr<Estimator> estimator,
                                std::shared_ptr<const SiteMap> map, int64_t map_revision,
-                               const PipelineOptions& options, WatchHub* hub)
-    : device_(device),
+                               const PipelineOptions& options, PipelineSink* sink)
+    : id_(std::move(identity)),
       options_(options),
-      hub_(hub),
+      sink_(sink),
+      spec_(std::move(spec)),
       est_(std::move(estimator)),
       map_(std::move(map)),
       map_revision_(map_revision),
-      kind_(device->spec().kind),
-      last_activity_(std::chrono::steady_clock::now()) {}
+      order_(options.reorder_window_ns, OrderingState{}) {}
 
-void DevicePipeline::Offer(ValidatedEvent&& e, const SiteMap& batch_map, int64_t batch_revision,
-                           DeviceBatchOutcome* out) {
-  last_activity_ = std::chrono::steady_clock::now();
-  if (e.seq <= accepted_seq_) {
-    ++duplicates_;
-    ++out->duplicates;
-    return;
-  }
-  accepted_seq_ = e.seq;  // from here on, this seq is accepted or rejected: never applied twice
-  if (e.t_ns < watermark_ns_) {
-    ++rejected_late_;
-    out->Reject(device_->id, e.seq,
-                Status::FailedPrecondition(
-                    "device '" + device_->id + "' seq " + std::to_string(e.seq) + ": time " +
-                    FormatSeconds(e.t_ns) + " is older than the reorder window allows (watermark " +
-                    FormatSeconds(watermark_ns_) + ")"));
-    dirty_ = true;
-    return;
+std::string DevicePipeline::EventName(uint64_t seq) const {
+  return "device '" + id_.id + "' seq " + std::to_string(seq);
+}
+
+void DevicePipeline::Offer(uint64_t seq, int64_t t_ns, const ResolvedEvent& ev, const SiteMap& batch_map,
+                           int64_t batch_revision, int64_t now_ns, DeviceBatchOutcome* out) {
+  now_ns_ = now_ns;
+  switch (order_.Offer(seq, t_ns)) {
+    case OrderingPolicy::Verdict::kDuplicate:
+      ++duplicates_;
+      ++out->duplicates;
+      return;
+    case OrderingPolicy::Verdict::kLate:
+      ++rejected_late_;
+      out->Reject(id_.id, seq, order_.LateError(EventName(seq), t_ns));
+      dirty_ = true;
+      return;
+    case OrderingPolicy::Verdict::kAccept:
+      break;
   }
   if (batch_revision != map_revision_) {
-    auto rr = ReResolve(e.ev, batch_map, *map_);
+    auto rr = ReResolve(ev, batch_map, *map_);
     if (!rr.ok()) {
       ++rejected_invalid_;
-      out->Reject(device_->id, e.seq,
-                  rr.status().WithPrefix("device '" + device_->id + "' seq " + std::to_string(e.seq) +
-                                         ": after a map replacement"));
+      out->Reject(id_.id, seq, rr.status().WithPrefix(EventName(seq) + ": after a map replacement"));
       dirty_ = true;
       return;
     }
-    e.ev = std::move(rr).value();
+    Admit(seq, t_ns, std::move(rr).value(), out);
+    return;
   }
+  Admit(seq, t_ns, ev, out);
+}
+
+void DevicePipeline::OfferRaw(uint64_t seq, int64_t t_ns, const Event& ev, int64_t now_ns, DeviceBatchOutcome* out) {
+  now_ns_ = now_ns;
+  switch (order_.Offer(seq, t_ns)) {
+    case OrderingPolicy::Verdict::kDuplicate:
+      ++duplicates_;
+      ++out->duplicates;
+      return;
+    case OrderingPolicy::Verdict::kLate:
+      ++rejected_late_;
+      out->Reject(id_.id, seq, order_.LateError(EventName(seq), t_ns));
+      dirty_ = true;
+      return;
+    case OrderingPolicy::Verdict::kAccept:
+      break;
+  }
+  auto rr = Resolve(ev, *map_);
+  if (!rr.ok()) {
+    // Validated against an older map when it was logged (see Offer).
+    ++rejected_invalid_;
+    out->Reject(id_.id, seq, rr.status().WithPrefix(EventName(seq) + ": after a map replacement"));
+    dirty_ = true;
+    return;
+  }
+  Admit(seq, t_ns, std::move(rr).value(), out);
+}
+
+void DevicePipeline::Admit(uint64_t seq, int64_t t_ns, ResolvedEvent ev, DeviceBatchOutcome* out) {
   ++out->accepted;
-  latest_ns_ = std::max(latest_ns_, e.t_ns);
-  if (latest_ns_ != kNever) {
-    const int64_t wm = latest_ns_ - options_.reorder_window_ns;
-    watermark_ns_ = std::max(watermark_ns_, wm);
-  }
-  Buffered b{e.seq, e.t_ns, std::move(e.ev)};
+  Buffered b{seq, t_ns, std::move(ev)};
   // Insert keeping (t, seq) order; appending is the common case.
   auto pos = buffer_.end();
   while (pos != buffer_.begin()) {
@@ -102,7 +129,7 @@ void DevicePipeline::Offer(ValidatedEvent&& e, const SiteMap& batch_map, int64_t
     pos = prev;
   }
   buffer_.insert(pos, std::move(b));
-  ReleaseUpTo(watermark_ns_, out);
+  ReleaseUpTo(order_.state().watermark_ns, out);
   dirty_ = true;
 }
 
@@ -114,8 +141,9 @@ void DevicePipeline::ReleaseUpTo(int64_t t_ns, DeviceBatchOutcome* out) {
   buffer_.erase(buffer_.begin(), buffer_.begin() + static_cast<std::ptrdiff_t>(n));
 }
 
-void DevicePipeline::FlushAll(DeviceBatchOutcome* out) {
-  if (latest_ns_ != kNever) watermark_ns_ = std::max(watermark_ns_, latest_ns_);
+void DevicePipeline::FlushAll(int64_t now_ns, DeviceBatchOutcome* out) {
+  now_ns_ = now_ns;
+  order_.Flush();
   if (buffer_.empty()) return;
   DeviceBatchOutcome scratch;
   if (out == nullptr) out = &scratch;
@@ -128,8 +156,7 @@ void DevicePipeline::ApplyOne(Buffered&& b, DeviceBatchOutcome* out) {
   Status st = est_->Apply(b.ev);
   if (!st.ok()) {
     ++rejected_by_filter_;
-    out->Reject(device_->id, b.seq,
-                st.WithPrefix("device '" + device_->id + "' seq " + std::to_string(b.seq)));
+    out->Reject(id_.id, b.seq, st.WithPrefix(EventName(b.seq)));
     // A numerical failure turns the estimator diverged: record that state change.
     AfterStateChange(b.t_ns, false);
     return;
@@ -138,6 +165,13 @@ void DevicePipeline::ApplyOne(Buffered&& b, DeviceBatchOutcome* out) {
   last_applied_seq_ = b.seq;
   last_applied_ns_ = b.t_ns;
   AfterStateChange(b.t_ns, false);
+}
+
+void DevicePipeline::AddHistory(int64_t t_ns, const Estimate& e) {
+  pending_.new_history.push_back(MakeHistoryEntry(t_ns, e, last_applied_seq_, now_ns_, InternReason(e.reason)));
+  ++history_end_;
+  last_history_ns_ = t_ns;
+  last_history_status_ = e.status;
 }
 
 void DevicePipeline::AfterStateChange(int64_t t_ns, bool force_history) {
@@ -151,29 +185,22 @@ void DevicePipeline::AfterStateChange(int64_t t_ns, bool force_history) {
   }
   const Estimate e = est_->estimate();
   if (has_zones) UpdateZones(t_ns, e);
-  if (history_due || e.status != last_history_status_) {
-    pending_history_.push_back(MakeHistoryEntry(t_ns, e, last_applied_seq_, NowUnixNs(), InternReason(e.reason)));
-    last_history_ns_ = t_ns;
-    last_history_status_ = e.status;
-  }
+  if (history_due || e.status != last_history_status_) AddHistory(t_ns, e);
 }
 
 void DevicePipeline::UpdateZones(int64_t t_ns, const Estimate& e) {
+  if (e.status != TrackStatus::kTracking) return;  // membership is frozen while not tracking
   zones_scratch_.clear();
-  if (e.status == TrackStatus::kTracking) {
-    map_->ZonesContaining(e.pose.head<2>(), &zones_scratch_);
-    std::sort(zones_scratch_.begin(), zones_scratch_.end());
-  } else {
-    return;  // membership is frozen while not tracking (position unknown)
-  }
+  map_->ZonesContaining(e.pose.head<2>(), &zones_scratch_);
+  std::sort(zones_scratch_.begin(), zones_scratch_.end());
   if (zones_scratch_ == zones_in_) return;
   const auto& zones = map_->zones();
   for (size_t z : zones_in_)
     if (!std::binary_search(zones_scratch_.begin(), zones_scratch_.end(), z))
-      pending_zone_events_.push_back({device_->name, device_->id, zones[z].id, false, t_ns, e.pose.x(), e.pose.y()});
+      pending_.zone_events.push_back({id_.name, id_.id, zones[z].id, false, t_ns, e.pose.x(), e.pose.y()});
   for (size_t z : zones_scratch_)
     if (!std::binary_search(zones_in_.begin(), zones_in_.end(), z))
-      pending_zone_events_.push_back({device_->name, device_->id, zones[z].id, true, t_ns, e.pose.x(), e.pose.y()});
+      pending_.zone_events.push_back({id_.name, id_.id, zones[z].id, true, t_ns, e.pose.x(), e.pose.y()});
   zones_in_ = zones_scratch_;
   dirty_ = true;
 }
@@ -181,74 +208,76 @@ void DevicePipeline::UpdateZones(int64_t t_ns, const Estimate& e) {
 void DevicePipeline::ExitAllZones(int64_t t_ns) {
   const Estimate e = est_->estimate();
   for (size_t z : zones_in_)
-    pending_zone_events_.push_back({device_->name, device_->id, map_->zones()[z].id, false, t_ns, e.pose.x(), e.pose.y()});
+    pending_.zone_events.push_back({id_.name, id_.id, map_->zones()[z].id, false, t_ns, e.pose.x(), e.pose.y()});
   zones_in_.clear();
 }
 
-Status DevicePipeline::SetPose(std::optional<int64_t> t_ns, const Vec3& pose, const Mat3& cov) {
-  FlushAll(nullptr);
+Status DevicePipeline::SetPose(std::optional<int64_t> t_ns, const Vec3& pose, const Mat3& cov, int64_t now_ns) {
+  FlushAll(now_ns, nullptr);
   const double last = est_->last_time();
   int64_t t = 0;
   if (t_ns) {
     t = *t_ns;
     if (std::isfinite(last) && SecondsFromNanos(t) < last)
-      return Status::FailedPrecondition("time: " + FormatSeconds(t) +
+      return Status::FailedPrecondition("time: " + FormatEventTime(t) +
                                         " is before the device's latest applied event (" +
-                                        FormatSeconds(NanosFromSeconds(last)) + ")");
+                                        FormatEventTime(NanosFromSeconds(last)) + ")");
   } else {
-    t = std::isfinite(last) ? NanosFromSeconds(last) : std::max<int64_t>(0, latest_ns_ == kNever ? 0 : latest_ns_);
+    const int64_t latest = order_.state().latest_ns;
+    t = std::isfinite(last) ? NanosFromSeconds(last) : std::max<int64_t>(0, latest == kNever ? 0 : latest);
   }
   LOCD_RETURN_IF_ERROR(est_->SetPose(SecondsFromNanos(t), pose, cov));
-  latest_ns_ = std::max(latest_ns_, t);
-  watermark_ns_ = std::max(watermark_ns_, t);
+  order_.PoseAt(t);
   last_applied_ns_ = std::max(last_applied_ns_, t);
   AfterStateChange(t, true);
   dirty_ = true;
   return Status::Ok();
 }
 
-void DevicePipeline::Reset() {
+void DevicePipeline::Reset(int64_t now_ns) {
+  now_ns_ = now_ns;
   const int64_t t = last_applied_ns_ == kNever ? 0 : last_applied_ns_;
   ExitAllZones(t);
   buffer_.clear();
   est_->Reset();
-  latest_ns_ = watermark_ns_ = last_applied_ns_ = kNever;
+  order_.ResetTimes();
+  last_applied_ns_ = kNever;
   last_history_ns_ = kNever;
-  pending_history_.clear();
-  device_->ClearHistory();
+  pending_.new_history.clear();
+  pending_.history_cleared = true;
+  history_begin_ = history_end_;
   dirty_ = true;
 }
 
-void DevicePipeline::Rebind(std::unique_ptr<Estimator> estimator, std::shared_ptr<const SiteMap> map,
-                            int64_t map_revision, bool keep_pose) {
-  FlushAll(nullptr);
+void DevicePipeline::Rebind(DeviceSpec spec, std::unique_ptr<Estimator> estimator, std::shared_ptr<const SiteMap> map,
+                            int64_t map_revision, bool keep_pose, int64_t now_ns) {
+  FlushAll(now_ns, nullptr);
   const Estimate old = est_->estimate();
   const double old_t = est_->last_time();
   // Zone membership by id, translated to the new map; vanished zones are exited.
-  std::vector<std::string> in_ids;
-  for (size_t z : zones_in_) in_ids.push_back(map_->zones()[z].id);
   std::vector<size_t> new_in;
-  for (size_t i = 0; i < in_ids.size(); ++i) {
+  for (size_t z : zones_in_) {
+    const std::string& zid = map_->zones()[z].id;
     bool found = false;
     for (size_t j = 0; j < map->zones().size(); ++j)
-      if (map->zones()[j].id == in_ids[i]) {
+      if (map->zones()[j].id == zid) {
         new_in.push_back(j);
         found = true;
       }
     if (!found) {
       const int64_t t = last_applied_ns_ == kNever ? 0 : last_applied_ns_;
-      pending_zone_events_.push_back({device_->name, device_->id, in_ids[i], false, t, old.pose.x(), old.pose.y()});
+      pending_.zone_events.push_back({id_.name, id_.id, zid, false, t, old.pose.x(), old.pose.y()});
     }
   }
   std::sort(new_in.begin(), new_in.end());
   zones_in_ = std::move(new_in);
+  spec_ = std::move(spec);
   est_ = std::move(estimator);
   map_ = std::move(map);
   map_revision_ = map_revision;
   if (keep_pose && old.status == TrackStatus::kTracking && std::isfinite(old_t)) {
-    if (!est_->SetPose(old_t, old.pose, old.cov).ok()) {
-      // The old covariance may be singular for the new filter; start initializing instead.
-    }
+    // The old covariance may be singular for the new filter; it then starts initializing.
+    (void)est_->SetPose(old_t, old.pose, old.cov);
   }
   const int64_t t = last_applied_ns_ == kNever ? 0 : last_applied_ns_;
   AfterStateChange(t, true);
@@ -261,7 +290,8 @@ std::shared_ptr<const std::string> DevicePipeline::InternReason(const std::strin
 }
 
 uint64_t DevicePipeline::applied_seq() const {
-  if (buffer_.empty()) return accepted_seq_;
+  const uint64_t accepted = order_.state().accepted_seq;
+  if (buffer_.empty()) return accepted;
   uint64_t min_seq = buffer_.front().seq;
   for (const auto& b : buffer_) min_seq = std::min(min_seq, b.seq);
   return min_seq - 1;
@@ -269,8 +299,8 @@ uint64_t DevicePipeline::applied_seq() const {
 
 DeviceAckRecord DevicePipeline::Ack() const {
   DeviceAckRecord a;
-  a.device = device_->id;
-  a.accepted_seq = accepted_seq_;
+  a.device = id_.id;
+  a.accepted_seq = order_.state().accepted_seq;
   a.applied_seq = applied_seq();
   a.buffered = static_cast<uint32_t>(buffer_.size());
   return a;
@@ -278,7 +308,7 @@ DeviceAckRecord DevicePipeline::Ack() const {
 
 DeviceStatsSnapshot DevicePipeline::MakeStats() const {
   DeviceStatsSnapshot s;
-  s.accepted_seq = accepted_seq_;
+  s.accepted_seq = order_.state().accepted_seq;
   s.applied_seq = applied_seq();
   s.events_applied = events_applied_;
   s.duplicates_dropped = duplicates_;
@@ -286,49 +316,123 @@ DeviceStatsSnapshot DevicePipeline::MakeStats() const {
   s.rejected_invalid = rejected_invalid_;
   s.rejected_by_filter = rejected_by_filter_;
   s.buffered = static_cast<uint32_t>(buffer_.size());
-  s.latest_event_ns = latest_ns_;
-  s.watermark_ns = watermark_ns_;
+  s.latest_event_ns = order_.state().latest_ns;
+  s.watermark_ns = order_.state().watermark_ns;
   s.estimator_bytes = est_->MemoryBytes();
   return s;
 }
 
 void DevicePipeline::Publish() {
-  device_->pub_accepted_seq.store(accepted_seq_, std::memory_order_release);
-  device_->pub_latest_event_ns.store(latest_ns_, std::memory_order_release);
-  device_->pub_watermark_ns.store(watermark_ns_, std::memory_order_release);
-  if (!dirty_) {
-    device_->Publish(nullptr, &pending_history_, options_.history_capacity, MakeStats());
-    return;
+  PipelineOutput& out = pending_;
+  out.stats = MakeStats();
+  out.ordering = order_.state();
+  out.history_end = history_end_;
+  if (dirty_) {
+    dirty_ = false;
+    auto snap = std::make_shared<PoseSnapshot>();
+    snap->device_name = id_.name;
+    snap->device_id = id_.id;
+    snap->site_name = id_.site_name;
+    snap->kind = spec_.kind;
+    snap->filter = std::string(est_->kind());
+    snap->est = est_->estimate();
+    snap->t_ns = last_applied_ns_ == kNever ? 0 : last_applied_ns_;
+    snap->seq = last_applied_seq_;
+    snap->update_ns = now_ns_;
+    last_update_ns_ = now_ns_;
+    if (snap->est.status == TrackStatus::kTracking) {
+      zones_scratch_.clear();
+      map_->ZonesContaining(snap->est.pose.head<2>(), &zones_scratch_);
+      std::sort(zones_scratch_.begin(), zones_scratch_.end());
+      for (size_t z : zones_scratch_) snap->zones.push_back(map_->zones()[z].id);
+    }
+    if (snap->est.status != last_history_status_ && last_applied_ns_ != kNever)
+      AddHistory(snap->t_ns, snap->est);
+    out.latest = std::move(snap);
   }
-  dirty_ = false;
-  auto snap = std::make_shared<PoseSnapshot>();
-  snap->device_name = device_->name;
-  snap->device_id = device_->id;
-  snap->site_name = device_->site_name;
-  snap->kind = kind_;
-  snap->filter = std::string(est_->kind());
-  snap->est = est_->estimate();
-  snap->t_ns = last_applied_ns_ == kNever ? 0 : last_applied_ns_;
-  snap->seq = last_applied_seq_;
-  snap->update_ns = NowUnixNs();
-  if (snap->est.status == TrackStatus::kTracking) {
-    zones_scratch_.clear();
-    map_->ZonesContaining(snap->est.pose.head<2>(), &zones_scratch_);
-    std::sort(zones_scratch_.begin(), zones_scratch_.end());
-    for (size_t z : zones_scratch_) snap->zones.push_back(map_->zones()[z].id);
+  PipelineOutput sent = std::move(out);
+  out = PipelineOutput{};
+  if (sink_ != nullptr) sink_->Publish(std::move(sent));
+}
+
+// --- snapshots --------------------------------------------------------------------------------
+
+void DevicePipeline::Save(store::v1::DeviceSnapshot* s) const {
+  s->set_device(id_.name);
+  convert::DeviceSpecToProto(spec_, s->mutable_spec());
+  s->set_map_revision(map_revision_);
+  est_->SaveState(s->mutable_estimator());
+  s->set_kind(static_cast<int32_t>(spec_.kind));
+  const OrderingState& o = order_.state();
+  s->set_accepted_seq(o.accepted_seq);
+  s->set_latest_ns(o.latest_ns);
+  s->set_watermark_ns(o.watermark_ns);
+  s->set_last_applied_seq(last_applied_seq_);
+  s->set_last_applied_ns(last_applied_ns_);
+  for (const auto& b : buffer_) {
+    v1::Event* pe = s->add_buffer();
+    convert::EventToProto(Unresolve(b.ev, *map_), id_.id, b.seq, pe);
+    pe->mutable_time()->set_seconds(b.t_ns / 1'000'000'000);
+    pe->mutable_time()->set_nanos(static_cast<int32_t>(b.t_ns % 1'000'000'000));
   }
-  if (snap->est.status != last_history_status_ && last_applied_ns_ != kNever) {
-    pending_history_.push_back(MakeHistoryEntry(snap->t_ns, snap->est, last_applied_seq_, snap->update_ns,
-                                                InternReason(snap->est.reason)));
-    last_history_status_ = snap->est.status;
+  for (size_t z : zones_in_) s->add_zones_in(map_->zones()[z].id);
+  s->set_last_history_ns(last_history_ns_);
+  s->set_last_history_status(static_cast<int32_t>(last_history_status_));
+  s->set_events_applied(events_applied_);
+  s->set_duplicates(duplicates_);
+  s->set_rejected_late(rejected_late_);
+  s->set_rejected_invalid(rejected_invalid_);
+  s->set_rejected_by_filter(rejected_by_filter_);
+  s->set_history_begin(history_begin_);
+  s->set_history_end(history_end_);
+  s->set_last_update_ns(last_update_ns_);
+}
+
+Status DevicePipeline::Load(const store::v1::DeviceSnapshot& s) {
+  // Decode everything first; commit only if all of it is consistent.
+  std::vector<Buffered> buffer;
+  buffer.reserve(static_cast<size_t>(s.buffer_size()));
+  for (int i = 0; i < s.buffer_size(); ++i) {
+    int64_t t_ns = 0;
+    auto ev = convert::EventFromProto(s.buffer(i), &t_ns);
+    if (!ev.ok()) return ev.status().WithPrefix("snapshot buffer[" + std::to_string(i) + "]");
+    auto rr = Resolve(*ev, *map_);
+    if (!rr.ok()) return rr.status().WithPrefix("snapshot buffer[" + std::to_string(i) + "]");
+    buffer.push_back({s.buffer(i).seq(), t_ns, std::move(rr).value()});
   }
-  std::shared_ptr<const PoseSnapshot> shared = std::move(snap);
-  device_->Publish(shared, &pending_history_, options_.history_capacity, MakeStats());
-  if (hub_ != nullptr && hub_->HasSubscribers(device_->site_name)) {
-    for (const auto& z : pending_zone_events_) hub_->PublishZoneEvent(device_->site_name, z);
-    hub_->PublishPose(device_->site_name, shared);
+  std::vector<size_t> zones;
+  for (const auto& zid : s.zones_in()) {
+    bool found = false;
+    for (size_t j = 0; j < map_->zones().size(); ++j)
+      if (map_->zones()[j].id == zid) {
+        zones.push_back(j);
+        found = true;
+      }
+    if (!found) return Status::InvalidArgument("snapshot zones_in: zone '" + zid + "' is not in the map");
   }
-  pending_zone_events_.clear();
+  std::sort(zones.begin(), zones.end());
+  if (s.last_history_status() < 0 || s.last_history_status() > static_cast<int>(TrackStatus::kDiverged))
+    return Status::InvalidArgument("snapshot last_history_status: out of range");
+  LOCD_RETURN_IF_ERROR(est_->LoadState(s.estimator()).WithPrefix("snapshot estimator"));
+  order_ = OrderingPolicy(options_.reorder_window_ns, OrderingState{s.accepted_seq(), s.latest_ns(), s.watermark_ns()});
+  last_applied_seq_ = s.last_applied_seq();
+  last_applied_ns_ = s.last_applied_ns();
+  buffer_ = std::move(buffer);
+  zones_in_ = std::move(zones);
+  last_history_ns_ = s.last_history_ns();
+  last_history_status_ = static_cast<TrackStatus>(s.last_history_status());
+  events_applied_ = s.events_applied();
+  duplicates_ = s.duplicates();
+  rejected_late_ = s.rejected_late();
+  rejected_invalid_ = s.rejected_invalid();
+  rejected_by_filter_ = s.rejected_by_filter();
+  history_end_ = s.history_end();
+  history_begin_ = s.history_begin();
+  last_update_ns_ = s.last_update_ns();
+  now_ns_ = last_update_ns_;
+  pending_ = PipelineOutput{};
+  dirty_ = true;
+  return Status::Ok();
 }
 
 }  // namespace locd::server

@@ -1,25 +1,16 @@
-// DevicePipeline: the worker-side state of one device — dedupe by seq, the reorder buffer
-// (event-time ordering within a bounded window), the estimator, zone membership and the
-// history sampler. See docs/architecture.md "Ordering and late events".
+// DevicePipeline: the worker-side state of one device — dedupe and ordering (OrderingPolicy,
+// server/ordering.h), the reorder buffer, the estimator, zone membership and the history
+// sampler. It is owned by the device's shard (server/engine.cc) and publishes what it
+// produces through a PipelineSink; it never touches the read side directly.
 //
-// Policy, with W = reorder window (ns):
-//   latest    = the largest event time accepted so far
-//   watermark = max(latest - W, time of SetPose), never decreasing (ResetDevice clears it)
-//   - seq <= accepted_seq               -> duplicate: dropped, counted, not an error
-//   - t < watermark                     -> late: rejected (FAILED_PRECONDITION), counted
-//   - otherwise                         -> buffered; accepted_seq = seq
-//   - buffered events with t <= watermark are applied in (t, seq) order
-//   - idle flush / batch flush / SetPose / shutdown apply every buffered event and raise the
-//     watermark to latest
-// So the filter sees non-decreasing event times, and a time-sorted log gives exactly the
-// same sequence of Apply() calls as an offline replay.
+// Determinism: its outputs depend only on the sequence of calls and their arguments — the
+// server time of each call (`now_ns`) comes from the log record that caused it — so replaying
+// the event log through a pipeline restored from a snapshot gives the same state bit for bit.
 //
 // Thread safety: not thread-safe; owned and used only by the device's shard worker.
 #pragma once
 
-#include <chrono>
 #include <cstdint>
-#include <limits>
 #include <memory>
 #include <optional>
 #include <string>
@@ -28,11 +19,14 @@
 #include "core/filters/estimator.h"
 #include "core/map/site_map.h"
 #include "server/device.h"
-#include "server/ingest_types.h"
+#include "server/ingest.h"
+#include "server/ordering.h"
+
+namespace locd::store::v1 {
+class DeviceSnapshot;
+}
 
 namespace locd::server {
-
-class WatchHub;
 
 struct PipelineOptions {
   int64_t reorder_window_ns = 50'000'000;   // W
@@ -49,47 +43,98 @@ struct DeviceBatchOutcome {
   void Reject(const std::string& device, uint64_t seq, Status st);
 };
 
+// What one Publish() hands to the read side.
+struct PipelineOutput {
+  std::shared_ptr<const PoseSnapshot> latest;  // null: unchanged since the last output
+  std::vector<HistoryEntry> new_history;       // appended, oldest first
+  bool history_cleared = false;                // ResetDevice: drop the retained history first
+  uint64_t history_end = 0;                    // index one past the last history entry ever made
+  std::vector<ZoneEventRecord> zone_events;
+  DeviceStatsSnapshot stats;
+  OrderingState ordering;
+};
+
+// Receives a pipeline's outputs (the Device read side and the watch hub in the daemon).
+class PipelineSink {
+ public:
+  virtual ~PipelineSink() = default;
+  virtual void Publish(PipelineOutput&& out) = 0;
+};
+
+class WatchHub;
+
+// The daemon's sink: the Device read side (queries) and the watch hub (live subscribers).
+class DeviceSink final : public PipelineSink {
+ public:
+  // `hub` may be null.
+  DeviceSink(Device* device, WatchHub* hub, size_t history_capacity)
+      : device_(device), hub_(hub), capacity_(history_capacity) {}
+  void Publish(PipelineOutput&& out) override;
+
+ private:
+  Device* const device_;
+  WatchHub* const hub_;
+  const size_t capacity_;
+};
+
+// Identity of the device a pipeline serves. Constant.
+struct DeviceIdentity {
+  std::string name;       // tenants/t/sites/s/devices/d
+  std::string id;         // d
+  std::string site_name;  // tenants/t/sites/s
+};
+
 class DevicePipeline {
  public:
-  static constexpr int64_t kNever = std::numeric_limits<int64_t>::min();
+  static constexpr int64_t kNever = OrderingState::kNever;
 
-  DevicePipeline(Device* device, std::unique_ptr<Estimator> estimator,
-                 std::shared_ptr<const SiteMap> map, int64_t map_revision,
-                 const PipelineOptions& options, WatchHub* hub);
+  DevicePipeline(DeviceIdentity identity, DeviceSpec spec, std::unique_ptr<Estimator> estimator,
+                 std::shared_ptr<const SiteMap> map, int64_t map_revision, const PipelineOptions& options,
+                 PipelineSink* sink);
   DevicePipeline(const DevicePipeline&) = delete;
   DevicePipeline& operator=(const DevicePipeline&) = delete;
 
-  // Accepts one validated event (resolved against batch_map / batch_revision) and applies
+  // Accepts one validated event (resolved against `batch_map` of `batch_revision`) and applies
   // whatever the watermark releases.
-  void Offer(ValidatedEvent&& e, const SiteMap& batch_map, int64_t batch_revision,
-             DeviceBatchOutcome* out);
+  void Offer(uint64_t seq, int64_t t_ns, const ResolvedEvent& ev, const SiteMap& batch_map,
+             int64_t batch_revision, int64_t now_ns, DeviceBatchOutcome* out);
+  // The same for an event read back from the log: resolved here against the pipeline's map.
+  void OfferRaw(uint64_t seq, int64_t t_ns, const Event& ev, int64_t now_ns, DeviceBatchOutcome* out);
   // Applies every buffered event and raises the watermark to the latest event time.
-  void FlushAll(DeviceBatchOutcome* out);
+  void FlushAll(int64_t now_ns, DeviceBatchOutcome* out);
 
   // Manual pose at t_ns (nullopt = the latest applied event time). Flushes first.
   // FAILED_PRECONDITION if t is before the latest applied event; INVALID_ARGUMENT from the
   // estimator for a bad pose/covariance.
-  Status SetPose(std::optional<int64_t> t_ns, const Vec3& pose, const Mat3& cov);
-  // Drops buffered events, resets the estimator, watermark, zone membership (exit events)
-  // and history. Keeps the seq.
-  void Reset();
+  Status SetPose(std::optional<int64_t> t_ns, const Vec3& pose, const Mat3& cov, int64_t now_ns);
+  // Drops buffered events, resets the estimator, times, zone membership (exit events) and
+  // history. Keeps the sequence.
+  void Reset(int64_t now_ns);
   // Replaces the estimator (map replacement or configuration change). Flushes first. If
   // keep_pose and the old estimator was tracking, the new one is seeded with its pose and
   // covariance at the old time.
-  void Rebind(std::unique_ptr<Estimator> estimator, std::shared_ptr<const SiteMap> map,
-              int64_t map_revision, bool keep_pose);
+  // The device kind shown in poses becomes spec.kind.
+  void Rebind(DeviceSpec spec, std::unique_ptr<Estimator> estimator, std::shared_ptr<const SiteMap> map,
+              int64_t map_revision, bool keep_pose, int64_t now_ns);
 
-  // Publishes the latest estimate, new history entries, stats and zone events if anything
-  // changed since the last call.
+  // Hands the outputs produced since the last call to the sink (stats always; pose and zone
+  // events if anything changed).
   void Publish();
 
-  // The device kind shown in poses (UpdateDevice may change it).
-  void set_kind(DeviceKind kind) { kind_ = kind; dirty_ = true; }
-
   bool has_buffered() const { return !buffer_.empty(); }
-  std::chrono::steady_clock::time_point last_activity() const { return last_activity_; }
   DeviceAckRecord Ack() const;
   uint64_t applied_seq() const;
+  const OrderingState& ordering() const { return order_.state(); }
+  const DeviceIdentity& identity() const { return id_; }
+  const DeviceSpec& spec() const { return spec_; }
+  int64_t map_revision() const { return map_revision_; }
+
+  // Snapshots (store records, server/store.h). Save fills every field that determines future
+  // outputs; Load restores them into a pipeline constructed with the snapshot's spec and map
+  // (INVALID_ARGUMENT naming the field for an inconsistent snapshot; nothing changes then).
+  void Save(store::v1::DeviceSnapshot* out) const;
+  Status Load(const store::v1::DeviceSnapshot& in);
+  uint64_t history_end() const { return history_end_; }
 
  private:
   struct Buffered {
@@ -97,41 +142,44 @@ class DevicePipeline {
     int64_t t_ns;
     ResolvedEvent ev;
   };
+  void Admit(uint64_t seq, int64_t t_ns, ResolvedEvent ev, DeviceBatchOutcome* out);
   void ReleaseUpTo(int64_t t_ns, DeviceBatchOutcome* out);
   void ApplyOne(Buffered&& b, DeviceBatchOutcome* out);
   void AfterStateChange(int64_t t_ns, bool force_history);
+  void AddHistory(int64_t t_ns, const Estimate& e);
   void UpdateZones(int64_t t_ns, const Estimate& e);
   void ExitAllZones(int64_t t_ns);
   std::shared_ptr<const std::string> InternReason(const std::string& r);
   DeviceStatsSnapshot MakeStats() const;
+  std::string EventName(uint64_t seq) const;
 
   // Constant after construction.
-  Device* const device_;
+  const DeviceIdentity id_;
   const PipelineOptions options_;
-  WatchHub* const hub_;
+  PipelineSink* const sink_;
 
+  DeviceSpec spec_;
   std::unique_ptr<Estimator> est_;
   std::shared_ptr<const SiteMap> map_;
   int64_t map_revision_ = 0;
-  DeviceKind kind_;
 
-  uint64_t accepted_seq_ = 0;
+  OrderingPolicy order_;
   uint64_t last_applied_seq_ = 0;  // seq of the last event applied to the filter
-  int64_t latest_ns_ = kNever;
-  int64_t watermark_ns_ = kNever;
   int64_t last_applied_ns_ = kNever;
   std::vector<Buffered> buffer_;  // sorted by (t_ns, seq)
+  int64_t now_ns_ = 0;            // server time of the call being processed
 
   std::vector<size_t> zones_in_;  // indices into map_->zones(), sorted
   std::vector<size_t> zones_scratch_;
-  std::vector<ZoneEventRecord> pending_zone_events_;
   int64_t last_history_ns_ = kNever;
   TrackStatus last_history_status_ = TrackStatus::kInitializing;
-  std::vector<HistoryEntry> pending_history_;
+  uint64_t history_end_ = 0;
+  uint64_t history_begin_ = 0;  // first history index after the last Reset
   std::shared_ptr<const std::string> reason_;
+  int64_t last_update_ns_ = 0;
 
+  PipelineOutput pending_;
   bool dirty_ = true;
-  std::chrono::steady_clock::time_point last_activity_;
 
   // Counters.
   uint64_t events_applied_ = 0;
@@ -143,5 +191,7 @@ class DevicePipeline {
 
 // Re-resolves an event resolved against `from` so that it refers to `to` (by id).
 StatusOr<ResolvedEvent> ReResolve(const ResolvedEvent& e, const SiteMap& from, const SiteMap& to);
+// The raw (id) form of an event resolved against `map`.
+Event Unresolve(const ResolvedEvent& e, const SiteMap& map);
 
 }  // namespace locd::server

@@ -13,6 +13,8 @@ std::string Header(const grpc::CallbackServerContext* ctx, const char* key) {
 }  // namespace
 
 StatusOr<Principal> Authenticate(const grpc::CallbackServerContext* ctx, const ServiceEnv& env) {
+  if (env.ready != nullptr && !env.ready->load(std::memory_order_acquire))
+    return Status::Unavailable("locd is recovering its state from the data dir; retry shortly");
   const std::string auth = Header(ctx, "authorization");
   if (auth.empty()) {
     if (env.insecure_dev) {

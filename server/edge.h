@@ -33,6 +33,7 @@ struct ServiceEnv {
   size_t max_batch_events = 10000;
   int max_inflight_batches = 8;
   const std::atomic<bool>* shutting_down = nullptr;  // new streams are refused once set
+  const std::atomic<bool>* ready = nullptr;          // false while recovering: every call UNAVAILABLE
 };
 
 // Authenticates the caller from "authorization: Bearer <key>". Without a header:

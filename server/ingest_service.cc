@@ -16,7 +16,9 @@
 
 #include "locd/v1/ingest.grpc.pb.h"
 #include "server/catalog.h"
+#include "proto/convert/convert.h"
 #include "server/convert.h"
+#include "server/ingest.h"
 #include "server/engine.h"
 #include "server/names.h"
 #include "server/services.h"
@@ -25,15 +27,10 @@
 namespace locd::server {
 namespace {
 
-std::string FormatSeconds(int64_t ns) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.9f s", SecondsFromNanos(ns));
-  return buf;
-}
-
-// Validates `b` into a ValidatedBatch; *duplicates counts events dropped by the seq pre-check.
-StatusOr<std::shared_ptr<ValidatedBatch>> ValidateBatch(grpc::CallbackServerContext* ctx, const ServiceEnv& env,
-                                                        const v1::EventBatch& b, uint32_t* duplicates) {
+// The edge half of validation: authorization and the proto -> core conversion. The rest is the
+// gRPC-free ValidateBatch (server/ingest.h).
+StatusOr<std::shared_ptr<ValidatedBatch>> ValidateProtoBatch(grpc::CallbackServerContext* ctx, const ServiceEnv& env,
+                                                             const v1::EventBatch& b) {
   LOCD_ASSIGN_OR_RETURN(SiteName sn, ParseSiteName(b.site(), "site"));
   LOCD_RETURN_IF_ERROR(Authorize(ctx, env, sn.tenant, Access::kIngest));
   if (static_cast<size_t>(b.events_size()) > env.max_batch_events)
@@ -41,107 +38,35 @@ StatusOr<std::shared_ptr<ValidatedBatch>> ValidateBatch(grpc::CallbackServerCont
                                      " events exceeds the limit of " + std::to_string(env.max_batch_events) +
                                      " (--max-batch-events); split it");
   LOCD_ASSIGN_OR_RETURN(auto site, env.catalog->FindSite(sn.tenant, sn.site));
-
-  auto out = std::make_shared<ValidatedBatch>();
-  out->site_name = site->name;
-  out->batch_id = b.batch_id();
-  out->flush = b.flush();
-
-  // Distinct devices in first-seen order.
-  std::vector<std::string> ids;
-  std::unordered_map<std::string, uint32_t> index;
-  std::vector<uint32_t> dev_of(static_cast<size_t>(b.events_size()));
-  for (int i = 0; i < b.events_size(); ++i) {
-    const std::string& d = b.events(i).device();
-    if (d.empty()) return Status::InvalidArgument("events[" + std::to_string(i) + "].device: required");
-    auto [it, inserted] = index.emplace(d, static_cast<uint32_t>(ids.size()));
-    if (inserted) ids.push_back(d);
-    dev_of[static_cast<size_t>(i)] = it->second;
-  }
-  MapInfo map;
-  if (b.events_size() == 0 && b.flush()) {
-    map = site->map();
-    out->devices = site->Devices();
-  } else {
-    map = site->Lookup(ids, &out->devices);
-    for (size_t k = 0; k < ids.size(); ++k) {
-      if (out->devices[k]) continue;
-      int first = 0;
-      while (b.events(first).device() != ids[k]) ++first;
-      return Status::NotFound("events[" + std::to_string(first) + "].device: device '" + ids[k] +
-                              "' not found in site '" + site->name + "'");
-    }
-  }
-  out->map = map.map;
-  out->map_revision = map.revision;
-
-  // Per-device running state mirroring the worker's policy (see device_pipeline.h).
-  const int64_t window = env.engine->options().pipeline.reorder_window_ns;
-  struct Running {
-    uint64_t seq;
-    int64_t latest;
-    int64_t watermark;
-  };
-  std::vector<Running> run;
-  run.reserve(out->devices.size());
-  for (const auto& d : out->devices)
-    run.push_back({d->pub_accepted_seq.load(std::memory_order_acquire),
-                   d->pub_latest_event_ns.load(std::memory_order_acquire),
-                   d->pub_watermark_ns.load(std::memory_order_acquire)});
-
-  out->events.reserve(static_cast<size_t>(b.events_size()));
+  IngestBatch in;
+  in.site = site->name;
+  in.batch_id = b.batch_id();
+  in.flush = b.flush();
+  in.events.resize(static_cast<size_t>(b.events_size()));
   for (int i = 0; i < b.events_size(); ++i) {
     const v1::Event& pe = b.events(i);
-    const uint32_t k = dev_of[static_cast<size_t>(i)];
-    // Built only on an error path (this loop runs for every event).
-    auto field = [&] {
-      return "events[" + std::to_string(i) + "] (device '" + pe.device() + "', seq " + std::to_string(pe.seq()) + ")";
-    };
-    Device& dev = *out->devices[k];
-    if (pe.seq() == 0) {
-      dev.refused_invalid.fetch_add(1, std::memory_order_relaxed);
-      return Status::InvalidArgument(field() + ": seq: must be >= 1");
-    }
-    Running& r = run[k];
-    if (pe.seq() <= r.seq) {  // a resent event: dropped without looking at it further
-      ++*duplicates;
-      dev.pre_duplicates.fetch_add(1, std::memory_order_relaxed);
-      continue;
-    }
-    int64_t t_ns = 0;
-    auto ev = EventFromProto(pe, &t_ns);
-    if (!ev.ok()) {
-      dev.refused_invalid.fetch_add(1, std::memory_order_relaxed);
-      return ev.status().WithPrefix(field());
-    }
-    auto resolved = Resolve(*ev, *map.map);
-    if (!resolved.ok()) {
-      dev.refused_invalid.fetch_add(1, std::memory_order_relaxed);
-      return resolved.status().WithPrefix(field());
-    }
-    if (t_ns < r.watermark) {
-      dev.refused_late.fetch_add(1, std::memory_order_relaxed);
-      return Status::FailedPrecondition(field() + ": time " + FormatSeconds(t_ns) +
-                                        " is older than the device's reorder window allows (watermark " +
-                                        FormatSeconds(r.watermark) + ", window " +
-                                        std::to_string(window / 1'000'000) + " ms)");
-    }
-    r.seq = pe.seq();
-    r.latest = std::max(r.latest, t_ns);
-    r.watermark = std::max(r.watermark, r.latest - window);
-    ValidatedEvent ve;
-    ve.device = k;
-    ve.index = static_cast<uint32_t>(i);
-    ve.seq = pe.seq();
-    ve.t_ns = t_ns;
-    ve.ev = std::move(resolved).value();
-    out->events.push_back(std::move(ve));
+    IngestEvent& e = in.events[static_cast<size_t>(i)];
+    e.device = pe.device();
+    e.seq = pe.seq();
+    auto ev = convert::EventFromProto(pe, &e.t_ns);
+    if (ev.ok())
+      e.ev = std::move(ev).value();
+    else
+      e.error = ev.status();  // reported by ValidateBatch unless the event is a resent duplicate
   }
-  return out;
+  IngestLimits limits;
+  limits.max_batch_events = env.max_batch_events;
+  limits.reorder_window_ns = env.engine->options().pipeline.reorder_window_ns;
+  return ValidateBatch(std::move(in), *site, limits);
 }
 
 void FillAck(const IngestResult& r, uint32_t pre_duplicates, v1::IngestAck* ack) {
   ack->set_batch_id(r.batch_id);
+  if (!r.status.ok()) {
+    ack->set_error_code(GrpcCode(r.status.code()));
+    ack->set_error_message(r.status.message());
+    return;
+  }
   for (const auto& d : r.devices) {
     auto* a = ack->add_devices();
     a->set_device(d.device);
@@ -202,10 +127,10 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
       }
       inflight_.push_back(slot);
     }
-    uint32_t dups = 0;
-    auto batch = ValidateBatch(ctx_, env_, req_, &dups);
+    auto batch = ValidateProtoBatch(ctx_, env_, req_);
     Status st = batch.status();
     if (st.ok()) {
+      const uint32_t dups = (*batch)->pre_duplicates;
       st = env_.engine->SubmitBatch(*batch, [this, slot, dups](IngestResult r) {
         v1::IngestAck ack;
         FillAck(r, dups, &ack);
@@ -326,13 +251,17 @@ class IngestService final : public v1::Ingest::CallbackService {
   grpc::ServerUnaryReactor* WriteEvents(grpc::CallbackServerContext* ctx, const v1::EventBatch* req,
                                         v1::IngestAck* resp) override {
     auto* r = ctx->DefaultReactor();
-    uint32_t dups = 0;
-    auto batch = ValidateBatch(ctx, env_, *req, &dups);
+    auto batch = ValidateProtoBatch(ctx, env_, *req);
     if (!batch.ok()) {
       r->Finish(ToGrpc(batch.status()));
       return r;
     }
+    const uint32_t dups = (*batch)->pre_duplicates;
     Status st = env_.engine->SubmitBatch(*batch, [r, resp, dups](IngestResult res) {
+      if (!res.status.ok()) {
+        r->Finish(ToGrpc(res.status));
+        return;
+      }
       FillAck(res, dups, resp);
       r->Finish(grpc::Status::OK);
     });

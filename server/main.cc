@@ -55,11 +55,25 @@ int main(int argc, char** argv) {
   }
   if (cfg.server.insecure_dev) spdlog::warn("--insecure-dev: calls without an API key act as the global admin");
 
+  if (cfg.ephemeral)
+    spdlog::warn("EPHEMERAL MODE{}: all state is in memory only; a restart forgets every tenant, key, site, "
+                 "device, pose and history (pass --data-dir DIR to keep it)",
+                 cfg.demo ? " (--demo without --data-dir)" : "");
+  else
+    spdlog::info("data dir '{}', --sync {}", cfg.server.data_dir,
+                 cfg.server.sync == SyncMode::kAlways ? "always"
+                 : cfg.server.sync == SyncMode::kNone ? "none"
+                                                      : "interval:" + std::to_string(cfg.server.sync_interval.count()));
+
   LocdServer server(cfg.server);
   locd::Status st = server.Start();
   if (!st.ok()) {
     spdlog::error("cannot start: {}", st.ToString());
-    return st.code() == locd::StatusCode::kFailedPrecondition ? 2 : 1;
+    // Exit codes (docs/operations.md): 2 configuration / precondition (e.g. the data dir is in
+    // use by another locd), 3 the data dir is corrupt or unreadable, 1 anything else.
+    if (st.code() == locd::StatusCode::kFailedPrecondition) return 2;
+    if (st.code() == locd::StatusCode::kInternal) return 3;
+    return 1;
   }
   spdlog::info("locd listening on {} (port {}, {}, workers={}, reorder window {} ms, filters: {})", cfg.server.listen,
                server.port(), cfg.server.tls_cert_pem.empty() ? "plaintext" : "TLS", cfg.server.engine.workers,

@@ -60,7 +60,7 @@ class QueryService final : public v1::Query::CallbackService {
     std::vector<std::shared_ptr<const PoseSnapshot>> poses;
     for (const auto& d : site->Devices()) {
       auto p = d->latest();
-      if (req.kind() != v1::DEVICE_KIND_UNSPECIFIED && KindToProto(p->kind) != req.kind()) continue;
+      if (req.kind() != v1::DEVICE_KIND_UNSPECIFIED && convert::DeviceKindToProto(p->kind) != req.kind()) continue;
       if (req.status() != v1::TRACK_STATUS_UNSPECIFIED && TrackStatusToProto(p->est.status) != req.status()) continue;
       const bool tracking = p->est.status == TrackStatus::kTracking;
       if (!req.zone().empty()) {
@@ -84,12 +84,14 @@ class QueryService final : public v1::Query::CallbackService {
   Status DoGetPoseAt(grpc::CallbackServerContext* ctx, const v1::GetPoseAtRequest& req, v1::Pose* resp) {
     LOCD_ASSIGN_OR_RETURN(auto dev, FindDevice(ctx, req.device()));
     if (!req.has_time()) return Status::InvalidArgument("time: required");
-    LOCD_ASSIGN_OR_RETURN(int64_t t, NanosFromTimestamp(req.time(), "time"));
+    LOCD_ASSIGN_OR_RETURN(int64_t t, convert::NanosFromTimestamp(req.time(), "time"));
     auto latest = dev->latest();
     if (latest->t_ns > 0 && t >= latest->t_ns) {
       PoseToProto(*latest, resp);
       return Status::Ok();
     }
+    if (!dev->history_ready())
+      return Status::Unavailable("device '" + dev->name + "': its history is still loading after a restart; retry");
     HistoryEntry h;
     int64_t oldest = 0;
     if (!dev->HistoryAt(t, &h, &oldest)) {
@@ -107,14 +109,16 @@ class QueryService final : public v1::Query::CallbackService {
     LOCD_ASSIGN_OR_RETURN(auto dev, FindDevice(ctx, req.device()));
     int64_t start = std::numeric_limits<int64_t>::min(), end = std::numeric_limits<int64_t>::max();
     if (req.has_start_time()) {
-      LOCD_ASSIGN_OR_RETURN(start, NanosFromTimestamp(req.start_time(), "start_time"));
+      LOCD_ASSIGN_OR_RETURN(start, convert::NanosFromTimestamp(req.start_time(), "start_time"));
     }
     if (req.has_end_time()) {
-      LOCD_ASSIGN_OR_RETURN(end, NanosFromTimestamp(req.end_time(), "end_time"));
+      LOCD_ASSIGN_OR_RETURN(end, convert::NanosFromTimestamp(req.end_time(), "end_time"));
     }
     if (start > end) return Status::InvalidArgument("end_time: before start_time");
     if (req.max_points() < 0) return Status::InvalidArgument("max_points: must be >= 0");
     const size_t max_points = req.max_points() == 0 ? 10000 : static_cast<size_t>(req.max_points());
+    if (!dev->history_ready())
+      return Status::Unavailable("device '" + dev->name + "': its history is still loading after a restart; retry");
     std::vector<HistoryEntry> entries;
     int64_t oldest = 0, newest = 0;
     const bool truncated = dev->History(start, end, max_points, &entries, &oldest, &newest);
@@ -125,8 +129,8 @@ class QueryService final : public v1::Query::CallbackService {
     for (const auto& h : entries) HistoryToProto(*latest, h, map.get(), resp->add_poses());
     resp->set_truncated(truncated);
     if (!entries.empty() || oldest != 0 || newest != 0) {
-      SetTimestamp(oldest, resp->mutable_oldest_time());
-      SetTimestamp(newest, resp->mutable_newest_time());
+      convert::SetTimestampNanos(oldest, resp->mutable_oldest_time());
+      convert::SetTimestampNanos(newest, resp->mutable_newest_time());
     }
     return Status::Ok();
   }
@@ -145,8 +149,8 @@ class QueryService final : public v1::Query::CallbackService {
     resp->set_rejected_by_filter(s.rejected_by_filter);
     resp->set_buffered(s.buffered);
     if (s.latest_event_ns != std::numeric_limits<int64_t>::min())
-      SetTimestamp(s.latest_event_ns, resp->mutable_latest_event_time());
-    if (s.watermark_ns >= 0) SetTimestamp(s.watermark_ns, resp->mutable_watermark());
+      convert::SetTimestampNanos(s.latest_event_ns, resp->mutable_latest_event_time());
+    if (s.watermark_ns >= 0) convert::SetTimestampNanos(s.watermark_ns, resp->mutable_watermark());
     resp->set_history_size(static_cast<uint32_t>(dev->history_size()));
     resp->set_estimator_bytes(s.estimator_bytes);
     return Status::Ok();

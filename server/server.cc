@@ -6,6 +6,7 @@
 #include <grpcpp/impl/service_type.h>
 #include <spdlog/spdlog.h>
 
+#include "locd/store/v1/store.pb.h"
 #include "server/auth.h"
 #include "server/services.h"
 #include "server/stream_registry.h"
@@ -40,14 +41,47 @@ LocdServer::LocdServer(ServerOptions options) : options_(std::move(options)) {
   WatchHub::Options ho;
   ho.max_zone_events = options_.watch_max_zone_events;
   hub_ = std::make_unique<WatchHub>(ho);
-  engine_ = std::make_unique<Engine>(options_.engine, hub_.get());
-  catalog_ = std::make_unique<Catalog>(engine_.get(), hub_.get(), keys_.get(),
-                                       options_.estimator_factory ? options_.estimator_factory
-                                                                  : DefaultEstimatorFactory());
   streams_ = std::make_unique<StreamRegistry>();
 }
 
 LocdServer::~LocdServer() { Shutdown(); }
+
+Status LocdServer::OpenState() {
+  uint64_t last_lsn = 0;
+  if (!options_.data_dir.empty()) {
+    StoreOptions so;
+    so.dir = options_.data_dir;
+    so.sync = options_.sync;
+    LOCD_ASSIGN_OR_RETURN(store_, Store::Open(so));
+    LOCD_ASSIGN_OR_RETURN(last_lsn, store_->LastLsn());
+  }
+  log_ = std::make_unique<CommitLog>(store_.get(), options_.sync, options_.sync_interval, last_lsn);
+  engine_ = std::make_unique<Engine>(options_.engine, hub_.get(), log_.get(), store_.get());
+  catalog_ = std::make_unique<Catalog>(engine_.get(), hub_.get(), keys_.get(),
+                                       options_.estimator_factory ? options_.estimator_factory
+                                                                  : DefaultEstimatorFactory());
+  if (store_) {
+    Engine* engine = engine_.get();
+    keys_->SetPersist([engine](const std::string& hash, const ApiKeyInfo* info) {
+      return engine->WriteCatalog([&](uint64_t, WriteSet* w) {
+        if (info == nullptr) {
+          w->Delete(WriteSet::kCatalog, Catalog::KeyKey(hash));
+          return;
+        }
+        store::v1::KeyRecord r;
+        r.set_format_version(Store::kFormatVersion);
+        r.set_tenant(info->tenant);
+        r.set_id(info->id);
+        r.set_display_name(info->display_name);
+        r.set_role(static_cast<int32_t>(info->role));
+        r.set_create_ns(info->create_unix_ns);
+        r.set_hash(hash);
+        w->Put(WriteSet::kCatalog, Catalog::KeyKey(hash), r.SerializeAsString());
+      });
+    });
+  }
+  return Status::Ok();
+}
 
 std::string LocdServer::loopback_address() const { return "127.0.0.1:" + std::to_string(port_); }
 
@@ -57,6 +91,7 @@ Status LocdServer::Start() {
     return Status::FailedPrecondition(
         "no admin key: pass --admin-key KEY (or LOCD_ADMIN_KEY), or --insecure-dev to run without keys");
   if (!options_.admin_key.empty()) LOCD_RETURN_IF_ERROR(keys_->SetBootstrapKey(options_.admin_key));
+  LOCD_RETURN_IF_ERROR(OpenState());
 
   ServiceEnv env;
   env.catalog = catalog_.get();
@@ -68,6 +103,7 @@ Status LocdServer::Start() {
   env.max_batch_events = options_.max_batch_events;
   env.max_inflight_batches = std::max(1, options_.max_inflight_batches);
   env.shutting_down = &shutting_down_;
+  env.ready = &ready_;
   services_.push_back(MakeAdminService(env));
   services_.push_back(MakeIngestService(env));
   services_.push_back(MakeQueryService(env));
@@ -98,8 +134,40 @@ Status LocdServer::Start() {
     server_.reset();
     return Status::Unavailable("cannot listen on '" + options_.listen + "'");
   }
-  server_->GetHealthCheckService()->SetServingStatus(true);
+  server_->GetHealthCheckService()->SetServingStatus(false);
   started_ = true;
+  if (store_) {
+    Status st = Recover(*store_, *catalog_, *keys_, *engine_, options_.engine.pipeline.history_capacity, &recovery_);
+    if (!st.ok()) {
+      server_->Shutdown(std::chrono::system_clock::now());
+      server_->Wait();
+      server_.reset();
+      return st;
+    }
+    spdlog::info(
+        "recovered from '{}' in {:.3f} s: {} tenants, {} sites, {} devices ({} from snapshots), {} keys; "
+        "{} log records ({} events) replayed; last LSN {}{}",
+        options_.data_dir, recovery_.seconds, recovery_.tenants, recovery_.sites, recovery_.devices,
+        recovery_.snapshots, recovery_.keys, recovery_.records_replayed, recovery_.events_replayed,
+        recovery_.last_lsn,
+        recovery_.store_warnings > 0
+            ? fmt::format("; WARNING: the write-ahead log had a torn or corrupt tail ({} reports): recovered up "
+                          "to its last valid record",
+                          recovery_.store_warnings)
+            : "");
+    if (!recovery_.history.empty()) {
+      history_loader_ = std::thread([this] {
+        const auto t0 = std::chrono::steady_clock::now();
+        Status st = LoadHistory(*store_, recovery_);
+        if (!st.ok()) spdlog::error("history load after restart: {}", st.ToString());
+        spdlog::info("history of {} devices loaded in {:.3f} s", recovery_.history.size(),
+                     std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      });
+    }
+    engine_->StartSnapshots();
+  }
+  ready_.store(true, std::memory_order_release);
+  server_->GetHealthCheckService()->SetServingStatus(true);
   return Status::Ok();
 }
 
@@ -119,8 +187,13 @@ void LocdServer::Shutdown() {
     spdlog::info("shutdown: gRPC server stopped after {} ms",
                  std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - t0).count());
   }
-  engine_->Stop();
+  if (history_loader_.joinable()) history_loader_.join();
+  if (engine_) engine_->Stop();
+  if (log_) log_->Stop();
   server_.reset();
+  engine_.reset();  // before the store it writes snapshots to
+  log_.reset();
+  store_.reset();
 }
 
 }  // namespace locd::server

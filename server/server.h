@@ -11,11 +11,13 @@
 #include <chrono>
 #include <memory>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "core/common/status.h"
 #include "server/catalog.h"
 #include "server/engine.h"
+#include "server/recovery.h"
 
 namespace grpc {
 class Server;
@@ -37,6 +39,10 @@ struct ServerOptions {
   std::string tls_key_pem;
   std::string tls_client_ca_pem;         // non-empty: require and verify client certificates
   EngineOptions engine;
+  // Durability (docs/operations.md "Data dir"). Empty data_dir = ephemeral (memory only).
+  std::string data_dir;
+  SyncMode sync = SyncMode::kAlways;
+  std::chrono::milliseconds sync_interval{100};  // --sync interval:MS
   size_t max_batch_events = 10000;
   int max_inflight_batches = 8;          // per ingest stream
   size_t watch_max_zone_events = 1024;   // per subscriber
@@ -58,9 +64,14 @@ class LocdServer {
   LocdServer(const LocdServer&) = delete;
   LocdServer& operator=(const LocdServer&) = delete;
 
-  // Binds and starts serving. FAILED_PRECONDITION without keys and without insecure_dev;
-  // UNAVAILABLE if the address cannot be bound.
+  // Opens the data dir, binds, recovers the stored state (health NOT_SERVING and every call
+  // UNAVAILABLE meanwhile), then serves. FAILED_PRECONDITION without keys and without
+  // insecure_dev, or when another process holds the data dir; UNAVAILABLE if the address
+  // cannot be bound; INTERNAL for a corrupt or unreadable store (nothing is served then).
   Status Start();
+  const RecoveryReport& recovery() const { return recovery_; }
+  Store* store() { return store_.get(); }
+  CommitLog& commit_log() { return *log_; }
   // The bound port (after Start).
   int port() const { return port_; }
   // "127.0.0.1:PORT" style address to reach this server on loopback.
@@ -79,7 +90,11 @@ class LocdServer {
   const ServerOptions& options() const { return options_; }
 
  private:
+  Status OpenState();
+
   ServerOptions options_;
+  std::unique_ptr<Store> store_;
+  std::unique_ptr<CommitLog> log_;
   std::unique_ptr<KeyStore> keys_;
   std::unique_ptr<WatchHub> hub_;
   std::unique_ptr<Engine> engine_;
@@ -89,6 +104,9 @@ class LocdServer {
   std::unique_ptr<grpc::Server> server_;
   int port_ = 0;
   std::atomic<bool> shutting_down_{false};
+  std::atomic<bool> ready_{false};
+  RecoveryReport recovery_;
+  std::thread history_loader_;
   bool started_ = false;
   bool shut_down_ = false;
 };

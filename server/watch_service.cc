@@ -41,7 +41,7 @@ class WatchStream final : public grpc::ServerWriteReactor<v1::WatchResponse>, pu
     buf_.set_conflated(item.conflated);
     buf_.set_conflated_total(item.conflated_total);
     buf_.set_zone_events_dropped_total(item.zone_events_dropped_total);
-    SetTimestamp(NowUnixNs(), buf_.mutable_server_time());
+    convert::SetTimestampNanos(NowUnixNs(), buf_.mutable_server_time());
     StartWrite(&buf_);
   }
   void Finish(Status status) override { grpc::ServerWriteReactor<v1::WatchResponse>::Finish(ToGrpc(status)); }

@@ -6,6 +6,8 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <csignal>
+#include <filesystem>
 #include <cmath>
 #include <iostream>
 #include <map>
@@ -94,7 +96,7 @@ class DeterminismTest : public ::testing::TestWithParam<Case> {
     v1::CreateSiteRequest sreq;
     sreq.set_parent("tenants/det");
     sreq.set_site_id(site_id);
-    client::SiteMapSpecToProto(sc.map, sreq.mutable_map());
+    convert::SiteMapSpecToProto(sc.map, sreq.mutable_map());
     sreq.mutable_map()->set_name(site + "/map");
     v1::Site s;
     auto sctx = conn_->NewContext(site, 10);
@@ -104,7 +106,7 @@ class DeterminismTest : public ::testing::TestWithParam<Case> {
       v1::CreateDeviceRequest dreq;
       dreq.set_parent(site);
       dreq.set_device_id(id);
-      client::DeviceConfigToProto(cfg, vehicle ? v1::DEVICE_KIND_VEHICLE : v1::DEVICE_KIND_HANDHELD,
+      convert::DeviceConfigToProto(cfg, vehicle ? v1::DEVICE_KIND_VEHICLE : v1::DEVICE_KIND_HANDHELD,
                                   dreq.mutable_device());
       v1::Device d;
       auto dctx = conn_->NewContext(site, 10);
@@ -114,7 +116,7 @@ class DeterminismTest : public ::testing::TestWithParam<Case> {
       if (sc.initial_pose) {
         v1::SetPoseRequest preq;
         preq.set_device(client::DeviceName(site, id));
-        client::SetTimestampNanos(0, preq.mutable_time());
+        convert::SetTimestampNanos(0, preq.mutable_time());
         preq.set_x(sc.initial_pose->pose.x());
         preq.set_y(sc.initial_pose->pose.y());
         preq.set_theta(sc.initial_pose->pose.z());
@@ -144,7 +146,7 @@ class DeterminismTest : public ::testing::TestWithParam<Case> {
   }
 
   // The daemon's poses of `device` against the offline replay.
-  void Compare(const std::string& device, const Offline& off) {
+  void Compare(const std::string& device, const Offline& off, bool resent = false) {
     // Counters: every event applied once.
     v1::GetDeviceStatsRequest sreq;
     sreq.set_device(device);
@@ -153,7 +155,9 @@ class DeterminismTest : public ::testing::TestWithParam<Case> {
     ASSERT_TRUE(conn_->query().GetDeviceStats(sctx.get(), sreq, &st).ok());
     EXPECT_EQ(st.accepted_seq(), off.last_seq);
     EXPECT_EQ(st.applied_seq(), off.last_seq);
-    EXPECT_EQ(st.duplicates_dropped(), 0u);
+    if (!resent) {
+      EXPECT_EQ(st.duplicates_dropped(), 0u);  // resent events are dropped, never applied
+    }
     EXPECT_EQ(st.rejected_late(), 0u);
     EXPECT_EQ(st.rejected_invalid(), 0u);
 
@@ -178,11 +182,11 @@ class DeterminismTest : public ::testing::TestWithParam<Case> {
       auto tctx = conn_->NewContext(device, 30);
       ASSERT_TRUE(conn_->query().GetTrajectory(tctx.get(), treq, &tr).ok());
       for (const auto& q : tr.poses())
-        if (traj.empty() || client::TimestampNanos(q.time()) > client::TimestampNanos(traj.back().time()))
+        if (traj.empty() || convert::TimestampNanos(q.time()) > convert::TimestampNanos(traj.back().time()))
           traj.push_back(q);
       if (!tr.truncated() || tr.poses().empty()) break;
       start = tr.poses(tr.poses_size() - 1).time();
-      client::SetTimestampNanos(client::TimestampNanos(start) + 1, &start);
+      convert::SetTimestampNanos(convert::TimestampNanos(start) + 1, &start);
       have_start = true;
     }
     ASSERT_GT(traj.size(), 10u);
@@ -191,7 +195,7 @@ class DeterminismTest : public ::testing::TestWithParam<Case> {
       auto it = off.by_seq.find(q.seq());
       if (it == off.by_seq.end()) continue;  // e.g. the SetPose entry (seq 0)
       ExpectPoseEq(q, it->second, "trajectory at seq " + std::to_string(q.seq()));
-      EXPECT_EQ(client::TimestampNanos(q.time()), off.t_ns.at(q.seq()));
+      EXPECT_EQ(convert::TimestampNanos(q.time()), off.t_ns.at(q.seq()));
       ++compared;
       if (::testing::Test::HasFailure()) return;
     }
@@ -204,7 +208,7 @@ class DeterminismTest : public ::testing::TestWithParam<Case> {
       const v1::Pose& ref = traj[static_cast<size_t>(f * (traj.size() - 1))];
       if (ref.seq() == 0) continue;
       google::protobuf::Timestamp t;
-      client::SetTimestampNanos(client::TimestampNanos(ref.time()) + 1000, &t);  // 1 us after
+      convert::SetTimestampNanos(convert::TimestampNanos(ref.time()) + 1000, &t);  // 1 us after
       v1::GetPoseAtRequest areq;
       areq.set_device(device);
       *areq.mutable_time() = t;
@@ -276,7 +280,7 @@ TEST_P(DeterminismTest, DaemonPosesEqualOfflineReplay) {
     for (const sim::LogRecord& r : read->records) {
       if (r.kind != sim::LogRecord::Kind::kEvent) continue;
       v1::Event e;
-      client::EventToProto(r.event, lib_device, r.seq, &e);
+      convert::EventToProto(r.event, lib_device, r.seq, &e);
       ASSERT_TRUE(s.AddProto(std::move(e)).ok());
     }
     ASSERT_TRUE(s.Flush(/*server_flush=*/true).ok());
@@ -298,6 +302,138 @@ TEST_P(DeterminismTest, DaemonPosesEqualOfflineReplay) {
   if (HasFatalFailure()) return;
   Compare(client::DeviceName(site, lib_device), off);
   Compare(client::DeviceName(site, cli_device), off);
+  std::remove(log_path.c_str());
+}
+
+// Durability: the same log streamed into a daemon with a data dir that is killed (SIGKILL) at
+// moments while the client streams, and once stopped gracefully; after every restart the
+// client resends what was not acknowledged. The final state — pose, stats, the whole retained
+// trajectory, pose-at — equals the offline replay to 1e-9: nothing acknowledged was lost,
+// nothing applied twice, and snapshots + log replay rebuilt the exact state.
+TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
+  const Case& c = GetParam();
+  auto sc_or = sim::LoadScenarioFile(std::string(LOCD_SOURCE_DIR) + "/tests/scenarios/" + c.scenario);
+  ASSERT_TRUE(sc_or.ok()) << sc_or.status().ToString();
+  sim::Scenario sc = *sc_or;
+  auto log_or = sim::Simulate(sc, c.seed);
+  ASSERT_TRUE(log_or.ok()) << log_or.status().ToString();
+  sim::EventLog log = std::move(*log_or);
+  std::erase_if(log.records, [&](const sim::LogRecord& r) { return r.t > c.max_sim_seconds; });
+  const std::string log_path = testing::TempPath(PrintCase({c, 0}) + "_crash.jsonl");
+  ASSERT_TRUE(sim::WriteEventLogFile(log_path, log).ok());
+  auto read = sim::ReadEventLogFile(log_path);
+  ASSERT_TRUE(read.ok()) << read.status().ToString();
+  auto map = SiteMap::Create(sc.map);
+  ASSERT_TRUE(map.ok());
+  auto steps = sim::PrepareReplay(*read, **map, sc.device_id, log_path);
+  ASSERT_TRUE(steps.ok()) << steps.status().ToString();
+  Offline off;
+  sim::FilterSetup setup{*map, sc.device, sc.initial_pose, sc.scoring.heading};
+  ASSERT_TRUE(sim::RunFilter(*steps, setup, c.filter, c.seed, [&](const sim::ReplayStep& st, const Estimate& e) {
+                off.by_seq[st.seq] = e;
+                off.t_ns[st.seq] = NanosFromSeconds(st.t);
+                off.last_seq = std::max(off.last_seq, st.seq);
+              }).ok());
+  DeviceConfig cfg = sc.device;
+  cfg.filter.seed = c.seed;
+  ASSERT_TRUE(ParseFilterSpec(c.filter, &cfg.filter).ok());
+  const bool vehicle = sc.odometry.enabled || sc.rfid.enabled || sc.use_labyrinth;
+  std::vector<v1::Event> events;
+  for (const sim::LogRecord& r : read->records) {
+    if (r.kind != sim::LogRecord::Kind::kEvent) continue;
+    v1::Event e;
+    convert::EventToProto(r.event, sc.device_id, r.seq, &e);
+    events.push_back(std::move(e));
+  }
+
+  const std::string dir = testing::TempPath(PrintCase({c, 0}) + "_crash.data");
+  std::filesystem::remove_all(dir);
+  const std::vector<std::string> args = {"--insecure-dev", "--history-size", "100000", "--history-interval", "0.1",
+                                         "--data-dir", dir, "--snapshot-interval", "1"};
+  Connection* const suite_conn = conn_;
+  auto proc = std::make_unique<testing::LocdProcess>(args, "locd_crash");
+  ASSERT_TRUE(proc->WaitReady()) << proc->Output();
+  auto conn = proc->Connect();
+  conn_ = conn.get();
+  {
+    v1::CreateTenantRequest req;
+    req.set_tenant_id("det");
+    v1::Tenant t;
+    auto ctx = conn_->NewContext("tenants/det", 10);
+    ASSERT_TRUE(conn_->admin().CreateTenant(ctx.get(), req, &t).ok());
+  }
+  const std::string site_id = "crash";
+  const std::string site = client::SiteName("det", site_id);
+  Provision(sc, site_id, {sc.device_id}, cfg, vehicle);
+  if (HasFatalFailure()) {
+    conn_ = suite_conn;
+    return;
+  }
+  const std::string device = client::DeviceName(site, sc.device_id);
+  constexpr int kRestarts = 4;
+  uint64_t acked = 0;
+  for (int k = 0; k <= kRestarts; ++k) {
+    const size_t end = events.size() * static_cast<size_t>(k + 1) / (kRestarts + 1);
+    client::IngestOptions io;
+    io.site = site;
+    io.max_batch_events = 50;
+    auto session = std::make_unique<client::IngestSession>(conn_, io);
+    std::thread killer;
+    const bool graceful = k == 2;
+    if (k < kRestarts) {
+      // Mid-stream: the kill lands while batches are in flight.
+      killer = std::thread([&proc, k, graceful] {
+        std::this_thread::sleep_for(std::chrono::milliseconds(40 + 30 * k));
+        proc->process().Signal(graceful ? SIGTERM : SIGKILL);
+      });
+    }
+    for (const auto& e : events) {
+      if (e.seq() <= acked || e.seq() > events[end - 1].seq()) continue;
+      if (!session->AddProto(v1::Event(e)).ok()) break;
+    }
+    (void)session->Flush(/*server_flush=*/k == kRestarts);
+    (void)session->Close(k == kRestarts ? 60 : 5);
+    acked = std::max(acked, session->AcceptedSeq(sc.device_id));
+    session.reset();
+    if (killer.joinable()) killer.join();
+    if (k == kRestarts) break;
+    const int rc = proc->process().Wait(30);
+    EXPECT_EQ(rc, graceful ? 0 : 128 + SIGKILL) << proc->Output();
+    conn_ = nullptr;
+    conn.reset();
+    proc = std::make_unique<testing::LocdProcess>(args, "locd_crash");
+    ASSERT_TRUE(proc->WaitReady()) << proc->Output();
+    conn = proc->Connect();
+    conn_ = conn.get();
+    // What the restarted daemon holds is at least what it acknowledged before the crash.
+    v1::GetDeviceStatsRequest sreq;
+    sreq.set_device(device);
+    v1::DeviceStats st;
+    auto sctx = conn_->NewContext(device, 10);
+    ASSERT_TRUE(conn_->query().GetDeviceStats(sctx.get(), sreq, &st).ok());
+    EXPECT_GE(st.accepted_seq(), acked) << "acknowledged events lost in restart " << k;
+    std::cout << "restart " << k << (graceful ? " (SIGTERM)" : " (SIGKILL)") << ": acknowledged " << acked
+              << ", the daemon holds " << st.accepted_seq() << "\n";
+  }
+  EXPECT_EQ(acked, off.last_seq);
+  WaitApplied(device, off.last_seq);
+  // The retained history comes back from the store after serving started: wait for it.
+  for (int i = 0; i < 200; ++i) {
+    v1::GetTrajectoryRequest treq;
+    treq.set_device(device);
+    treq.set_max_points(1);
+    v1::Trajectory tr;
+    auto tctx = conn_->NewContext(device, 10);
+    if (conn_->query().GetTrajectory(tctx.get(), treq, &tr).ok()) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  if (!HasFatalFailure()) Compare(device, off, /*resent=*/true);
+  conn_ = suite_conn;
+  conn.reset();
+  proc->process().Signal(SIGTERM);
+  EXPECT_EQ(proc->process().Wait(20), 0) << proc->Output();
+  proc.reset();
+  std::filesystem::remove_all(dir);
   std::remove(log_path.c_str());
 }
 
@@ -324,7 +460,7 @@ TEST_F(DeterminismTest, ResentEventsAreDroppedByTheDaemon) {
     if (r.kind != sim::LogRecord::Kind::kEvent) continue;
     if (events.size() == 4000) break;
     events.emplace_back();
-    client::EventToProto(r.event, "agv-1", r.seq, &events.back());
+    convert::EventToProto(r.event, "agv-1", r.seq, &events.back());
   }
   client::IngestOptions io;
   io.site = site;

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <filesystem>
 #include <memory>
 #include <string>
 #include <thread>
@@ -17,13 +18,28 @@ namespace locd::testing {
 class LocdProcess {
  public:
   // Starts `locd --listen 127.0.0.1:PORT <extra>` and waits until it answers (bounded).
+  // Without --data-dir / --ephemeral / --demo in `extra`, the daemon gets a fresh data dir of
+  // its own (the durable default of production), removed at destruction.
   explicit LocdProcess(std::vector<std::string> extra, const std::string& name = "locd") {
     port_ = FreePort();
     address_ = "127.0.0.1:" + std::to_string(port_);
     std::vector<std::string> argv = {LOCD_BIN, "--listen", address_, "--log-level", "warn"};
+    bool has_state = false;
+    for (const auto& a : extra)
+      if (a == "--data-dir" || a == "--ephemeral" || a == "--demo" || a.rfind("--data-dir=", 0) == 0) has_state = true;
+    if (!has_state) {
+      own_dir_ = TempPath(name + "_" + std::to_string(port_) + ".data");
+      std::filesystem::remove_all(own_dir_);
+      argv.push_back("--data-dir");
+      argv.push_back(own_dir_);
+    }
     argv.insert(argv.end(), extra.begin(), extra.end());
     log_ = TempPath(name + ".log");
     proc_ = std::make_unique<ChildProcess>(argv, log_);
+  }
+  ~LocdProcess() {
+    proc_.reset();
+    if (!own_dir_.empty()) std::filesystem::remove_all(own_dir_);
   }
 
   // Returns true iff the server answers a health-like call within timeout_s.
@@ -64,6 +80,7 @@ class LocdProcess {
   int port_ = 0;
   std::string address_;
   std::string log_;
+  std::string own_dir_;
   std::unique_ptr<ChildProcess> proc_;
 };
 

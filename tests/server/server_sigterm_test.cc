@@ -51,7 +51,7 @@ TEST(SigtermTest, EndsCleanlyWithStreamsOpen) {
   pid_t pid = fork();
   ASSERT_GE(pid, 0);
   if (pid == 0) {
-    execl(LOCD_BINARY, LOCD_BINARY, "--listen", addr.c_str(), "--admin-key", key, "--log-level", "info",
+    execl(LOCD_BINARY, LOCD_BINARY, "--ephemeral", "--listen", addr.c_str(), "--admin-key", key, "--log-level", "info",
           "--shutdown-grace-ms", "10000", static_cast<char*>(nullptr));
     _exit(127);
   }
@@ -143,7 +143,7 @@ TEST(SigtermTest, RefusesToStartWithoutKeys) {
     unsetenv("LOCD_ADMIN_KEY");
     unsetenv("LOCD_INSECURE_DEV");
     const std::string addr = "127.0.0.1:" + std::to_string(FreePort());
-    execl(LOCD_BINARY, LOCD_BINARY, "--listen", addr.c_str(), "--log-level", "off", static_cast<char*>(nullptr));
+    execl(LOCD_BINARY, LOCD_BINARY, "--ephemeral", "--listen", addr.c_str(), "--log-level", "off", static_cast<char*>(nullptr));
     _exit(127);
   }
   const int status = WaitPid(pid, std::chrono::seconds(30));

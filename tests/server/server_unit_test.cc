@@ -81,16 +81,16 @@ class PipelineTest : public ::testing::Test {
     o.reorder_window_ns = 100'000'000;  // 100 ms
     o.history_interval_ns = 0;
     o.history_capacity = 5;
-    p_ = std::make_unique<DevicePipeline>(dev_.get(), std::make_unique<testing::IntegratorEstimator>(), map_, 1, o,
-                                          nullptr);
+    sink_ = std::make_unique<DeviceSink>(dev_.get(), nullptr, o.history_capacity);
+    p_ = std::make_unique<DevicePipeline>(DeviceIdentity{dev_->name, dev_->id, dev_->site_name}, spec,
+                                          std::make_unique<testing::IntegratorEstimator>(), map_, 1, o, sink_.get());
   }
   void Offer(uint64_t seq, double t, double dx, double dtheta = 0) {
-    ValidatedEvent e;
-    e.seq = seq;
-    e.t_ns = NanosFromSeconds(t);
-    e.ev.t = SecondsFromNanos(e.t_ns);
-    e.ev.payload = OdometryIncrement{dx, 0, dtheta, 0};
-    p_->Offer(std::move(e), *map_, 1, &out_);
+    const int64_t t_ns = NanosFromSeconds(t);
+    ResolvedEvent ev;
+    ev.t = SecondsFromNanos(t_ns);
+    ev.payload = OdometryIncrement{dx, 0, dtheta, 0};
+    p_->Offer(seq, t_ns, ev, *map_, 1, /*now_ns=*/0, &out_);
   }
   Vec3 Pose() {
     p_->Publish();
@@ -98,6 +98,7 @@ class PipelineTest : public ::testing::Test {
   }
   std::shared_ptr<const SiteMap> map_;
   std::shared_ptr<Device> dev_;
+  std::unique_ptr<DeviceSink> sink_;
   std::unique_ptr<DevicePipeline> p_;
   DeviceBatchOutcome out_;
 };
@@ -111,7 +112,7 @@ TEST_F(PipelineTest, BuffersWithinWindowAndReleasesInTimeOrder) {
   Offer(4, 1.20, 1.0);                   // watermark 1.10 releases seq 1, 3, 2
   EXPECT_EQ(p_->Ack().applied_seq, 3u);  // seq 4 still buffered
   EXPECT_EQ(p_->Ack().buffered, 1u);
-  p_->FlushAll(&out_);
+  p_->FlushAll(0, &out_);
   const Vec3 x = Pose();
   // 1 m along x, turn -90 deg, turn +90 deg, 1 m along x: (2, 0).
   EXPECT_NEAR(x.x(), 2.0, 1e-12);
@@ -128,7 +129,7 @@ TEST_F(PipelineTest, RejectsEventsOlderThanTheWatermarkAndCountsThem) {
   EXPECT_EQ(out_.rejected_list[0].status.code(), StatusCode::kFailedPrecondition);
   EXPECT_EQ(out_.rejected_list[0].seq, 2u);
   EXPECT_EQ(p_->Ack().accepted_seq, 2u);  // a resend of seq 2 is a duplicate, not re-judged
-  p_->FlushAll(&out_);
+  p_->FlushAll(0, &out_);
   EXPECT_NEAR(Pose().x(), 1.0, 1e-12);
   EXPECT_EQ(dev_->stats().rejected_late, 1u);
 }
@@ -137,7 +138,7 @@ TEST_F(PipelineTest, DuplicatesAreDroppedAndHistoryIsBounded) {
   for (uint64_t s = 1; s <= 10; ++s) Offer(s, 0.5 * static_cast<double>(s), 0.1);
   for (uint64_t s = 1; s <= 10; ++s) Offer(s, 0.5 * static_cast<double>(s), 0.1);
   EXPECT_EQ(out_.duplicates, 10u);
-  p_->FlushAll(&out_);
+  p_->FlushAll(0, &out_);
   EXPECT_NEAR(Pose().x(), 1.0, 1e-12);
   EXPECT_EQ(dev_->history_size(), 5u);
   HistoryEntry h;
