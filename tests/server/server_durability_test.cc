@@ -1,0 +1,130 @@
+// Durability of the in-process daemon (LocdServer with a data dir): the catalog, keys and
+// device state survive a restart; a second daemon on the same data dir is refused; a data dir
+// that is not a locd store, or whose store is damaged, is refused naming what is wrong — never
+// started empty over it. The kill -9 cases run against the real binary in
+// tests/clients/e2e_determinism_test.cc (KilledAndRestartedDaemonEndsInTheSameState).
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <future>
+
+#include "server/auth.h"
+#include "server/catalog.h"
+#include "server/server.h"
+#include "tests/server/test_server.h"
+
+namespace locd {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string TempDir(const std::string& name) {
+  const fs::path p = fs::temp_directory_path() / ("locd_durability_" + std::to_string(getpid()) + "_" + name);
+  fs::remove_all(p);
+  return p.string();
+}
+
+server::ServerOptions Options(const std::string& dir) {
+  server::ServerOptions o;
+  o.listen = "127.0.0.1:0";
+  o.admin_key = testing::kGlobalKey;
+  o.data_dir = dir;
+  o.engine.workers = 2;
+  o.engine.pipeline.history_interval_ns = 0;
+  o.engine.snapshot_interval = std::chrono::milliseconds(0);  // only at shutdown
+  return o;
+}
+
+TEST(Durability, CatalogKeysAndPosesSurviveARestart) {
+  const std::string dir = TempDir("restart");
+  std::string secret;
+  Vec3 pose_before;
+  {
+    server::LocdServer s(Options(dir));
+    ASSERT_TRUE(s.Start().ok());
+    ASSERT_TRUE(s.catalog().CreateTenant("acme", "Acme").ok());
+    ASSERT_TRUE(s.keys().Create("acme", server::Role::kRead, "reader", &secret).ok());
+    SiteMapSpec map;
+    map.tags.push_back({"T1", Vec2(0, 0), 0});
+    map.tags.push_back({"T2", Vec2(1, 0), 0});
+    ASSERT_TRUE(s.catalog().CreateSite("acme", "dc", "DC", &map).ok());
+    DeviceSpec spec;
+    spec.config.filter.kind = "odometry";
+    auto d = s.catalog().CreateDevice("acme", "dc", "agv", spec);
+    ASSERT_TRUE(d.ok()) << d.status().ToString();
+    std::promise<StatusOr<std::shared_ptr<const server::PoseSnapshot>>> p;
+    s.engine().SetPose(d->device, NanosFromSeconds(1.0), Vec3(2, 3, 0.5), Mat3::Identity() * 0.01,
+                       [&](auto r) { p.set_value(std::move(r)); });
+    auto r = p.get_future().get();
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    pose_before = (*r)->est.pose;
+    s.Shutdown();
+  }
+  server::LocdServer s(Options(dir));
+  ASSERT_TRUE(s.Start().ok());
+  EXPECT_EQ(s.recovery().tenants, 1u);
+  EXPECT_EQ(s.recovery().devices, 1u);
+  EXPECT_EQ(s.recovery().snapshots, 1u);  // the shutdown snapshot
+  auto principal = s.keys().Authenticate(secret);
+  ASSERT_TRUE(principal.ok()) << "the API key did not survive the restart";
+  EXPECT_EQ(principal->tenant, "acme");
+  auto site = s.catalog().FindSite("acme", "dc");
+  ASSERT_TRUE(site.ok());
+  EXPECT_EQ((*site)->map().map->tags().size(), 2u);
+  auto dev = s.catalog().FindDevice("acme", "dc", "agv");
+  ASSERT_TRUE(dev.ok());
+  const auto latest = (*dev)->latest();
+  EXPECT_EQ(latest->est.status, TrackStatus::kTracking);
+  EXPECT_EQ(latest->est.pose, pose_before);  // bit for bit
+  s.Shutdown();
+  fs::remove_all(dir);
+}
+
+TEST(Durability, ASecondDaemonOnTheSameDataDirIsRefused) {
+  const std::string dir = TempDir("second");
+  server::LocdServer a(Options(dir));
+  ASSERT_TRUE(a.Start().ok());
+  server::LocdServer b(Options(dir));
+  const Status st = b.Start();
+  EXPECT_EQ(st.code(), StatusCode::kFailedPrecondition) << st.ToString();
+  EXPECT_NE(st.message().find("in use by another locd"), std::string::npos) << st.ToString();
+  a.Shutdown();
+  fs::remove_all(dir);
+}
+
+TEST(Durability, ADirectoryThatIsNotAStoreIsRefused) {
+  const std::string dir = TempDir("foreign");
+  fs::create_directories(dir);
+  std::ofstream(dir + "/notes.txt") << "someone else's data";
+  server::LocdServer s(Options(dir));
+  const Status st = s.Start();
+  EXPECT_EQ(st.code(), StatusCode::kFailedPrecondition) << st.ToString();
+  EXPECT_NE(st.message().find("holds no locd store"), std::string::npos) << st.ToString();
+  EXPECT_TRUE(fs::exists(dir + "/notes.txt"));
+  fs::remove_all(dir);
+}
+
+TEST(Durability, ADamagedStoreIsRefusedNamingTheFile) {
+  const std::string dir = TempDir("damaged");
+  {
+    server::LocdServer s(Options(dir));
+    ASSERT_TRUE(s.Start().ok());
+    ASSERT_TRUE(s.catalog().CreateTenant("acme", "Acme").ok());
+    s.Shutdown();
+  }
+  // The store's CURRENT file names its manifest; remove what it names.
+  std::ifstream in(dir + "/CURRENT");
+  std::string manifest;
+  std::getline(in, manifest);
+  ASSERT_FALSE(manifest.empty());
+  fs::remove(dir + "/" + manifest);
+  server::LocdServer s(Options(dir));
+  const Status st = s.Start();
+  EXPECT_EQ(st.code(), StatusCode::kInternal) << st.ToString();
+  EXPECT_NE(st.message().find(dir), std::string::npos) << st.ToString();
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace locd
