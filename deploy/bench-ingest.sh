@@ -8,7 +8,9 @@
 #   DEVICES="100" DURATION=5 deploy/bench-ingest.sh
 #   MEM_DEVICES=200 deploy/bench-ingest.sh      # devices per filter kind for the RSS figures
 #
-# Environment: LOCD_BUILD_DIR (default build), DEVICES, DURATION, STREAMS, MEM_DEVICES,
+#   LOCD_STATE="--data-dir DIR --sync always" deploy/bench-ingest.sh   # durable (DIR is replaced)
+#
+# Environment: LOCD_BUILD_DIR (default build), LOCD_STATE, DEVICES, DURATION, STREAMS, MEM_DEVICES,
 # SKIP_MEMORY=1. Everything listens on 127.0.0.1 only and stops by itself.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -40,7 +42,11 @@ trap cleanup EXIT
 
 start_locd() {
   LOCD_PORT=$(free_port)
-  "$LOCD" --listen "127.0.0.1:$LOCD_PORT" --insecure-dev --log-level warn "$@" > "$OUT/locd.log" 2>&1 &
+  # LOCD_STATE: --ephemeral (default) or e.g. "--data-dir DIR --sync always" (a fresh DIR per start).
+  local state=${LOCD_STATE:---ephemeral}
+  if [[ "$state" == *--data-dir* ]]; then rm -rf "$OUT/data"; state="${state//DIR/$OUT/data}"; fi
+  # shellcheck disable=SC2086
+  "$LOCD" --listen "127.0.0.1:$LOCD_PORT" --insecure-dev --log-level warn $state "$@" > "$OUT/locd.log" 2>&1 &
   LOCD_PID=$!
   PIDS+=("$LOCD_PID")
   wait_port "$LOCD_PORT" || { echo "bench-ingest: locd did not start" >&2; cat "$OUT/locd.log" >&2; exit 1; }
