@@ -1,7 +1,8 @@
 // Clang thread-safety annotations (https://clang.llvm.org/docs/ThreadSafetyAnalysis.html) and
-// the annotated mutex the server uses, so that "protected by mu_" is checked by the compiler:
-// `tests/thread_safety_check.sh` compiles server/ with clang -Wthread-safety -Werror. Under
-// GCC the macros expand to nothing.
+// the annotated mutex the server uses, so that "protected by mu_" can be checked by the
+// compiler: building server/ with clang and -Wthread-safety reports a guarded field touched
+// without its lock. (Not yet part of CI: the default build is GCC, where the macros expand to
+// nothing.)
 //
 // Usage (LevelDB/Abseil style):
 //   mutable Mutex mu_;
