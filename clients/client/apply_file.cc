@@ -11,6 +11,7 @@
 #include <string_view>
 
 #include "clients/client/convert.h"
+#include "core/filters/filter_spec.h"
 
 namespace locd::client {
 
@@ -231,33 +232,29 @@ void ParseMap(const Node& n, v1::SiteMap* m) {
   }
 }
 
+// A filter: a filter spec ("cekf", "pf:1000", "ekf_wifi:unconstrained"; the one parser of
+// core/filters/filter_spec.h) or a mapping. Both accept the same kinds and particle counts.
 void ParseFilter(const Node& n, v1::FilterConfig* f) {
   if (n.IsScalar()) {
-    // "cekf", "pf:1000", "ekf_wifi:unconstrained".
-    const std::string s = n.String();
-    const size_t colon = s.find(':');
-    f->set_kind(s.substr(0, colon));
-    if (colon != std::string::npos) {
-      const std::string arg = s.substr(colon + 1);
-      if (f->kind() == "pf") {
-        try {
-          f->set_particles(std::stoi(arg));
-        } catch (...) {
-          n.Fail("pf:N needs a particle count, got '" + arg + "'");
-        }
-      } else if (f->kind() == "ekf_wifi" && (arg == "unconstrained" || arg == "constrained")) {
-        f->set_speed_constraint(arg == "constrained");
-      } else {
-        n.Fail("unknown filter option '" + arg + "'");
-      }
-    }
+    auto spec = ParseFilterSpec(n.String());
+    if (!spec.ok()) n.Fail(spec.status().message());
+    convert::FilterSpecToProto(*spec, f);
     return;
   }
   n.CheckKeys({"kind", "particles", "speed_constraint", "seed"});
-  if (n.Has("kind")) f->set_kind(n.Get("kind").String());
+  if (n.Has("kind")) {
+    Node k = n.Get("kind");
+    const std::string kind = k.String();
+    if (!kind.empty()) {  // empty: the device kind's default
+      const Status st = CheckFilterKind(kind);
+      if (!st.ok()) k.Fail(st.message());
+    }
+    f->set_kind(kind);
+  }
   if (n.Has("particles")) {
     Node p = n.Get("particles");
-    if (p.Int() <= 0) p.Fail("must be > 0");
+    const Status st = CheckParticleCount(p.Int());
+    if (!st.ok()) p.Fail(st.message());
     f->set_particles(static_cast<int32_t>(p.Int()));
   }
   if (n.Has("speed_constraint")) f->set_speed_constraint(n.Get("speed_constraint").Bool());

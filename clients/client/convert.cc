@@ -14,31 +14,6 @@ namespace locd::client {
 
 namespace v1 = locd::v1;
 
-void SetTimestampNanos(int64_t ns, google::protobuf::Timestamp* ts) {
-  int64_t s = ns / 1'000'000'000;
-  int64_t n = ns % 1'000'000'000;
-  if (n < 0) {
-    n += 1'000'000'000;
-    --s;
-  }
-  ts->set_seconds(s);
-  ts->set_nanos(static_cast<int32_t>(n));
-}
-
-int64_t TimestampNanos(const google::protobuf::Timestamp& ts) {
-  return ts.seconds() * 1'000'000'000 + ts.nanos();
-}
-
-google::protobuf::Timestamp TimestampFromSeconds(double t) {
-  google::protobuf::Timestamp ts;
-  SetTimestampNanos(NanosFromSeconds(t), &ts);
-  return ts;
-}
-
-double SecondsFromTimestamp(const google::protobuf::Timestamp& ts) {
-  return SecondsFromNanos(TimestampNanos(ts));
-}
-
 int64_t NowNanos() {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(
              std::chrono::system_clock::now().time_since_epoch())
@@ -70,7 +45,7 @@ StatusOr<google::protobuf::Timestamp> ParseTime(std::string_view text, std::stri
       double v = std::stod(s, &used);
       if (used != s.size() || !std::isfinite(v)) return bad("is not a number");
       if (v < 0) return bad("is before 1970");
-      return TimestampFromSeconds(v);
+      return convert::TimestampFromSeconds(v);
     } catch (...) {
       return bad("is not a number");
     }
@@ -79,142 +54,6 @@ StatusOr<google::protobuf::Timestamp> ParseTime(std::string_view text, std::stri
   if (!google::protobuf::util::TimeUtil::FromString(s, &ts))
     return bad("is neither seconds since the epoch nor RFC 3339 (2024-05-01T12:00:00Z)");
   return ts;
-}
-
-void EventToProto(const Event& e, std::string_view device, uint64_t seq, v1::Event* out) {
-  out->set_device(std::string(device));
-  out->set_seq(seq);
-  SetTimestampNanos(NanosFromSeconds(e.t), out->mutable_time());
-  if (const auto* o = std::get_if<OdometryIncrement>(&e.payload)) {
-    auto* p = out->mutable_odometry();
-    p->set_dx(o->dx);
-    p->set_dy(o->dy);
-    p->set_dtheta(o->dtheta);
-    p->set_dphi_e(o->dphi_e);
-  } else if (const auto* u = std::get_if<ImuIncrement>(&e.payload)) {
-    auto* p = out->mutable_imu();
-    p->set_dvx(u->dvx);
-    p->set_dvy(u->dvy);
-    p->set_dtheta(u->dtheta);
-  } else if (const auto* r = std::get_if<RfidScanEvent>(&e.payload)) {
-    auto* p = out->mutable_rfid();
-    for (const auto& id : r->tag_ids) p->add_tag_ids(id);
-  } else {
-    const auto& w = std::get<WifiScanEvent>(e.payload);
-    auto* p = out->mutable_wifi();
-    for (const auto& rd : w.readings) {
-      auto* q = p->add_readings();
-      q->set_ap_id(rd.ap_id);
-      q->set_rssi_dbm(rd.rssi_dbm);
-    }
-  }
-}
-
-StatusOr<Event> EventFromProto(const v1::Event& e) {
-  Event out;
-  out.t = SecondsFromNanos(TimestampNanos(e.time()));
-  switch (e.payload_case()) {
-    case v1::Event::kOdometry:
-      out.payload = OdometryIncrement{e.odometry().dx(), e.odometry().dy(), e.odometry().dtheta(),
-                                      e.odometry().dphi_e()};
-      break;
-    case v1::Event::kImu:
-      out.payload = ImuIncrement{e.imu().dvx(), e.imu().dvy(), e.imu().dtheta()};
-      break;
-    case v1::Event::kRfid: {
-      RfidScanEvent r;
-      r.tag_ids.assign(e.rfid().tag_ids().begin(), e.rfid().tag_ids().end());
-      out.payload = std::move(r);
-      break;
-    }
-    case v1::Event::kWifi: {
-      WifiScanEvent w;
-      for (const auto& rd : e.wifi().readings()) w.readings.push_back({rd.ap_id(), rd.rssi_dbm()});
-      out.payload = std::move(w);
-      break;
-    }
-    default:
-      return Status::InvalidArgument("event: no payload (odometry, imu, rfid or wifi)");
-  }
-  return out;
-}
-
-void SiteMapSpecToProto(const SiteMapSpec& spec, v1::SiteMap* out) {
-  for (const Tag& t : spec.tags) {
-    auto* p = out->add_tags();
-    p->set_id(t.id);
-    p->set_x(t.pos.x());
-    p->set_y(t.pos.y());
-    p->set_sigma(t.sigma);
-  }
-  for (const TagGrid& g : spec.tag_grids) {
-    auto* p = out->add_tag_grids();
-    p->set_id_prefix(g.id_prefix);
-    p->set_origin_x(g.origin.x());
-    p->set_origin_y(g.origin.y());
-    p->set_pitch(g.pitch);
-    p->set_rows(g.rows);
-    p->set_cols(g.cols);
-    p->set_sigma(g.sigma);
-  }
-  for (const auto& id : spec.removed_tags) out->add_removed_tags(id);
-  for (const AccessPoint& a : spec.access_points) {
-    auto* p = out->add_access_points();
-    p->set_id(a.id);
-    p->set_x(a.pos.x());
-    p->set_y(a.pos.y());
-    p->set_a_dbm(a.a_dbm);
-    p->set_n(a.n);
-    p->set_r_db2(a.r_db2);
-  }
-  for (const StorageArea& s : spec.storage_areas) {
-    auto* p = out->add_storage_areas();
-    p->set_id(s.id);
-    p->set_xmin(s.xmin);
-    p->set_xmax(s.xmax);
-    p->set_ymin(s.ymin);
-    p->set_ymax(s.ymax);
-    p->set_constrained(s.constrained == ConstrainedVelocity::kVx ? v1::CONSTRAINED_AXIS_VX
-                                                                  : v1::CONSTRAINED_AXIS_VY);
-    p->set_sigma(s.sigma);
-  }
-  for (const Zone& z : spec.zones) {
-    auto* p = out->add_zones();
-    p->set_id(z.id);
-    for (const Vec2& v : z.polygon) {
-      auto* q = p->add_polygon();
-      q->set_x(v.x());
-      q->set_y(v.y());
-    }
-  }
-}
-
-void DeviceConfigToProto(const DeviceConfig& cfg, v1::DeviceKind kind, v1::Device* out) {
-  out->set_kind(kind);
-  auto* r = out->mutable_rfid_reader();
-  r->set_antenna_x(cfg.reader.antenna.x);
-  r->set_antenna_y(cfg.reader.antenna.y);
-  r->set_antenna_phi(cfg.reader.antenna.theta);
-  r->set_shape(cfg.reader.shape == DetectionShape::kCircle ? v1::DETECTION_SHAPE_CIRCLE
-                                                            : v1::DETECTION_SHAPE_RECTANGLE);
-  r->set_radius(cfg.reader.radius);
-  r->set_width(cfg.reader.width);
-  r->set_height(cfg.reader.height);
-  for (int i = 0; i < 2; ++i)
-    for (int j = 0; j < 2; ++j) r->add_measurement_covariance(cfg.reader.R(i, j));
-  auto* o = out->mutable_odometry_noise();
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 4; ++j) o->add_alpha(cfg.odometry.alpha(i, j));
-  auto* m = out->mutable_imu_noise();
-  for (int i = 0; i < 3; ++i) m->add_p_diag(cfg.imu.P_diag(i));
-  for (int i = 0; i < 5; ++i) m->add_q_diag(cfg.imu.Q_diag(i));
-  for (int i = 0; i < 5; ++i) m->add_sigma0_diag(cfg.imu.sigma0_diag(i));
-  m->set_nominal_dt(cfg.imu.nominal_dt);
-  auto* f = out->mutable_filter();
-  f->set_kind(cfg.filter.kind);
-  f->set_particles(cfg.filter.particles);
-  f->set_speed_constraint(cfg.filter.speed_constraint);
-  f->set_seed(cfg.filter.seed);
 }
 
 std::string SiteName(std::string_view tenant, std::string_view site) {

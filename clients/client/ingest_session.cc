@@ -44,7 +44,7 @@ Status IngestSession::Add(std::string_view device, const Event& e, uint64_t* seq
     s = it->second.next_seq++;
   }
   if (seq) *seq = s;
-  EventToProto(e, device, s, pending_.add_events());
+  convert::EventToProto(e, device, s, pending_.add_events());
   if (static_cast<size_t>(pending_.events_size()) >= options_.max_batch_events) return Flush();
   return Status::Ok();
 }

@@ -199,7 +199,7 @@ void SyntheticDevice::Generate(int64_t until_ns, const std::string& device, uint
       v1::Event* e = out->Add();
       e->set_device(device);
       e->set_seq((*seq)++);
-      SetTimestampNanos(t, e->mutable_time());
+      convert::SetTimestampNanos(t, e->mutable_time());
       const Vec3 p = TruthAt(t).vec();
       if (odo) {
         const Vec3& a = last_odo_pose_;
@@ -245,7 +245,7 @@ void SyntheticDevice::Generate(int64_t until_ns, const std::string& device, uint
     v1::Event* e = out->Add();
     e->set_device(device);
     e->set_seq((*seq)++);
-    SetTimestampNanos(t, e->mutable_time());
+    convert::SetTimestampNanos(t, e->mutable_time());
     const Vec3 p = TruthAt(t).vec();
     if (imu) {
       // Velocity of the truth over the last IMU period (zero-order hold).

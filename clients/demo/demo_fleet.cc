@@ -52,8 +52,8 @@ class LoopedLapFeed final : public DeviceFeed {
       const int64_t t = t0_ns_ + lap_k_ * lap_ns_ + NanosFromSeconds(r.t);
       if (t > until_ns) return;
       v1::Event* e = out->add_events();
-      client::EventToProto(r.event, id_, static_cast<uint64_t>(lap_k_) * lap_.size() + r.seq, e);
-      client::SetTimestampNanos(t, e->mutable_time());
+      convert::EventToProto(r.event, id_, static_cast<uint64_t>(lap_k_) * lap_.size() + r.seq, e);
+      convert::SetTimestampNanos(t, e->mutable_time());
       if (++idx_ == lap_.size()) {
         idx_ = 0;
         ++lap_k_;

@@ -70,7 +70,7 @@ int RunReplay(const GlobalFlags& g, const ReplayFlags& f) {
     auto it = rename.find(r.device);
     const std::string& device = it == rename.end() ? r.device : it->second;
     locd::v1::Event e;
-    client::EventToProto(r.event, device, r.seq, &e);
+    convert::EventToProto(r.event, device, r.seq, &e);
     st = session.AddProto(std::move(e));
     if (!st.ok()) return Report(st);
     last_seq[device] = r.seq;

@@ -109,6 +109,16 @@ Status Rpc(const std::string& what, const grpc::Status& s) {
   return Status(st.code(), what + ": " + st.message());
 }
 
+// Sets the filter of `device` from a --vehicle-filter / --handheld-filter value (a filter spec,
+// core/filters/filter_spec.h); an empty value leaves the server's default.
+Status FilterFromFlag(const char* flag, const std::string& value, v1::Device* device) {
+  if (value.empty()) return Status::Ok();
+  auto spec = ParseFilterSpec(value);
+  if (!spec.ok()) return spec.status().WithPrefix(flag);
+  convert::FilterSpecToProto(*spec, device->mutable_filter());
+  return Status::Ok();
+}
+
 Status Provision(const Connection& c, const GlobalFlags& g, const SimulateFlags& f, const std::string& tenant,
                  const std::string& site_id, const std::string& site_name, const SiteMapSpec& map,
                  const std::vector<std::unique_ptr<SimDevice>>& devices) {
@@ -134,7 +144,7 @@ Status Provision(const Connection& c, const GlobalFlags& g, const SimulateFlags&
     req.set_parent("tenants/" + tenant);
     req.set_site_id(site_id);
     req.mutable_site()->set_display_name("locctl simulate");
-    client::SiteMapSpecToProto(map, req.mutable_map());
+    convert::SiteMapSpecToProto(map, req.mutable_map());
     req.mutable_map()->set_name(site_name + "/map");
     v1::Site s;
     auto ctx = c.NewContext(site_name, g.timeout_s);
@@ -147,19 +157,8 @@ Status Provision(const Connection& c, const GlobalFlags& g, const SimulateFlags&
     req.set_device_id(d->id);
     const bool vehicle = d->dev.kind() == client::SyntheticKind::kVehicle;
     req.mutable_device()->set_kind(vehicle ? v1::DEVICE_KIND_VEHICLE : v1::DEVICE_KIND_HANDHELD);
-    const std::string& filter = vehicle ? f.vehicle_filter : f.handheld_filter;
-    if (!filter.empty()) {
-      const size_t colon = filter.find(':');
-      auto* fc = req.mutable_device()->mutable_filter();
-      fc->set_kind(filter.substr(0, colon));
-      if (colon != std::string::npos) {
-        const std::string arg = filter.substr(colon + 1);
-        if (fc->kind() == "pf")
-          fc->set_particles(std::atoi(arg.c_str()));
-        else if (arg == "unconstrained" || arg == "constrained")
-          fc->set_speed_constraint(arg == "constrained");
-      }
-    }
+    LOCD_RETURN_IF_ERROR(vehicle ? FilterFromFlag("--vehicle-filter", f.vehicle_filter, req.mutable_device())
+                                 : FilterFromFlag("--handheld-filter", f.handheld_filter, req.mutable_device()));
     v1::Device out;
     auto ctx = c.NewContext(site_name, g.timeout_s);
     grpc::Status gs = c.admin().CreateDevice(ctx.get(), req, &out);
@@ -175,6 +174,12 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
   if (f.vehicles < 0 || f.handhelds < 0 || f.vehicles + f.handhelds == 0)
     return Report(Status::InvalidArgument("simulate: need --vehicles and/or --handhelds > 0"));
   if (f.batch_interval_s <= 0) return Report(Status::InvalidArgument("--batch-interval: must be > 0"));
+  {
+    v1::Device check;
+    Status fs = FilterFromFlag("--vehicle-filter", f.vehicle_filter, &check);
+    if (fs.ok()) fs = FilterFromFlag("--handheld-filter", f.handheld_filter, &check);
+    if (!fs.ok()) return Report(fs);
+  }
   std::string site_name = f.site, tenant, site_id;
   if (site_name.empty()) site_name = client::SiteName(f.tenant, "sim-" + std::to_string(getpid()));
   Status st = client::ParseSiteName(site_name, "--site", &tenant, &site_id);
@@ -259,7 +264,7 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
         std::lock_guard<std::mutex> l(watch_mu);
         watch_lat.push_back(static_cast<double>(now - sent) * 1e-9);
         if (r.pose().has_update_time())
-          estimate_lat.push_back(static_cast<double>(client::TimestampNanos(r.pose().update_time()) - sent) * 1e-9);
+          estimate_lat.push_back(static_cast<double>(convert::TimestampNanos(r.pose().update_time()) - sent) * 1e-9);
       }
       reader->Finish();
     });

@@ -62,6 +62,50 @@ TEST(ApplyFileTest, UnknownKindNamesLineAndField) {
   EXPECT_EQ(Error(text), "site.yaml:7:15: sites[0].devices[1].kind: unknown device kind 'truck' (vehicle or handheld)");
 }
 
+// A site with one vehicle whose filter is `filter` (YAML text).
+std::string WithFilter(const std::string& filter) {
+  return "sites:\n"
+         "  - name: tenants/acme/sites/s1\n"
+         "    devices:\n"
+         "      - id: agv-1\n"
+         "        kind: vehicle\n"
+         "        filter: " + filter + "\n";
+}
+
+// The filter field uses the one filter-spec parser (core/filters/filter_spec.h): the same kinds,
+// options and particle range as locsim and locctl simulate, in both forms.
+TEST(ApplyFileTest, FilterSpecsParseLikeEverywhereElse) {
+  auto s = Parse(WithFilter("ekf_wifi_mh:unconstrained"));  // refused before (ekf_wifi only)
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  const auto& f = s->sites[0].devices[0].device.filter();
+  EXPECT_EQ(f.kind(), "ekf_wifi_mh");
+  ASSERT_TRUE(f.has_speed_constraint());
+  EXPECT_FALSE(f.speed_constraint());
+  EXPECT_FALSE(f.has_particles());
+  s = Parse(WithFilter("cekf"));
+  ASSERT_TRUE(s.ok());
+  EXPECT_FALSE(s->sites[0].devices[0].device.filter().has_particles());  // server default kept
+  s = Parse(WithFilter("{kind: pf, particles: 1000000, seed: 3}"));
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  EXPECT_EQ(s->sites[0].devices[0].device.filter().particles(), 1000000);
+  s = Parse(WithFilter("{kind: '', speed_constraint: false}"));  // empty kind: the kind's default
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+
+  const std::string range = "particle count must be an integer in [1, 1000000]";
+  EXPECT_EQ(Error(WithFilter("pf:12x")), "site.yaml:6:17: sites[0].devices[0].filter: filter 'pf:12x': " + range);
+  EXPECT_EQ(Error(WithFilter("pf:0")), "site.yaml:6:17: sites[0].devices[0].filter: filter 'pf:0': " + range);
+  EXPECT_EQ(Error(WithFilter("cekf:3")),
+            "site.yaml:6:17: sites[0].devices[0].filter: filter 'cekf:3': 'cekf' takes no option '3'");
+  EXPECT_NE(Error(WithFilter("kalman")).find("sites[0].devices[0].filter: filter 'kalman': unknown kind 'kalman' "
+                                             "(known: odometry, cekf,"),
+            std::string::npos);
+  EXPECT_NE(Error(WithFilter("{kind: kalman}")).find("sites[0].devices[0].filter.kind: unknown kind 'kalman'"),
+            std::string::npos);
+  EXPECT_NE(Error(WithFilter("{kind: pf, particles: 2000000}")).find("sites[0].devices[0].filter.particles: " + range),
+            std::string::npos);
+  EXPECT_NE(Error(WithFilter("{kind: pf, particles: 0}")).find("filter.particles: " + range), std::string::npos);
+}
+
 TEST(ApplyFileTest, UnknownFieldNamesLineAndField) {
   const std::string text =
       "sites:\n"

@@ -1,4 +1,5 @@
-// core <-> proto conversions of the client library.
+// CLI helpers of the client library (times, names, kinds) and the synthetic fleet. The core <->
+// proto conversions are tested in tests/proto/convert_test.cc.
 #include "clients/client/convert.h"
 
 #include <gtest/gtest.h>
@@ -8,47 +9,6 @@
 
 namespace locd::client {
 namespace {
-
-TEST(ConvertTest, TimestampsRoundThroughNanosecondsLikeTheServer) {
-  for (double t : {0.0, 0.003, 1.234567891, 12345.000000001, 1.7e9 + 0.25}) {
-    const auto ts = TimestampFromSeconds(t);
-    EXPECT_EQ(TimestampNanos(ts), NanosFromSeconds(t));
-    EXPECT_EQ(SecondsFromTimestamp(ts), QuantizeTime(t));  // bit-identical to locsim's reader
-  }
-  google::protobuf::Timestamp ts;
-  SetTimestampNanos(1'500'000'001, &ts);
-  EXPECT_EQ(ts.seconds(), 1);
-  EXPECT_EQ(ts.nanos(), 500'000'001);
-}
-
-TEST(ConvertTest, EventsRoundTrip) {
-  const std::vector<Event> events = {
-      {0.003, OdometryIncrement{0.1, -0.2, 0.01, 0.001}},
-      {0.1, ImuIncrement{0.01, 0.02, -0.03}},
-      {0.02, RfidScanEvent{{"T1-2", "T3-4"}}},
-      {0.02, RfidScanEvent{}},
-      {2.0, WifiScanEvent{{{"ap1", -61.5}, {"ap2", -70}}}},
-  };
-  uint64_t seq = 1;
-  for (const Event& e : events) {
-    locd::v1::Event p;
-    EventToProto(e, "agv-1", seq, &p);
-    EXPECT_EQ(p.device(), "agv-1");
-    EXPECT_EQ(p.seq(), seq);
-    auto back = EventFromProto(p);
-    ASSERT_TRUE(back.ok());
-    EXPECT_EQ(back->t, QuantizeTime(e.t));
-    EXPECT_EQ(back->payload.index(), e.payload.index());
-    ++seq;
-  }
-  locd::v1::Event p;
-  EventToProto(events[4], "hh", 1, &p);
-  ASSERT_EQ(p.wifi().readings_size(), 2);
-  EXPECT_EQ(p.wifi().readings(0).ap_id(), "ap1");
-  EXPECT_EQ(p.wifi().readings(0).rssi_dbm(), -61.5);
-  locd::v1::Event empty;
-  EXPECT_FALSE(EventFromProto(empty).ok());
-}
 
 TEST(ConvertTest, ParseTimeAcceptsSecondsAndRfc3339) {
   auto a = ParseTime("1714564800.5", "--at");
@@ -79,27 +39,6 @@ TEST(ConvertTest, NamesAndKinds) {
   EXPECT_FALSE(ParseKind("truck", "--kind").ok());
 }
 
-TEST(ConvertTest, SiteMapAndDeviceConfigToProto) {
-  SyntheticSite site;
-  locd::v1::SiteMap m;
-  SiteMapSpecToProto(site.spec(), &m);
-  EXPECT_EQ(m.tag_grids_size(), 1);
-  EXPECT_EQ(static_cast<size_t>(m.access_points_size()), site.spec().access_points.size());
-  EXPECT_EQ(static_cast<size_t>(m.zones_size()), site.spec().zones.size());
-  DeviceConfig cfg;
-  cfg.filter.kind = "pf";
-  cfg.filter.particles = 123;
-  cfg.filter.seed = 9;
-  locd::v1::Device d;
-  DeviceConfigToProto(cfg, locd::v1::DEVICE_KIND_VEHICLE, &d);
-  EXPECT_EQ(d.filter().kind(), "pf");
-  EXPECT_EQ(d.filter().particles(), 123);
-  EXPECT_EQ(d.filter().seed(), 9u);
-  EXPECT_EQ(d.odometry_noise().alpha_size(), 12);
-  EXPECT_EQ(d.rfid_reader().measurement_covariance_size(), 4);
-  EXPECT_EQ(d.imu_noise().q_diag_size(), 5);
-}
-
 TEST(SyntheticFleetTest, NativeRatesAndTimeOrder) {
   SyntheticSite site;
   const int64_t t0 = 1'700'000'000'000'000'000;
@@ -112,7 +51,7 @@ TEST(SyntheticFleetTest, NativeRatesAndTimeOrder) {
   int odo = 0, rfid = 0, tags = 0, imu = 0, wifi = 0;
   int64_t prev = 0;
   for (const auto& e : ev) {
-    const int64_t t = TimestampNanos(e.time());
+    const int64_t t = convert::TimestampNanos(e.time());
     EXPECT_GE(t, prev);
     prev = t;
     odo += e.has_odometry();
@@ -134,7 +73,7 @@ TEST(SyntheticFleetTest, NativeRatesAndTimeOrder) {
   google::protobuf::RepeatedPtrField<locd::v1::Event> more;
   v.Generate(t0 + 10'100'000'000, "veh", &sv, &more);
   ASSERT_GT(more.size(), 0);
-  EXPECT_GT(TimestampNanos(more.Get(0).time()), prev);
+  EXPECT_GT(convert::TimestampNanos(more.Get(0).time()), prev);
 }
 
 }  // namespace

@@ -2,6 +2,7 @@
 #include <cmath>
 #include <limits>
 
+#include "proto/convert/convert.h"
 #include "tests/server/test_server.h"
 
 namespace locd::testing {
@@ -282,6 +283,32 @@ TEST_F(IngestTest, FilterRejectionsAreReportedPerEvent) {
   EXPECT_EQ(ack.rejected(0).code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_NEAR(GetPose(Dev("agv-1")).x(), 0.1, 1e-9);
   EXPECT_EQ(Stats(Dev("agv-1")).rejected_by_filter(), 1u);
+}
+
+// The clients convert events with the same checked convert::EventFromProto as the server: what
+// the server refuses, the client library refuses with the same message (the server prefixes
+// the event's position and device).
+TEST_F(IngestTest, ClientAndServerRejectWithOneMessage) {
+  v1::IngestAck ack;
+  ASSERT_TRUE(Write(Straight(Site(), "agv-1", 1, 10), &ack).ok());
+  std::vector<v1::Event> bad = {Odo("agv-1", 11, 0.2, std::numeric_limits<double>::quiet_NaN())};
+  bad.push_back(Odo("agv-1", 11, 0.2, 0.1));
+  bad.back().mutable_time()->set_seconds(-1);  // negative time
+  bad.push_back(Odo("agv-1", 11, 0.2, 0.1));
+  bad.back().mutable_time()->set_nanos(1'000'000'000);  // nanos out of range
+  for (const v1::Event& e : bad) {
+    int64_t t_ns = 0;
+    auto client_side = convert::EventFromProto(e, &t_ns);
+    ASSERT_FALSE(client_side.ok());
+    const std::string want = ": " + std::string(client_side.status().message());
+    const grpc::Status s = Write(Batch(Site(), {e}), &ack);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << want;
+    const std::string& got = s.error_message();
+    EXPECT_TRUE(got.size() > want.size() && got.compare(got.size() - want.size(), want.size(), want) == 0)
+        << got << " does not end in " << want;
+    EXPECT_NE(got.find("agv-1"), std::string::npos) << got;
+  }
+  EXPECT_NEAR(GetPose(Dev("agv-1")).x(), 1.0, 1e-9);
 }
 
 }  // namespace
