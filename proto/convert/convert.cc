@@ -26,7 +26,7 @@ StatusOr<int64_t> NanosFromTimestamp(const google::protobuf::Timestamp& ts, std:
                                    " outside [0, 1e9)");
   if (ts.seconds() < 0) return Status::InvalidArgument(std::string(field) + ": before 1970-01-01");
   if (ts.seconds() > 9'000'000'000LL) return Status::InvalidArgument(std::string(field) + ": too far in the future");
-  return ts.seconds() * 1'000'000'000LL + ts.nanos();
+  return TimestampNanos(ts);
 }
 
 int64_t TimestampNanos(const google::protobuf::Timestamp& ts) {
@@ -44,9 +44,13 @@ double SecondsFromTimestamp(const google::protobuf::Timestamp& ts) { return Seco
 // --- events ---
 
 void EventToProto(const Event& e, std::string_view device, uint64_t seq, v1::Event* out) {
+  EventToProto(e, NanosFromSeconds(e.t), device, seq, out);
+}
+
+void EventToProto(const Event& e, int64_t t_ns, std::string_view device, uint64_t seq, v1::Event* out) {
   out->set_device(std::string(device));
   out->set_seq(seq);
-  SetTimestampNanos(NanosFromSeconds(e.t), out->mutable_time());
+  SetTimestampNanos(t_ns, out->mutable_time());
   if (const auto* o = std::get_if<OdometryIncrement>(&e.payload)) {
     auto* p = out->mutable_odometry();
     p->set_dx(o->dx);

@@ -53,8 +53,13 @@ double SecondsFromTimestamp(const google::protobuf::Timestamp& ts);
 
 // --- events ---
 
-// The wire event of core event `e` for `device` with sequence number `seq`.
+// The wire event of core event `e` for `device` with sequence number `seq`; its time is
+// NanosFromSeconds(e.t).
 void EventToProto(const Event& e, std::string_view device, uint64_t seq, locd::v1::Event* out);
+// The same with the exact device time `t_ns` (the *t_ns of EventFromProto) instead of e.t:
+// for records of events that came in over the wire (a double of seconds cannot hold every
+// nanosecond of a unix time, so NanosFromSeconds(e.t) may differ from t_ns).
+void EventToProto(const Event& e, int64_t t_ns, std::string_view device, uint64_t seq, locd::v1::Event* out);
 // The core event of a wire event, checked as the server checks it: a valid time
 // (NanosFromTimestamp, field "time"), a payload, and ValidateEvent (finite, plausible
 // magnitudes, RSSI range). Ids are not resolved (that needs the map: core Resolve()). Sets

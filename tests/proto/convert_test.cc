@@ -151,9 +151,24 @@ TEST(ConvertEventTest, DeviceClockTimesRoundTripExactlyBothWays) {
     ASSERT_EQ(again.SerializeAsString(), p.SerializeAsString()) << n;
   }
   // Beyond, a double cannot hold nanoseconds: the wire's integer time (*t_ns) is the
-  // authoritative one, as in core/events/events.h.
+  // authoritative one, and a record of a received event keeps it (the t_ns overload).
   const int64_t epoch = 1'700'000'000'250'000'001;
   EXPECT_NE(NanosFromSeconds(SecondsFromNanos(epoch)), epoch);
+  v1::Event p;
+  EventToProto({0.0, ImuIncrement{0.1, 0, 0}}, "hh", 3, &p);
+  SetTimestampNanos(epoch, p.mutable_time());
+  int64_t t_ns = 0;
+  auto e = EventFromProto(p, &t_ns);
+  ASSERT_TRUE(e.ok());
+  ASSERT_EQ(t_ns, epoch);
+  v1::Event record;
+  EventToProto(*e, t_ns, "hh", 3, &record);
+  EXPECT_EQ(record.SerializeAsString(), p.SerializeAsString());
+  int64_t t2 = 0;
+  auto again = EventFromProto(record, &t2);
+  ASSERT_TRUE(again.ok());
+  EXPECT_EQ(t2, epoch);
+  ExpectSameEvent(*again, *e);  // the same double too
 }
 
 TEST(ConvertEventTest, WireFieldsAreTheCoreFields) {

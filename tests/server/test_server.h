@@ -15,6 +15,7 @@
 #include "locd/v1/ingest.grpc.pb.h"
 #include "locd/v1/query.grpc.pb.h"
 #include "locd/v1/watch.grpc.pb.h"
+#include "proto/convert/convert.h"
 #include "server/auth.h"
 #include "server/server.h"
 #include "tests/server/test_estimator.h"
@@ -35,11 +36,7 @@ inline bool WaitFor(const std::function<bool()>& cond, std::chrono::milliseconds
   return cond();
 }
 
-inline void SetTime(double t, google::protobuf::Timestamp* ts) {
-  const int64_t ns = NanosFromSeconds(t);
-  ts->set_seconds(ns / 1'000'000'000);
-  ts->set_nanos(static_cast<int32_t>(ns % 1'000'000'000));
-}
+inline void SetTime(double t, google::protobuf::Timestamp* ts) { *ts = convert::TimestampFromSeconds(t); }
 
 inline v1::Event Odo(const std::string& device, uint64_t seq, double t, double dx, double dtheta = 0) {
   v1::Event e;
