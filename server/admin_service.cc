@@ -82,6 +82,7 @@ class AdminService final : public v1::Admin::CallbackService {
   LOCD_SYNC_UNARY(CreateApiKey, v1::CreateApiKeyRequest, v1::CreateApiKeyResponse)
   LOCD_SYNC_UNARY(ListApiKeys, v1::ListApiKeysRequest, v1::ListApiKeysResponse)
   LOCD_SYNC_UNARY(DeleteApiKey, v1::DeleteApiKeyRequest, v1::DeleteResponse)
+  LOCD_SYNC_UNARY(Backup, v1::BackupRequest, v1::BackupResponse)
 #undef LOCD_SYNC_UNARY
 
   grpc::ServerUnaryReactor* SetPose(grpc::CallbackServerContext* ctx, const v1::SetPoseRequest* req,
@@ -386,6 +387,21 @@ class AdminService final : public v1::Admin::CallbackService {
     LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kAdmin));
     LOCD_RETURN_IF_ERROR(env_.keys->Delete(n.tenant, n.key));
     SetDeleteTime(resp);
+    return Status::Ok();
+  }
+
+  Status DoBackup(grpc::CallbackServerContext* ctx, const v1::BackupRequest& req, v1::BackupResponse* resp) {
+    LOCD_ASSIGN_OR_RETURN(Principal p, Authenticate(ctx, env_));
+    LOCD_RETURN_IF_ERROR(CheckAccess(p, "", Access::kGlobalAdmin));
+    if (!env_.backup) return Status::Unimplemented("backup: not available in this server");
+    LOCD_ASSIGN_OR_RETURN(auto info, env_.backup(req.directory()));
+    resp->set_directory(req.directory());
+    resp->set_last_lsn(info.first);
+    resp->set_bytes(info.second);
+    convert::SetTimestampNanos(std::chrono::duration_cast<std::chrono::nanoseconds>(
+                     std::chrono::system_clock::now().time_since_epoch())
+                     .count(),
+                 resp->mutable_backup_time());
     return Status::Ok();
   }
 

@@ -371,9 +371,7 @@ void DevicePipeline::Save(store::v1::DeviceSnapshot* s) const {
   s->set_last_applied_ns(last_applied_ns_);
   for (const auto& b : buffer_) {
     v1::Event* pe = s->add_buffer();
-    convert::EventToProto(Unresolve(b.ev, *map_), id_.id, b.seq, pe);
-    pe->mutable_time()->set_seconds(b.t_ns / 1'000'000'000);
-    pe->mutable_time()->set_nanos(static_cast<int32_t>(b.t_ns % 1'000'000'000));
+    convert::EventToProto(Unresolve(b.ev, *map_), b.t_ns, id_.id, b.seq, pe);
   }
   for (size_t z : zones_in_) s->add_zones_in(map_->zones()[z].id);
   s->set_last_history_ns(last_history_ns_);

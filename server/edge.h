@@ -8,6 +8,8 @@
 #include <algorithm>
 #include <atomic>
 #include <cstdint>
+#include <functional>
+#include <utility>
 #include <string>
 #include <vector>
 
@@ -34,6 +36,8 @@ struct ServiceEnv {
   int max_inflight_batches = 8;
   const std::atomic<bool>* shutting_down = nullptr;  // new streams are refused once set
   const std::atomic<bool>* ready = nullptr;          // false while recovering: every call UNAVAILABLE
+  // Admin Backup: writes a checkpoint to a directory; returns (last LSN, bytes).
+  std::function<StatusOr<std::pair<uint64_t, uint64_t>>(const std::string&)> backup;
 };
 
 // Authenticates the caller from "authorization: Bearer <key>". Without a header:

@@ -108,10 +108,8 @@ void ToRecord(const ValidatedBatch& b, store::v1::IngestRecord* out) {
   out->mutable_events()->Reserve(static_cast<int>(b.events.size()));
   for (const auto& e : b.events) {
     v1::Event* pe = out->add_events();
-    convert::EventToProto(e.raw, b.devices[e.device]->id, e.seq, pe);
     // The exact device time (a double of seconds cannot hold every nanosecond of a unix time).
-    pe->mutable_time()->set_seconds(e.t_ns / 1'000'000'000);
-    pe->mutable_time()->set_nanos(static_cast<int32_t>(e.t_ns % 1'000'000'000));
+    convert::EventToProto(e.raw, e.t_ns, b.devices[e.device]->id, e.seq, pe);
   }
 }
 

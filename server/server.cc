@@ -2,6 +2,8 @@
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
+
+#include <filesystem>
 #include <grpcpp/health_check_service_interface.h>
 #include <grpcpp/impl/service_type.h>
 #include <spdlog/spdlog.h>
@@ -104,6 +106,10 @@ Status LocdServer::Start() {
   env.max_inflight_batches = std::max(1, options_.max_inflight_batches);
   env.shutting_down = &shutting_down_;
   env.ready = &ready_;
+  env.backup = [this](const std::string& dir) -> StatusOr<std::pair<uint64_t, uint64_t>> {
+    LOCD_ASSIGN_OR_RETURN(BackupInfo b, Backup(dir));
+    return std::make_pair(b.last_lsn, b.bytes);
+  };
   services_.push_back(MakeAdminService(env));
   services_.push_back(MakeIngestService(env));
   services_.push_back(MakeQueryService(env));
@@ -169,6 +175,22 @@ Status LocdServer::Start() {
   ready_.store(true, std::memory_order_release);
   server_->GetHealthCheckService()->SetServingStatus(true);
   return Status::Ok();
+}
+
+StatusOr<LocdServer::BackupInfo> LocdServer::Backup(const std::string& dir) {
+  if (!store_) return Status::FailedPrecondition("backup: this locd is ephemeral (no --data-dir)");
+  if (dir.empty()) return Status::InvalidArgument("directory: required");
+  std::error_code ec;
+  if (std::filesystem::exists(dir, ec)) return Status::FailedPrecondition("directory: '" + dir + "' already exists");
+  // Everything acknowledged so far is in the log; wait for the commit thread to pass it.
+  LOCD_RETURN_IF_ERROR(engine_->WriteCatalog([](uint64_t, WriteSet*) {}));
+  BackupInfo info;
+  info.last_lsn = log_->last_lsn();
+  LOCD_RETURN_IF_ERROR(store_->Checkpoint(dir));
+  for (const auto& e : std::filesystem::recursive_directory_iterator(dir, ec))
+    if (e.is_regular_file(ec)) info.bytes += e.file_size(ec);
+  spdlog::info("backup: wrote '{}' ({} bytes, up to LSN {})", dir, info.bytes, info.last_lsn);
+  return info;
 }
 
 void LocdServer::Shutdown() {

@@ -70,6 +70,13 @@ class LocdServer {
   // cannot be bound; INTERNAL for a corrupt or unreadable store (nothing is served then).
   Status Start();
   const RecoveryReport& recovery() const { return recovery_; }
+  // A consistent copy of the data dir in `dir` (must not exist): everything committed before
+  // the call. FAILED_PRECONDITION when ephemeral.
+  struct BackupInfo {
+    uint64_t last_lsn = 0;
+    uint64_t bytes = 0;
+  };
+  StatusOr<BackupInfo> Backup(const std::string& dir);
   Store* store() { return store_.get(); }
   CommitLog& commit_log() { return *log_; }
   // The bound port (after Start).

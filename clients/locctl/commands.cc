@@ -448,6 +448,24 @@ int RunSetPose(const GlobalFlags& g, const SetPoseFlags& f) {
   return 0;
 }
 
+int RunBackup(const GlobalFlags& g, const BackupFlags& f) {
+  auto cc = Connect(g);
+  if (!cc.ok()) return Report(cc.status());
+  const Connection& c = **cc;
+  v1::BackupRequest req;
+  req.set_directory(f.directory);
+  v1::BackupResponse resp;
+  auto ctx = c.NewContext("", g.timeout_s);
+  Status st = Rpc("Backup " + f.directory, c.admin().Backup(ctx.get(), req, &resp));
+  if (!st.ok()) return Report(st);
+  if (g.json)
+    std::cout << client::ToJson(resp) << "\n";
+  else
+    std::cout << "backup written to " << resp.directory() << " (" << resp.bytes() << " bytes, up to LSN "
+              << resp.last_lsn() << "); restore: locd --data-dir " << resp.directory() << "\n";
+  return 0;
+}
+
 int RunHistory(const GlobalFlags& g, const HistoryFlags& f) {
   auto cc = Connect(g);
   if (!cc.ok()) return Report(cc.status());

@@ -85,6 +85,13 @@ struct ReplayFlags {
 };
 int RunReplay(const GlobalFlags& g, const ReplayFlags& f);
 
+// locctl backup DIR: a consistent copy of the daemon's data dir, written by the daemon to DIR on
+// its own filesystem (global admin key). Restore: start `locd --data-dir DIR` on it.
+struct BackupFlags {
+  std::string directory;
+};
+int RunBackup(const GlobalFlags& g, const BackupFlags& f);
+
 struct SimulateFlags {
   int vehicles = 10;
   int handhelds = 0;

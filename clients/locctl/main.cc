@@ -78,6 +78,10 @@ int main(int argc, char** argv) {
   history->add_option("--end", hf.end, "trajectory up to this device time");
   history->add_option("--max-points", hf.max_points, "at most N poses");
 
+  BackupFlags bf;
+  auto* backup = app.add_subcommand("backup", "write a consistent copy of the daemon's data dir to DIR (on the server)");
+  backup->add_option("directory", bf.directory, "directory on the server's filesystem; must not exist")->required();
+
   ReplayFlags rf;
   auto* replay = app.add_subcommand("replay", "stream a locsim event log into the daemon");
   replay->add_option("log", rf.log, "JSON Lines event log (locsim record)")->required();
@@ -118,6 +122,7 @@ int main(int argc, char** argv) {
   if (setpose->parsed()) return RunSetPose(g, sf);
   if (history->parsed()) return RunHistory(g, hf);
   if (replay->parsed()) return RunReplay(g, rf);
+  if (backup->parsed()) return RunBackup(g, bf);
   if (sim->parsed()) return RunSimulate(g, mf);
   return 2;
 }

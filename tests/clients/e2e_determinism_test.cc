@@ -11,6 +11,7 @@
 #include <cmath>
 #include <iostream>
 #include <map>
+#include <random>
 #include <thread>
 
 #include "clients/client/convert.h"
@@ -155,6 +156,7 @@ class DeterminismTest : public ::testing::TestWithParam<Case> {
     ASSERT_TRUE(conn_->query().GetDeviceStats(sctx.get(), sreq, &st).ok());
     EXPECT_EQ(st.accepted_seq(), off.last_seq);
     EXPECT_EQ(st.applied_seq(), off.last_seq);
+    EXPECT_EQ(st.events_applied() + st.rejected_by_filter(), off.by_seq.size()) << "an event applied twice or not at all";
     if (!resent) {
       EXPECT_EQ(st.duplicates_dropped(), 0u);  // resent events are dropped, never applied
     }
@@ -370,25 +372,32 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
     return;
   }
   const std::string device = client::DeviceName(site, sc.device_id);
-  constexpr int kRestarts = 4;
+  // LOCD_CRASH_CYCLES restarts (default 4; deploy/crash-test.sh runs 100), each at a random
+  // moment (LOCD_CRASH_SEED) while the client streams everything not yet acknowledged; every
+  // 5th restart is a graceful SIGTERM, the others SIGKILL.
+  const char* cycles_env = std::getenv("LOCD_CRASH_CYCLES");
+  const char* seed_env = std::getenv("LOCD_CRASH_SEED");
+  const int kRestarts = cycles_env ? std::max(1, std::atoi(cycles_env)) : 4;
+  std::mt19937 rng(seed_env ? static_cast<unsigned>(std::atoi(seed_env)) : 7u);
   uint64_t acked = 0;
+  int kills = 0, terms = 0;
   for (int k = 0; k <= kRestarts; ++k) {
-    const size_t end = events.size() * static_cast<size_t>(k + 1) / (kRestarts + 1);
     client::IngestOptions io;
     io.site = site;
     io.max_batch_events = 50;
     auto session = std::make_unique<client::IngestSession>(conn_, io);
     std::thread killer;
-    const bool graceful = k == 2;
+    const bool graceful = k % 5 == 2;
     if (k < kRestarts) {
       // Mid-stream: the kill lands while batches are in flight.
-      killer = std::thread([&proc, k, graceful] {
-        std::this_thread::sleep_for(std::chrono::milliseconds(40 + 30 * k));
+      const int delay_ms = std::uniform_int_distribution<int>(5, 150)(rng);
+      killer = std::thread([&proc, delay_ms, graceful] {
+        std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
         proc->process().Signal(graceful ? SIGTERM : SIGKILL);
       });
     }
     for (const auto& e : events) {
-      if (e.seq() <= acked || e.seq() > events[end - 1].seq()) continue;
+      if (e.seq() <= acked) continue;
       if (!session->AddProto(v1::Event(e)).ok()) break;
     }
     (void)session->Flush(/*server_flush=*/k == kRestarts);
@@ -399,6 +408,7 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
     if (k == kRestarts) break;
     const int rc = proc->process().Wait(30);
     EXPECT_EQ(rc, graceful ? 0 : 128 + SIGKILL) << proc->Output();
+    (graceful ? terms : kills)++;
     conn_ = nullptr;
     conn.reset();
     proc = std::make_unique<testing::LocdProcess>(args, "locd_crash");
@@ -411,10 +421,12 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
     v1::DeviceStats st;
     auto sctx = conn_->NewContext(device, 10);
     ASSERT_TRUE(conn_->query().GetDeviceStats(sctx.get(), sreq, &st).ok());
-    EXPECT_GE(st.accepted_seq(), acked) << "acknowledged events lost in restart " << k;
-    std::cout << "restart " << k << (graceful ? " (SIGTERM)" : " (SIGKILL)") << ": acknowledged " << acked
-              << ", the daemon holds " << st.accepted_seq() << "\n";
+    ASSERT_GE(st.accepted_seq(), acked) << "acknowledged events lost in restart " << k;
+    if (kRestarts <= 10 || k % 10 == 0)
+      std::cout << "restart " << k << (graceful ? " (SIGTERM)" : " (SIGKILL)") << ": acknowledged " << acked
+                << ", the daemon holds " << st.accepted_seq() << "\n";
   }
+  std::cout << kills << " kill -9 and " << terms << " SIGTERM restarts, " << events.size() << " events\n";
   EXPECT_EQ(acked, off.last_seq);
   WaitApplied(device, off.last_seq);
   // The retained history comes back from the store after serving started: wait for it.

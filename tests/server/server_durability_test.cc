@@ -126,5 +126,59 @@ TEST(Durability, ADamagedStoreIsRefusedNamingTheFile) {
   fs::remove_all(dir);
 }
 
+TEST(Durability, BackupOverGrpcRestoresTheStateAtTheBackup) {
+  const std::string dir = TempDir("backup_src");
+  const std::string parent = TempDir("backup_dst");
+  fs::create_directories(parent);
+  const std::string copy = parent + "/copy";
+  {
+    server::LocdServer s(Options(dir));
+    ASSERT_TRUE(s.Start().ok());
+    ASSERT_TRUE(s.catalog().CreateTenant("acme", "Acme").ok());
+    SiteMapSpec map;
+    map.tags.push_back({"T1", Vec2(0, 0), 0});
+    map.tags.push_back({"T2", Vec2(1, 0), 0});
+    ASSERT_TRUE(s.catalog().CreateSite("acme", "dc", "DC", &map).ok());
+    DeviceSpec spec;
+    spec.config.filter.kind = "odometry";
+    ASSERT_TRUE(s.catalog().CreateDevice("acme", "dc", "agv", spec).ok());  // a log record (install)
+    auto channel = grpc::CreateChannel(s.loopback_address(), grpc::InsecureChannelCredentials());
+    auto admin = v1::Admin::NewStub(channel);
+    auto call = [&](const std::string& d, v1::BackupResponse* r) {
+      grpc::ClientContext ctx;
+      ctx.AddMetadata("authorization", std::string("Bearer ") + testing::kGlobalKey);
+      ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(20));
+      v1::BackupRequest req;
+      req.set_directory(d);
+      return admin->Backup(&ctx, req, r);
+    };
+    v1::BackupResponse r;
+    grpc::Status gs = call(copy, &r);
+    ASSERT_TRUE(gs.ok()) << gs.error_message();
+    EXPECT_GT(r.bytes(), 0u);
+    EXPECT_GT(r.last_lsn(), 0u);
+    gs = call(copy, &r);  // exists now
+    EXPECT_EQ(gs.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << gs.error_message();
+    // Not in the backup.
+    ASSERT_TRUE(s.catalog().CreateTenant("later", "Later").ok());
+    s.Shutdown();
+  }
+  server::LocdServer restored(Options(copy));
+  ASSERT_TRUE(restored.Start().ok());
+  EXPECT_TRUE(restored.catalog().GetTenant("acme").ok());
+  EXPECT_TRUE(restored.catalog().FindDevice("acme", "dc", "agv").ok());
+  EXPECT_EQ(restored.catalog().GetTenant("later").status().code(), StatusCode::kNotFound);
+  restored.Shutdown();
+  fs::remove_all(dir);
+  fs::remove_all(parent);
+}
+
+TEST(Durability, AnEphemeralDaemonHasNoBackup) {
+  server::LocdServer s(Options(""));
+  ASSERT_TRUE(s.Start().ok());
+  EXPECT_EQ(s.Backup(TempDir("nothing")).status().code(), StatusCode::kFailedPrecondition);
+  s.Shutdown();
+}
+
 }  // namespace
 }  // namespace locd
