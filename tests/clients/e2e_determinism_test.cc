@@ -351,7 +351,7 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
   const std::string dir = testing::TempPath(PrintCase({c, 0}) + "_crash.data");
   std::filesystem::remove_all(dir);
   const std::vector<std::string> args = {"--insecure-dev", "--history-size", "100000", "--history-interval", "0.1",
-                                         "--data-dir", dir, "--snapshot-interval", "1"};
+                                         "--data-dir", dir, "--snapshot-interval", "1", "--shutdown-grace-ms", "500"};
   Connection* const suite_conn = conn_;
   auto proc = std::make_unique<testing::LocdProcess>(args, "locd_crash");
   ASSERT_TRUE(proc->WaitReady()) << proc->Output();
@@ -381,6 +381,8 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
   std::mt19937 rng(seed_env ? static_cast<unsigned>(std::atoi(seed_env)) : 7u);
   uint64_t acked = 0;
   int kills = 0, terms = 0;
+  const auto t_start = std::chrono::steady_clock::now();
+  auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count(); };
   for (int k = 0; k <= kRestarts; ++k) {
     client::IngestOptions io;
     io.site = site;
@@ -400,8 +402,10 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
       if (e.seq() <= acked) continue;
       if (!session->AddProto(v1::Event(e)).ok()) break;
     }
+    const double t_sent = elapsed();
     (void)session->Flush(/*server_flush=*/k == kRestarts);
-    (void)session->Close(k == kRestarts ? 60 : 5);
+    (void)session->Close(k == kRestarts ? 60 : 2);
+    const double t_closed = elapsed();
     acked = std::max(acked, session->AcceptedSeq(sc.device_id));
     session.reset();
     if (killer.joinable()) killer.join();
@@ -413,6 +417,7 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
     conn.reset();
     proc = std::make_unique<testing::LocdProcess>(args, "locd_crash");
     ASSERT_TRUE(proc->WaitReady()) << proc->Output();
+    const double t_ready = elapsed();
     conn = proc->Connect();
     conn_ = conn.get();
     // What the restarted daemon holds is at least what it acknowledged before the crash.
@@ -424,7 +429,8 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
     ASSERT_GE(st.accepted_seq(), acked) << "acknowledged events lost in restart " << k;
     if (kRestarts <= 10 || k % 10 == 0)
       std::cout << "restart " << k << (graceful ? " (SIGTERM)" : " (SIGKILL)") << ": acknowledged " << acked
-                << ", the daemon holds " << st.accepted_seq() << "\n";
+                << ", the daemon holds " << st.accepted_seq() << " (sent " << t_sent << " s, closed " << t_closed
+                << " s, ready again " << t_ready << " s)" << std::endl;
   }
   std::cout << kills << " kill -9 and " << terms << " SIGTERM restarts, " << events.size() << " events\n";
   EXPECT_EQ(acked, off.last_seq);
