@@ -174,6 +174,7 @@ class Engine::Shard {
   };
 
   void RequestIdleFlushes() {
+    if (!engine_->OwnWritesAllowed()) return;  // recovering: a flush logged now would be out of LSN order
     const auto now = std::chrono::steady_clock::now();
     for (auto it = buffered_.begin(); it != buffered_.end();) {
       Slot* s = FindSlot(*it);
@@ -325,10 +326,10 @@ Status Engine::SubmitBatch(std::shared_ptr<ValidatedBatch> batch, IngestDone don
       queued_events_.fetch_sub(state->events, std::memory_order_relaxed);
       IngestResult r;
       r.batch_id = state->batch->batch_id;
-      r.status = st.code() == StatusCode::kResourceExhausted
-                     ? st
-                     : Status::Unavailable("the event log cannot be written (" + st.message() +
-                                           "); nothing of this batch was applied, resend it");
+      r.status = Status(st.code() == StatusCode::kResourceExhausted ? StatusCode::kResourceExhausted
+                                                                     : StatusCode::kUnavailable,
+                        "the event log cannot be written (" + st.message() +
+                            "); nothing of this batch was applied, resend it");
       state->done(std::move(r));
       return;
     }
@@ -792,6 +793,14 @@ void Engine::Stop() {
     }
     snap_cv_.notify_all();
     snap_thread_.join();
+  }
+  if (!OwnWritesAllowed()) {
+    // A start that failed before recovery finished: leave the store exactly as it was.
+    spdlog::warn("shutdown: the stored state was not (fully) recovered; no final flush or snapshot written");
+    BarrierAll();
+    for (auto& s : shards_) s->RequestStop();
+    for (auto& s : shards_) s->Join();
+    return;
   }
   // Apply whatever is buffered — as a logged command, so a replay does the same.
   const int64_t now = NowUnixNs();

@@ -135,6 +135,11 @@ class Engine {
   void DispatchFlushAll(uint64_t lsn, int64_t now_ns, std::function<bool(const Device*)> include = nullptr);
   // The LSN below which the log may be truncated once every device had a snapshot.
   void set_recovered_lsn(uint64_t lsn) { recovered_lsn_.store(lsn); }
+  // Recovery finished (Recover calls it last). With a store, until then the engine writes
+  // nothing on its own — no idle flushes, and Stop() neither logs the final flush nor takes the
+  // shutdown snapshot: after a failed start the state in memory is partial, and a snapshot of
+  // it would overwrite the stored state and truncate the log behind it.
+  void MarkRecovered() { recovered_.store(true); }
 
   // Starts the periodic snapshots (after recovery).
   void StartSnapshots();
@@ -175,6 +180,8 @@ class Engine {
   std::atomic<int64_t> queued_events_{0};
   std::atomic<bool> stopped_{false};
   std::atomic<uint64_t> recovered_lsn_{0};
+  std::atomic<bool> recovered_{false};
+  bool OwnWritesAllowed() const { return store_ == nullptr || recovered_.load(); }
 
   Mutex stop_mu_;
   Mutex snap_mu_ LOCD_ACQUIRED_BEFORE(stats_mu_);  // one snapshot round at a time

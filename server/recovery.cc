@@ -314,6 +314,7 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
       return Status::Internal("device '" + n + "' is in the catalog but neither its snapshot nor its install record (LSN " +
                               std::to_string(rd.install_lsn) + ") is in the store");
   report->seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  engine.MarkRecovered();
   return Status::Ok();
 }
 

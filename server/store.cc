@@ -2,15 +2,20 @@
 
 #include <rocksdb/db.h>
 #include <rocksdb/env.h>
+#include <rocksdb/listener.h>
 #include <rocksdb/options.h>
 #include <rocksdb/utilities/checkpoint.h>
 #include <rocksdb/write_batch.h>
 #include <spdlog/spdlog.h>
 
+#include <cerrno>
 #include <cstdarg>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
+#include <limits>
 #include <system_error>
+#include <vector>
 
 namespace locd::server {
 namespace {
@@ -39,11 +44,38 @@ class SpdLogger final : public rocksdb::Logger {
   std::atomic<int> corruption_reports{0};
 };
 
+// An I/O error that means "no room": ENOSPC (RocksDB's NoSpace), and the two it reports as a
+// plain IOError with the errno's text — EDQUOT (quota exceeded) and EFBIG (file size limit,
+// RLIMIT_FSIZE / systemd LimitFSIZE).
+bool IsOutOfSpace(const rocksdb::Status& s) {
+  if (s.IsNoSpace() || s.subcode() == rocksdb::Status::kSpaceLimit) return true;
+  if (!s.IsIOError()) return false;
+  static const std::vector<std::string> kTexts = {std::strerror(ENOSPC), std::strerror(EDQUOT), std::strerror(EFBIG)};
+  const std::string m = s.ToString();
+  for (const auto& t : kTexts)
+    if (m.find(t) != std::string::npos) return true;
+  return false;
+}
+
+// RocksDB stops writes after a failed write, flush or MANIFEST update. For ENOSPC the stop is a
+// "hard" error that DB::Resume() clears once there is room again; a plain IOError is "fatal"
+// and Resume() refuses it for good (the daemon would have to be restarted). EDQUOT and EFBIG
+// are the same condition as ENOSPC, so they are made hard errors too: the next Store::Write
+// resumes (Resume flushes the memtables and starts a new WAL, so a record torn by the failed
+// write is never followed by newer ones in the same WAL).
+class OutOfSpaceIsRecoverable final : public rocksdb::EventListener {
+ public:
+  void OnBackgroundError(rocksdb::BackgroundErrorReason, rocksdb::Status* bg_error) override {
+    if (bg_error->severity() == rocksdb::Status::Severity::kFatalError && IsOutOfSpace(*bg_error))
+      *bg_error = rocksdb::Status(*bg_error, rocksdb::Status::Severity::kHardError);
+  }
+};
+
 Status FromRocks(const rocksdb::Status& s, const std::string& what) {
   if (s.ok()) return Status::Ok();
   const std::string m = what + ": " + s.ToString();
-  if (s.IsNoSpace() || s.subcode() == rocksdb::Status::kSpaceLimit)
-    return Status::ResourceExhausted(m + " (the data dir's disk is full)");
+  if (IsOutOfSpace(s))
+    return Status::ResourceExhausted(m + " (no space for the data dir: disk full, quota or file size limit)");
   if (s.IsCorruption()) return Status::Internal(m);
   if (s.IsIOError()) return Status::Unavailable(m);
   return Status::Internal(m);
@@ -75,6 +107,12 @@ Store::Store(StoreOptions options) : options_(std::move(options)) {}
 
 Store::~Store() {
   if (db_) {
+    // Flush the memtables, so that the next open has no write-ahead log to replay (a clean
+    // restart is then as fast as the snapshots load; after a crash the WAL is replayed).
+    rocksdb::FlushOptions fo;
+    fo.allow_write_stall = true;
+    rocksdb::Status s = db_->Flush(fo, handles_);
+    if (!s.ok()) spdlog::warn("store: flush at close failed, the next start replays the write-ahead log: {}", s.ToString());
     for (auto* h : handles_) db_->DestroyColumnFamilyHandle(h);
     (void)db_->Close();
   }
@@ -114,6 +152,7 @@ StatusOr<std::unique_ptr<Store>> Store::Open(const StoreOptions& options) {
   db.paranoid_checks = true;
   db.wal_recovery_mode = rocksdb::WALRecoveryMode::kPointInTimeRecovery;
   db.info_log = logger;
+  db.listeners.push_back(std::make_shared<OutOfSpaceIsRecoverable>());
   db.keep_log_file_num = 2;
   db.max_background_jobs = 2;
   db.enable_pipelined_write = true;
@@ -230,18 +269,19 @@ StatusOr<uint64_t> Store::LastLsn() const {
   return last;
 }
 
-Status Store::Checkpoint(const std::string& dir) {
+Status Store::Checkpoint(const std::string& dir, bool flush) {
   rocksdb::Checkpoint* cp = nullptr;
   LOCD_RETURN_IF_ERROR(FromRocks(rocksdb::Checkpoint::Create(db_.get(), &cp), "backup: creating a checkpoint"));
   std::unique_ptr<rocksdb::Checkpoint> owned(cp);
-  return FromRocks(cp->CreateCheckpoint(dir), "backup: writing the checkpoint to '" + dir + "'");
+  return FromRocks(cp->CreateCheckpoint(dir, flush ? 0 : std::numeric_limits<uint64_t>::max()),
+                   "backup: writing the checkpoint to '" + dir + "'");
 }
 
 Store::Sizes Store::ApproximateSizes() const {
   Sizes out;
   auto size = [&](WriteSet::Family f) {
     uint64_t live = 0, mem = 0;
-    db_->GetIntProperty(handle(f), "rocksdb.estimate-live-data-size", &live);
+    db_->GetIntProperty(handle(f), "rocksdb.live-sst-files-size", &live);
     db_->GetIntProperty(handle(f), "rocksdb.cur-size-all-mem-tables", &mem);
     return live + mem;
   };

@@ -90,10 +90,14 @@ class Store {
   // The highest LSN in the log, or the truncation point if the log is empty (0 if new).
   StatusOr<uint64_t> LastLsn() const;
 
-  // A consistent copy of the database in `dir` (must not exist) — RocksDB checkpoint.
-  Status Checkpoint(const std::string& dir);
+  // A consistent copy of the database in `dir` (must not exist) — RocksDB checkpoint. With
+  // `flush` false the memtables are not flushed first: the copy holds the live WAL instead,
+  // i.e. what a crash (kill -9) at this instant leaves (its open replays the WAL).
+  Status Checkpoint(const std::string& dir, bool flush = true);
 
-  // Approximate live bytes per family (catalog, log, snapshot, history) and on disk in total.
+  // Bytes per family (catalog, log, snapshot, history): its SST files in the current version
+  // (data deleted but not yet compacted away still counts) plus its memtables (data so far only
+  // in the write-ahead log); and the size of every file in the data dir.
   struct Sizes {
     uint64_t catalog = 0, log = 0, snapshot = 0, history = 0, total_files = 0;
   };

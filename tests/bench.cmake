@@ -4,3 +4,9 @@ if(TARGET locd_filters)
   target_link_libraries(filters_bench PRIVATE locd_filters benchmark::benchmark locd_warnings)
 endif()
 include(${CMAKE_CURRENT_SOURCE_DIR}/bench_wifi.cmake OPTIONAL)
+# Restart time and disk use of the durable state (docs/performance.md "Durable state"): an
+# in-process daemon, prints a Markdown table. Not run by ctest.
+if(TARGET locd_server AND TARGET locd_client)
+  add_executable(store_bench bench/store_bench.cc)
+  target_link_libraries(store_bench PRIVATE locd_server locd_client locd_proto locd_warnings)
+endif()

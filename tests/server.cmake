@@ -6,6 +6,7 @@ locd_add_test(server_auth_test SOURCES server/server_auth_test.cc LIBS locd_serv
 locd_add_test(server_watch_test SOURCES server/server_watch_test.cc LIBS locd_server locd_proto)
 locd_add_test(server_query_test SOURCES server/server_query_test.cc LIBS locd_server locd_proto)
 locd_add_test(server_durability_test SOURCES server/server_durability_test.cc LIBS locd_server locd_proto)
+locd_add_test(store_fault_test SOURCES server/store_fault_test.cc LIBS locd_server locd_proto)
 locd_add_test(server_sigterm_test SOURCES server/server_sigterm_test.cc LIBS locd_proto)
 target_compile_definitions(server_sigterm_test PRIVATE LOCD_BINARY="$<TARGET_FILE:locd>")
 add_dependencies(server_sigterm_test locd)
