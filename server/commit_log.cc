@@ -71,9 +71,9 @@ void CommitLog::Run() {
       const bool timed = sync_ == SyncMode::kInterval && store_ != nullptr && unsynced;
       if (queue_.empty() && !stop_) {
         if (timed)
-          l.WaitFor(cv_, next_sync - std::chrono::steady_clock::now(), [&] { return !queue_.empty() || stop_; });
+          l.WaitFor(cv_, next_sync - std::chrono::steady_clock::now(), [&]() LOCD_REQUIRES(mu_) { return !queue_.empty() || stop_; });
         else
-          l.Wait(cv_, [&] { return !queue_.empty() || stop_; });
+          l.Wait(cv_, [&]() LOCD_REQUIRES(mu_) { return !queue_.empty() || stop_; });
       }
       if (queue_.empty() && stop_) {
         exited_ = true;

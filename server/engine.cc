@@ -202,9 +202,9 @@ class Engine::Shard {
             break;
           }
           if (buffered_.empty())
-            l.Wait(cv_, [&] { return !q_.empty() || stop_; });
+            l.Wait(cv_, [&]() LOCD_REQUIRES(mu_) { return !q_.empty() || stop_; });
           else
-            l.WaitFor(cv_, idle / 2 + std::chrono::milliseconds(1), [&] { return !q_.empty() || stop_; });
+            l.WaitFor(cv_, idle / 2 + std::chrono::milliseconds(1), [&]() LOCD_REQUIRES(mu_) { return !q_.empty() || stop_; });
         }
         batch.swap(q_);
       }
@@ -777,7 +777,7 @@ void Engine::SnapshotLoop() {
   while (true) {
     {
       UniqueLock l(&stats_mu_);
-      if (l.WaitFor(snap_cv_, options_.snapshot_interval, [&] { return snap_stop_; })) return;
+      if (l.WaitFor(snap_cv_, options_.snapshot_interval, [&]() LOCD_REQUIRES(stats_mu_) { return snap_stop_; })) return;
     }
     (void)SnapshotNow();
   }
