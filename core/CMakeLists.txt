@@ -2,6 +2,8 @@
 add_library(locd_core STATIC)
 target_sources(locd_core PRIVATE
   common/status.cc
+  common/text.cc
+  common/work_budget.cc
   map/site_map.cc
   events/events.cc
   filters/estimator.cc

@@ -19,6 +19,8 @@ target_sources(locd_server PRIVATE
   catalog.cc
   convert.cc
   edge.cc
+  quota.cc
+  fair_executor.cc
   admin_service.cc
   ingest_service.cc
   query_service.cc

@@ -8,7 +8,9 @@
 #include "server/catalog.h"
 #include "server/convert.h"
 #include "server/engine.h"
+#include "server/fair_executor.h"
 #include "server/names.h"
+#include "server/ordering.h"
 #include "server/services.h"
 
 #ifdef LOCD_HAVE_FILTERS
@@ -22,6 +24,7 @@ void FillTenant(const TenantInfo& t, v1::Tenant* out) {
   out->set_name(TenantResource(t.id));
   out->set_display_name(t.display_name);
   convert::SetTimestampNanos(t.create_ns, out->mutable_create_time());
+  QuotaToProto(t.quota, out->mutable_quota());
 }
 
 void FillSite(const SiteInfo& s, v1::Site* out) {
@@ -55,11 +58,19 @@ class AdminService final : public v1::Admin::CallbackService {
  public:
   explicit AdminService(const ServiceEnv& env) : env_(env) {}
 
+// Admin calls run on the admin executor (never on gRPC's callback threads: a map of millions
+// of tags takes seconds, a commit waits for an fsync), one at a time per calling tenant, the
+// tenants served round robin.
 #define LOCD_SYNC_UNARY(Method, Req, Resp)                                                       \
   grpc::ServerUnaryReactor* Method(grpc::CallbackServerContext* ctx, const Req* req, Resp* resp) \
       override {                                                                                 \
     auto* r = ctx->DefaultReactor();                                                             \
-    r->Finish(ToGrpc(Do##Method(ctx, *req, resp)));                                              \
+    auto p = Authenticate(ctx, env_);                                                            \
+    if (!p.ok()) {                                                                               \
+      r->Finish(ToGrpc(p.status()));                                                             \
+      return r;                                                                                  \
+    }                                                                                            \
+    RunAdmin(*p, [this, ctx, req, resp, r] { r->Finish(ToGrpc(Do##Method(ctx, *req, resp))); }); \
     return r;                                                                                    \
   }
 
@@ -67,6 +78,7 @@ class AdminService final : public v1::Admin::CallbackService {
   LOCD_SYNC_UNARY(GetTenant, v1::GetTenantRequest, v1::Tenant)
   LOCD_SYNC_UNARY(ListTenants, v1::ListTenantsRequest, v1::ListTenantsResponse)
   LOCD_SYNC_UNARY(DeleteTenant, v1::DeleteTenantRequest, v1::DeleteResponse)
+  LOCD_SYNC_UNARY(SetTenantQuota, v1::SetTenantQuotaRequest, v1::Tenant)
   LOCD_SYNC_UNARY(CreateSite, v1::CreateSiteRequest, v1::Site)
   LOCD_SYNC_UNARY(GetSite, v1::GetSiteRequest, v1::Site)
   LOCD_SYNC_UNARY(ListSites, v1::ListSitesRequest, v1::ListSitesResponse)
@@ -116,7 +128,25 @@ class AdminService final : public v1::Admin::CallbackService {
       r->Finish(ToGrpc(dev.status()));
       return r;
     }
-    env_.engine->ResetDevice(*dev, [r, resp](StatusOr<std::shared_ptr<const PoseSnapshot>> p) {
+    ResetOptions opts;
+    opts.reset_sequence = req->reset_sequence();
+    opts.keep_pose = req->keep_pose();
+    opts.pose_t_ns = WallNowNs();
+    if (req->has_pose_time()) {
+      auto t = convert::NanosFromTimestamp(req->pose_time(), "pose_time");
+      if (!t.ok()) {
+        r->Finish(ToGrpc(t.status()));
+        return r;
+      }
+      if (*t > WallNowNs() + env_.max_clock_skew_ns) {
+        r->Finish(ToGrpc(Status::InvalidArgument("pose_time: " + FormatUtc(*t) + " is more than " +
+                                                 FormatEventTime(env_.max_clock_skew_ns) +
+                                                 " (--max-clock-skew) ahead of the server clock")));
+        return r;
+      }
+      opts.pose_t_ns = *t;
+    }
+    env_.engine->ResetDevice(*dev, opts, [r, resp](StatusOr<std::shared_ptr<const PoseSnapshot>> p) {
       if (!p.ok()) {
         r->Finish(ToGrpc(p.status()));
         return;
@@ -128,6 +158,11 @@ class AdminService final : public v1::Admin::CallbackService {
   }
 
  private:
+  void RunAdmin(const Principal& p, std::function<void()> job) {
+    if (env_.admin_executor == nullptr) return job();
+    env_.admin_executor->Submit(p.global ? std::string() : p.tenant, std::move(job));
+  }
+
   StatusOr<std::shared_ptr<Device>> FindDevice(grpc::CallbackServerContext* ctx, const std::string& name,
                                                const char* field, Access access) {
     LOCD_ASSIGN_OR_RETURN(DeviceName n, ParseDeviceName(name, field));
@@ -145,14 +180,23 @@ class AdminService final : public v1::Admin::CallbackService {
     if (req.covariance_size() != 9)
       return Status::InvalidArgument("covariance: expected 9 values (3x3 row-major), got " +
                                      std::to_string(req.covariance_size()));
+    if (std::fabs(req.x()) > SiteMap::kMaxCoordinate || std::fabs(req.y()) > SiteMap::kMaxCoordinate)
+      return Status::InvalidArgument("x, y: must be within +-1e6 m");
     for (int i = 0; i < 9; ++i) {
       if (!std::isfinite(req.covariance(i)))
         return Status::InvalidArgument("covariance[" + std::to_string(i) + "]: not finite");
+      if (std::fabs(req.covariance(i)) > kMaxVariance)
+        return Status::InvalidArgument("covariance[" + std::to_string(i) + "]: must be within +-1e6 (a standard "
+                                       "deviation of 1 km is already unknown: use ResetDevice to re-localize)");
       (*cov)(i / 3, i % 3) = req.covariance(i);
     }
     *pose = Vec3(req.x(), req.y(), req.theta());
     if (req.has_time()) {
       LOCD_ASSIGN_OR_RETURN(int64_t t, convert::NanosFromTimestamp(req.time(), "time"));
+      if (t > WallNowNs() + env_.max_clock_skew_ns)
+        return Status::InvalidArgument("time: " + FormatUtc(t) + " is more than " +
+                                       FormatEventTime(env_.max_clock_skew_ns) +
+                                       " (--max-clock-skew) ahead of the server clock");
       *t_ns = t;
     }
     LOCD_ASSIGN_OR_RETURN(*dev, env_.catalog->FindDevice(n.tenant, n.site, n.device));
@@ -162,8 +206,20 @@ class AdminService final : public v1::Admin::CallbackService {
   // --- tenants ---
   Status DoCreateTenant(grpc::CallbackServerContext* ctx, const v1::CreateTenantRequest& req, v1::Tenant* resp) {
     LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, req.tenant_id(), Access::kGlobalAdmin));
-    LOCD_ASSIGN_OR_RETURN(TenantInfo t, env_.catalog->CreateTenant(req.tenant_id(), req.tenant().display_name()));
+    TenantQuota quota;
+    LOCD_RETURN_IF_ERROR(MergeQuota(req.tenant().quota(), &quota).WithPrefix("tenant"));
+    LOCD_ASSIGN_OR_RETURN(TenantInfo t,
+                          env_.catalog->CreateTenant(req.tenant_id(), req.tenant().display_name(), quota));
     FillTenant(t, resp);
+    return Status::Ok();
+  }
+  Status DoSetTenantQuota(grpc::CallbackServerContext* ctx, const v1::SetTenantQuotaRequest& req, v1::Tenant* resp) {
+    LOCD_ASSIGN_OR_RETURN(std::string t, ParseTenantName(req.name(), "name"));
+    LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, t, Access::kGlobalAdmin));
+    LOCD_ASSIGN_OR_RETURN(TenantInfo info, env_.catalog->GetTenant(t));
+    LOCD_RETURN_IF_ERROR(MergeQuota(req.quota(), &info.quota));
+    LOCD_ASSIGN_OR_RETURN(TenantInfo out, env_.catalog->SetTenantQuota(t, info.quota));
+    FillTenant(out, resp);
     return Status::Ok();
   }
   Status DoGetTenant(grpc::CallbackServerContext* ctx, const v1::GetTenantRequest& req, v1::Tenant* resp) {
@@ -361,7 +417,9 @@ class AdminService final : public v1::Admin::CallbackService {
     LOCD_ASSIGN_OR_RETURN(std::string t, ParseTenantName(req.parent(), "parent"));
     LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, t, Access::kAdmin));
     LOCD_ASSIGN_OR_RETURN(Role role, RoleFromProto(req.api_key().role(), "api_key.role"));
-    LOCD_RETURN_IF_ERROR(env_.catalog->GetTenant(t).status());
+    LOCD_ASSIGN_OR_RETURN(auto usage, env_.catalog->Usage(t));
+    const int64_t max_keys = usage->quota().max_api_keys;
+    if (static_cast<int64_t>(env_.keys->List(t).size()) >= max_keys) return QuotaExceeded(t, "max_api_keys", max_keys);
     std::string secret;
     LOCD_ASSIGN_OR_RETURN(ApiKeyInfo k, env_.keys->Create(t, role, req.api_key().display_name(), &secret));
     FillKey(k, resp->mutable_api_key());

@@ -7,6 +7,7 @@
 #include <random>
 
 #include "server/names.h"
+#include "server/ordering.h"
 
 namespace locd::server {
 namespace {
@@ -27,12 +28,6 @@ std::string RandomHex(size_t bytes) {
   std::string raw(bytes, '\0');
   for (auto& c : raw) c = static_cast<char>(rd() & 0xff);
   return Hex(reinterpret_cast<const unsigned char*>(raw.data()), raw.size());
-}
-
-int64_t NowNs() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(
-             std::chrono::system_clock::now().time_since_epoch())
-      .count();
 }
 
 bool Implies(Role role, Access access) {
@@ -98,7 +93,7 @@ Status KeyStore::SetBootstrapKey(std::string_view secret) {
   e.info.id = "bootstrap";
   e.info.role = Role::kAdmin;
   e.info.display_name = "bootstrap admin key";
-  e.info.create_unix_ns = NowNs();
+  e.info.create_unix_ns = WallNowNs();
   by_hash_[h] = e;
   bootstrap_hash_ = h;
   return Status::Ok();
@@ -112,7 +107,7 @@ StatusOr<ApiKeyInfo> KeyStore::Insert(std::string_view tenant, Role role,
   e.info.id = RandomHex(6);
   e.info.display_name = std::string(display_name);
   e.info.role = role;
-  e.info.create_unix_ns = NowNs();
+  e.info.create_unix_ns = WallNowNs();
   {
     std::lock_guard<std::mutex> l(mu_);
     if (by_hash_.count(h)) return Status::AlreadyExists("api key: secret already in use");

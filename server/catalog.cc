@@ -6,20 +6,16 @@
 #include <Eigen/Cholesky>
 
 #include "locd/store/v1/store.pb.h"
+#include "core/common/text.h"
 #include "proto/convert/convert.h"
 #include "server/auth.h"
 #include "server/engine.h"
 #include "server/names.h"
 #include "server/watch_hub.h"
+#include "server/ordering.h"
 
 namespace locd::server {
 namespace {
-
-int64_t NowNs() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(
-             std::chrono::system_clock::now().time_since_epoch())
-      .count();
-}
 
 std::shared_ptr<const SiteMap> EmptyMap() {
   static const std::shared_ptr<const SiteMap> empty = [] {
@@ -29,8 +25,8 @@ std::shared_ptr<const SiteMap> EmptyMap() {
   return empty;
 }
 
-Status Positive(double v, const char* field) {
-  if (!std::isfinite(v) || !(v > 0)) return Status::InvalidArgument(std::string(field) + ": must be finite and > 0");
+Status Positive(double v, const std::string& field) {
+  if (!std::isfinite(v) || !(v > 0)) return Status::InvalidArgument(field + ": must be finite and > 0");
   return Status::Ok();
 }
 Status NonNegative(double v, const std::string& field) {
@@ -115,39 +111,65 @@ std::string Catalog::DeviceKey(const std::string& t, const std::string& s, const
 std::string Catalog::KeyKey(const std::string& hash) { return "k/" + hash; }
 
 Status ValidateDeviceConfig(const DeviceConfig& cfg) {
+  // Magnitudes bound what one event can cost (a reader of 1e5 m radius, or a prior of 1e12,
+  // makes every tag of the map a candidate) and what one device can hold in memory.
   const auto& r = cfg.reader;
+  auto at_most = [](double v, double max, const std::string& field) -> Status {
+    if (v > max) return Status::InvalidArgument(field + ": must be <= " + FormatNumber(max));
+    return Status::Ok();
+  };
   if (!std::isfinite(r.antenna.x) || !std::isfinite(r.antenna.y) || !std::isfinite(r.antenna.theta))
     return Status::InvalidArgument("rfid_reader.antenna: not finite");
+  if (std::hypot(r.antenna.x, r.antenna.y) > kMaxAntennaOffset)
+    return Status::InvalidArgument("rfid_reader.antenna: offset from the vehicle origin must be <= " +
+                                   FormatNumber(kMaxAntennaOffset) + " m");
   if (r.shape == DetectionShape::kCircle) {
     LOCD_RETURN_IF_ERROR(Positive(r.radius, "rfid_reader.radius"));
+    LOCD_RETURN_IF_ERROR(at_most(r.radius, kMaxReaderSize, "rfid_reader.radius"));
   } else {
     LOCD_RETURN_IF_ERROR(Positive(r.width, "rfid_reader.width"));
     LOCD_RETURN_IF_ERROR(Positive(r.height, "rfid_reader.height"));
+    LOCD_RETURN_IF_ERROR(at_most(r.width, kMaxReaderSize, "rfid_reader.width"));
+    LOCD_RETURN_IF_ERROR(at_most(r.height, kMaxReaderSize, "rfid_reader.height"));
   }
   if (!r.R.allFinite() || std::fabs(r.R(0, 1) - r.R(1, 0)) > 1e-12 * (1 + r.R.cwiseAbs().maxCoeff()) ||
       Eigen::LLT<Mat2>(r.R).info() != Eigen::Success)
     return Status::InvalidArgument("rfid_reader.measurement_covariance: must be symmetric positive definite");
+  LOCD_RETURN_IF_ERROR(at_most(r.R.diagonal().maxCoeff(), kMaxVariance, "rfid_reader.measurement_covariance"));
   for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 4; ++j)
-      LOCD_RETURN_IF_ERROR(NonNegative(cfg.odometry.alpha(i, j),
-                                       "odometry_noise.alpha[" + std::to_string(i * 4 + j) + "]"));
-  for (int i = 0; i < 3; ++i)
-    LOCD_RETURN_IF_ERROR(NonNegative(cfg.imu.P_diag(i), "imu_noise.p_diag[" + std::to_string(i) + "]"));
+    for (int j = 0; j < 4; ++j) {
+      const std::string f = "odometry_noise.alpha[" + std::to_string(i * 4 + j) + "]";
+      LOCD_RETURN_IF_ERROR(NonNegative(cfg.odometry.alpha(i, j), f));
+      LOCD_RETURN_IF_ERROR(at_most(cfg.odometry.alpha(i, j), kMaxVariance, f));
+    }
+  for (int i = 0; i < 3; ++i) {
+    const std::string f = "imu_noise.p_diag[" + std::to_string(i) + "]";
+    LOCD_RETURN_IF_ERROR(NonNegative(cfg.imu.P_diag(i), f));
+    LOCD_RETURN_IF_ERROR(at_most(cfg.imu.P_diag(i), kMaxVariance, f));
+  }
   for (int i = 0; i < 5; ++i) {
-    LOCD_RETURN_IF_ERROR(NonNegative(cfg.imu.Q_diag(i), "imu_noise.q_diag[" + std::to_string(i) + "]"));
-    if (!(cfg.imu.sigma0_diag(i) > 0) || !std::isfinite(cfg.imu.sigma0_diag(i)))
-      return Status::InvalidArgument("imu_noise.sigma0_diag[" + std::to_string(i) + "]: must be finite and > 0");
+    const std::string q = "imu_noise.q_diag[" + std::to_string(i) + "]";
+    LOCD_RETURN_IF_ERROR(NonNegative(cfg.imu.Q_diag(i), q));
+    LOCD_RETURN_IF_ERROR(at_most(cfg.imu.Q_diag(i), kMaxVariance, q));
+    const std::string s0 = "imu_noise.sigma0_diag[" + std::to_string(i) + "]";
+    LOCD_RETURN_IF_ERROR(Positive(cfg.imu.sigma0_diag(i), s0));
+    LOCD_RETURN_IF_ERROR(at_most(cfg.imu.sigma0_diag(i), kMaxVariance, s0));
   }
   LOCD_RETURN_IF_ERROR(Positive(cfg.imu.nominal_dt, "imu_noise.nominal_dt"));
+  LOCD_RETURN_IF_ERROR(at_most(cfg.imu.nominal_dt, 10, "imu_noise.nominal_dt"));
   if (cfg.filter.particles <= 0) return Status::InvalidArgument("filter.particles: must be > 0");
+  if (cfg.filter.particles > kMaxParticles)
+    return Status::InvalidArgument("filter.particles: must be <= " + std::to_string(kMaxParticles));
   return Status::Ok();
 }
 
-Site::Site(std::string tenant_, std::string id_, std::string display_name, int64_t create_ns_, MapInfo map)
+Site::Site(std::string tenant_, std::string id_, std::string display_name, int64_t create_ns_, MapInfo map,
+           std::shared_ptr<TenantUsage> usage_)
     : tenant(std::move(tenant_)),
       id(std::move(id_)),
       name(SiteResource(tenant, id)),
       create_ns(create_ns_),
+      usage(std::move(usage_)),
       display_name_(std::move(display_name)),
       map_(std::move(map)) {}
 
@@ -190,22 +212,88 @@ MapInfo Site::Lookup(const std::vector<std::string>& ids, std::vector<std::share
 Catalog::Catalog(Engine* engine, WatchHub* hub, KeyStore* keys, EstimatorFactory factory)
     : engine_(engine), hub_(hub), keys_(keys), factory_(std::move(factory)) {}
 
-StatusOr<TenantInfo> Catalog::CreateTenant(const std::string& id, const std::string& display_name) {
+void Catalog::PutTenant(const TenantInfo& t, WriteSet* w) {
+  store::v1::TenantRecord r;
+  r.set_format_version(Store::kFormatVersion);
+  r.set_id(t.id);
+  r.set_display_name(t.display_name);
+  r.set_create_ns(t.create_ns);
+  QuotaToProto(t.quota, r.mutable_quota());
+  w->Put(WriteSet::kCatalog, TenantKey(t.id), r.SerializeAsString());
+}
+
+StatusOr<TenantInfo> Catalog::CreateTenant(const std::string& id, const std::string& display_name,
+                                           const TenantQuota& quota) {
   LOCD_RETURN_IF_ERROR(ValidateId(id, "tenant_id"));
-  std::lock_guard<std::mutex> l(mu_);
-  if (tenants_.count(id)) return Status::AlreadyExists("tenant '" + TenantResource(id) + "' already exists");
+  std::lock_guard<std::mutex> w(write_mu_);
+  {
+    std::lock_guard<std::mutex> l(mu_);
+    if (tenants_.count(id)) return Status::AlreadyExists("tenant '" + TenantResource(id) + "' already exists");
+  }
   Tenant t;
-  t.info = TenantInfo{id, display_name, NowNs()};
-  LOCD_RETURN_IF_ERROR(engine_->WriteCatalog([&t](uint64_t, WriteSet* w) {
-    store::v1::TenantRecord r;
-    r.set_format_version(Store::kFormatVersion);
-    r.set_id(t.info.id);
-    r.set_display_name(t.info.display_name);
-    r.set_create_ns(t.info.create_ns);
-    w->Put(WriteSet::kCatalog, TenantKey(t.info.id), r.SerializeAsString());
-  }));
+  t.info = TenantInfo{id, display_name, WallNowNs(), quota};
+  t.usage = std::make_shared<TenantUsage>(id, quota);
+  LOCD_RETURN_IF_ERROR(engine_->WriteCatalog([&t](uint64_t, WriteSet* w) { PutTenant(t.info, w); }));
+  std::lock_guard<std::mutex> l(mu_);
   tenants_.emplace(id, t);
   return t.info;
+}
+
+StatusOr<TenantInfo> Catalog::SetTenantQuota(const std::string& id, const TenantQuota& quota) {
+  std::lock_guard<std::mutex> w(write_mu_);
+  TenantInfo info;
+  std::shared_ptr<TenantUsage> usage;
+  {
+    std::lock_guard<std::mutex> l(mu_);
+    auto it = tenants_.find(id);
+    if (it == tenants_.end()) return Status::NotFound("tenant '" + TenantResource(id) + "' not found");
+    info = it->second.info;
+    usage = it->second.usage;
+  }
+  info.quota = quota;
+  LOCD_RETURN_IF_ERROR(engine_->WriteCatalog([&info](uint64_t, WriteSet* w) { PutTenant(info, w); }));
+  std::lock_guard<std::mutex> l(mu_);
+  tenants_.at(id).info.quota = quota;
+  usage->set_quota(quota);
+  return info;
+}
+
+StatusOr<std::shared_ptr<TenantUsage>> Catalog::Usage(const std::string& tenant) const {
+  std::lock_guard<std::mutex> l(mu_);
+  auto it = tenants_.find(tenant);
+  if (it == tenants_.end()) return Status::NotFound("tenant '" + TenantResource(tenant) + "' not found");
+  return it->second.usage;
+}
+
+int64_t Catalog::CountDevices(const std::string& tenant) const {
+  std::vector<std::shared_ptr<Site>> sites;
+  {
+    std::lock_guard<std::mutex> l(mu_);
+    auto it = tenants_.find(tenant);
+    if (it == tenants_.end()) return 0;
+    for (const auto& [sid, s] : it->second.sites) sites.push_back(s);
+  }
+  int64_t n = 0;
+  for (const auto& s : sites) n += s->info().device_count;
+  return n;
+}
+
+Status Catalog::CheckMapQuota(const TenantUsage& u, const SiteMapSpec& spec) {
+  const TenantQuota q = u.quota();
+  int64_t tags = static_cast<int64_t>(spec.tags.size());
+  for (const auto& g : spec.tag_grids)
+    if (g.rows > 0 && g.cols > 0) tags += static_cast<int64_t>(g.rows) * g.cols;
+  if (tags > q.max_map_tags)
+    return QuotaExceeded(u.tenant(), "max_map_tags", q.max_map_tags, "the map has " + std::to_string(tags) + " tags");
+  return Status::Ok();
+}
+
+Status Catalog::CheckDeviceQuota(const TenantUsage& u, const DeviceSpec& spec) {
+  const TenantQuota q = u.quota();
+  if (spec.config.filter.kind == "pf" && spec.config.filter.particles > q.max_particles)
+    return QuotaExceeded(u.tenant(), "max_particles", q.max_particles,
+                         "filter.particles = " + std::to_string(spec.config.filter.particles));
+  return Status::Ok();
 }
 
 StatusOr<TenantInfo> Catalog::GetTenant(const std::string& id) const {
@@ -222,7 +310,7 @@ std::vector<TenantInfo> Catalog::ListTenants() const {
   return out;
 }
 
-void Catalog::RemoveSiteLocked(Site* site) {
+void Catalog::RemoveSite(Site* site) {
   std::vector<std::shared_ptr<Device>> devices;
   {
     std::lock_guard<std::mutex> sl(site->mu_);
@@ -235,28 +323,37 @@ void Catalog::RemoveSiteLocked(Site* site) {
 }
 
 namespace {
-std::vector<std::shared_ptr<Device>> DevicesOfSites(const std::vector<Site*>& sites) {
+std::vector<std::shared_ptr<Device>> DevicesOfSites(const std::vector<std::shared_ptr<Site>>& sites) {
   std::vector<std::shared_ptr<Device>> out;
-  for (Site* s : sites)
+  for (const auto& s : sites)
     for (auto& d : s->Devices()) out.push_back(d);
   return out;
 }
 }  // namespace
 
 Status Catalog::DeleteTenant(const std::string& id) {
-  std::lock_guard<std::mutex> l(mu_);
-  auto it = tenants_.find(id);
-  if (it == tenants_.end()) return Status::NotFound("tenant '" + TenantResource(id) + "' not found");
-  std::vector<Site*> sites;
-  for (auto& [sid, site] : it->second.sites) sites.push_back(site.get());
+  std::lock_guard<std::mutex> w(write_mu_);
+  std::vector<std::shared_ptr<Site>> sites;
+  {
+    std::lock_guard<std::mutex> l(mu_);
+    auto it = tenants_.find(id);
+    if (it == tenants_.end()) return Status::NotFound("tenant '" + TenantResource(id) + "' not found");
+    for (auto& [sid, site] : it->second.sites) sites.push_back(site);
+  }
+  // Every site's write lock: no device is created or changed in them meanwhile.
+  std::vector<std::unique_lock<std::mutex>> site_locks;
+  for (auto& s : sites) site_locks.emplace_back(s->write_mu_);
   const std::vector<ApiKeyInfo> keys = keys_->List(id);
   LOCD_RETURN_IF_ERROR(engine_->RemoveDevices(DevicesOfSites(sites), [&](uint64_t, WriteSet* w) {
     w->Delete(WriteSet::kCatalog, TenantKey(id));
-    for (Site* s : sites) DeleteSiteKeys(id, s->id, w);
+    for (const auto& s : sites) DeleteSiteKeys(id, s->id, w);
     for (const auto& k : keys) w->Delete(WriteSet::kCatalog, KeyKey(keys_->HashOf(k.tenant, k.id)));
   }));
-  for (Site* s : sites) RemoveSiteLocked(s);
-  tenants_.erase(it);
+  for (auto& s : sites) RemoveSite(s.get());
+  {
+    std::lock_guard<std::mutex> l(mu_);
+    tenants_.erase(id);
+  }
   keys_->DeleteTenant(id);
   return Status::Ok();
 }
@@ -264,23 +361,32 @@ Status Catalog::DeleteTenant(const std::string& id) {
 StatusOr<SiteInfo> Catalog::CreateSite(const std::string& tenant, const std::string& id,
                                        const std::string& display_name, const SiteMapSpec* spec) {
   LOCD_RETURN_IF_ERROR(ValidateId(id, "site_id"));
-  MapInfo map{EmptyMap(), 0, NowNs()};
+  LOCD_ASSIGN_OR_RETURN(auto usage, Usage(tenant));
+  if (spec != nullptr) LOCD_RETURN_IF_ERROR(CheckMapQuota(*usage, *spec));
+  MapInfo map{EmptyMap(), 0, WallNowNs()};
   if (spec != nullptr) {
     auto m = SiteMap::Create(*spec);
     if (!m.ok()) return m.status().WithPrefix("map");
-    map = MapInfo{m.value(), 1, NowNs()};
+    map = MapInfo{m.value(), 1, WallNowNs()};
   }
-  std::lock_guard<std::mutex> l(mu_);
-  auto it = tenants_.find(tenant);
-  if (it == tenants_.end()) return Status::NotFound("tenant '" + TenantResource(tenant) + "' not found");
-  if (it->second.sites.count(id))
-    return Status::AlreadyExists("site '" + SiteResource(tenant, id) + "' already exists");
-  auto site = std::make_shared<Site>(tenant, id, display_name, NowNs(), map);
+  std::lock_guard<std::mutex> w(write_mu_);
+  {
+    std::lock_guard<std::mutex> l(mu_);
+    auto it = tenants_.find(tenant);
+    if (it == tenants_.end()) return Status::NotFound("tenant '" + TenantResource(tenant) + "' not found");
+    if (it->second.sites.count(id))
+      return Status::AlreadyExists("site '" + SiteResource(tenant, id) + "' already exists");
+    const int64_t max_sites = usage->quota().max_sites;
+    if (static_cast<int64_t>(it->second.sites.size()) >= max_sites)
+      return QuotaExceeded(tenant, "max_sites", max_sites);
+  }
+  auto site = std::make_shared<Site>(tenant, id, display_name, WallNowNs(), map, usage);
   LOCD_RETURN_IF_ERROR(engine_->WriteCatalog([&](uint64_t, WriteSet* w) {
     PutSite(*site, display_name, map, w);
     PutMap(tenant, id, map, w);
   }));
-  it->second.sites.emplace(id, site);
+  std::lock_guard<std::mutex> l(mu_);
+  tenants_.at(tenant).sites.emplace(id, site);  // the tenant cannot go while write_mu_ is held
   return site->info();
 }
 
@@ -307,16 +413,15 @@ StatusOr<std::vector<SiteInfo>> Catalog::ListSites(const std::string& tenant) co
 }
 
 Status Catalog::DeleteSite(const std::string& tenant, const std::string& id) {
-  std::lock_guard<std::mutex> l(mu_);
-  auto it = tenants_.find(tenant);
-  if (it == tenants_.end()) return Status::NotFound("tenant '" + TenantResource(tenant) + "' not found");
-  auto s = it->second.sites.find(id);
-  if (s == it->second.sites.end()) return Status::NotFound("site '" + SiteResource(tenant, id) + "' not found");
-  LOCD_RETURN_IF_ERROR(engine_->RemoveDevices(DevicesOfSites({s->second.get()}), [&](uint64_t, WriteSet* w) {
+  std::lock_guard<std::mutex> w(write_mu_);
+  LOCD_ASSIGN_OR_RETURN(auto site, FindSite(tenant, id));
+  std::lock_guard<std::mutex> sw(site->write_mu_);
+  LOCD_RETURN_IF_ERROR(engine_->RemoveDevices(DevicesOfSites({site}), [&](uint64_t, WriteSet* w) {
     DeleteSiteKeys(tenant, id, w);
   }));
-  RemoveSiteLocked(s->second.get());
-  it->second.sites.erase(s);
+  RemoveSite(site.get());
+  std::lock_guard<std::mutex> l(mu_);
+  tenants_.at(tenant).sites.erase(id);
   return Status::Ok();
 }
 
@@ -333,30 +438,41 @@ StatusOr<std::unique_ptr<Estimator>> Catalog::Build(const std::string& device_id
 StatusOr<MapInfo> Catalog::ReplaceMap(const std::string& tenant, const std::string& site_id, SiteMapSpec spec,
                                       bool validate_only) {
   LOCD_ASSIGN_OR_RETURN(auto site, FindSite(tenant, site_id));
+  LOCD_RETURN_IF_ERROR(CheckMapQuota(*site->usage, spec));
   auto m = SiteMap::Create(std::move(spec));
   if (!m.ok()) return m.status().WithPrefix("map");
   std::shared_ptr<const SiteMap> map = m.value();
-  std::lock_guard<std::mutex> l(site->mu_);
-  if (site->deleted_) return Status::NotFound("site '" + site->name + "' not found");
+  std::lock_guard<std::mutex> w(site->write_mu_);
+  std::vector<std::shared_ptr<Device>> devices;
+  MapInfo current;
+  std::string display_name;
+  {
+    std::lock_guard<std::mutex> l(site->mu_);
+    if (site->deleted_) return Status::NotFound("site '" + site->name + "' not found");
+    for (const auto& [id, d] : site->devices_) devices.push_back(d);
+    current = site->map_;
+    display_name = site->display_name_;
+  }
   std::vector<Engine::Rebind> rebuilt;
-  for (const auto& [id, d] : site->devices_) {
+  for (const auto& d : devices) {
     DeviceSpec spec = d->spec();
-    auto est = Build(id, spec.config, map);
+    auto est = Build(d->id, spec.config, map);
     if (!est.ok()) {
       const Status st = est.status();
       return Status::FailedPrecondition("map: not usable by " + st.message());
     }
     rebuilt.push_back({d, std::move(spec), std::move(est).value()});
   }
-  if (validate_only) return MapInfo{map, site->map_.revision, site->map_.update_ns};
-  const MapInfo next{map, site->map_.revision + 1, NowNs()};
+  if (validate_only) return MapInfo{map, current.revision, current.update_ns};
+  const MapInfo next{map, current.revision + 1, WallNowNs()};
   LOCD_RETURN_IF_ERROR(engine_->RebindDevices(std::move(rebuilt), map, next.revision, /*keep_pose=*/true,
                                               [&](uint64_t, WriteSet* w) {
-                                                PutSite(*site, site->display_name_, next, w);
+                                                PutSite(*site, display_name, next, w);
                                                 PutMap(tenant, site_id, next, w);
                                               }));
+  std::lock_guard<std::mutex> l(site->mu_);
   site->map_ = next;
-  return site->map_;
+  return next;
 }
 
 StatusOr<MapInfo> Catalog::UpdateAccessPoints(const std::string& tenant, const std::string& site_id,
@@ -383,20 +499,30 @@ StatusOr<DeviceInfo> Catalog::CreateDevice(const std::string& tenant, const std:
   LOCD_RETURN_IF_ERROR(ValidateId(id, "device_id"));
   LOCD_RETURN_IF_ERROR(NormalizeSpec(&spec).WithPrefix("device"));
   LOCD_ASSIGN_OR_RETURN(auto site, FindSite(tenant, site_id));
-  std::lock_guard<std::mutex> l(site->mu_);
-  if (site->deleted_) return Status::NotFound("site '" + site->name + "' not found");
-  if (site->devices_.count(id))
-    return Status::AlreadyExists("device '" + DeviceResource(tenant, site_id, id) + "' already exists");
-  LOCD_ASSIGN_OR_RETURN(auto est, Build(id, spec.config, site->map_.map));
+  LOCD_RETURN_IF_ERROR(CheckDeviceQuota(*site->usage, spec));
+  std::lock_guard<std::mutex> w(site->write_mu_);
+  const int64_t max_devices = site->usage->quota().max_devices;
+  if (CountDevices(tenant) >= max_devices) return QuotaExceeded(tenant, "max_devices", max_devices);
+  MapInfo map;
+  {
+    std::lock_guard<std::mutex> l(site->mu_);
+    if (site->deleted_) return Status::NotFound("site '" + site->name + "' not found");
+    if (site->devices_.count(id))
+      return Status::AlreadyExists("device '" + DeviceResource(tenant, site_id, id) + "' already exists");
+    map = site->map_;
+  }
+  LOCD_ASSIGN_OR_RETURN(auto est, Build(id, spec.config, map.map));
   const std::string name = DeviceResource(tenant, site_id, id);
-  const int64_t now = NowNs();
+  const int64_t now = WallNowNs();
   auto dev = std::make_shared<Device>(tenant, site_id, id, engine_->ShardFor(name), spec, now);
+  dev->usage = site->usage;
   // Install before publishing the device, so its first events queue behind the install.
-  LOCD_RETURN_IF_ERROR(engine_->InstallDevice(dev, spec, std::move(est), site->map_.map, site->map_.revision,
+  LOCD_RETURN_IF_ERROR(engine_->InstallDevice(dev, spec, std::move(est), map.map, map.revision,
                                               [&](uint64_t lsn, WriteSet* w) {
                                                 dev->install_lsn.store(lsn);
                                                 PutDevice(*dev, spec, now, lsn, w);
                                               }));
+  std::lock_guard<std::mutex> l(site->mu_);
   site->devices_.emplace(id, dev);
   return DeviceInfo{dev, spec, now};
 }
@@ -413,20 +539,26 @@ StatusOr<DeviceInfo> Catalog::UpdateDevice(const std::string& tenant, const std:
                                            const std::string& id, DeviceSpec spec) {
   LOCD_RETURN_IF_ERROR(NormalizeSpec(&spec).WithPrefix("device"));
   LOCD_ASSIGN_OR_RETURN(auto site, FindSite(tenant, site_id));
-  std::lock_guard<std::mutex> l(site->mu_);
-  auto it = site->devices_.find(id);
-  if (it == site->devices_.end())
-    return Status::NotFound("device '" + DeviceResource(tenant, site_id, id) + "' not found");
-  auto dev = it->second;
+  LOCD_RETURN_IF_ERROR(CheckDeviceQuota(*site->usage, spec));
+  std::lock_guard<std::mutex> w(site->write_mu_);
+  std::shared_ptr<Device> dev;
+  MapInfo map;
+  {
+    std::lock_guard<std::mutex> l(site->mu_);
+    auto it = site->devices_.find(id);
+    if (it == site->devices_.end())
+      return Status::NotFound("device '" + DeviceResource(tenant, site_id, id) + "' not found");
+    dev = it->second;
+    map = site->map_;
+  }
   const DeviceSpec old = dev->spec();
-  const int64_t now = NowNs();
+  const int64_t now = WallNowNs();
   auto write = [&](uint64_t, WriteSet* w) { PutDevice(*dev, spec, now, dev->install_lsn.load(), w); };
   if (!SameConfig(old, spec)) {
-    LOCD_ASSIGN_OR_RETURN(auto est, Build(id, spec.config, site->map_.map));
+    LOCD_ASSIGN_OR_RETURN(auto est, Build(id, spec.config, map.map));
     std::vector<Engine::Rebind> one;
     one.push_back({dev, spec, std::move(est)});
-    LOCD_RETURN_IF_ERROR(
-        engine_->RebindDevices(std::move(one), site->map_.map, site->map_.revision, /*keep_pose=*/false, write));
+    LOCD_RETURN_IF_ERROR(engine_->RebindDevices(std::move(one), map.map, map.revision, /*keep_pose=*/false, write));
   } else {
     LOCD_RETURN_IF_ERROR(engine_->WriteCatalog(write));
   }
@@ -436,25 +568,27 @@ StatusOr<DeviceInfo> Catalog::UpdateDevice(const std::string& tenant, const std:
 
 Status Catalog::DeleteDevice(const std::string& tenant, const std::string& site_id, const std::string& id) {
   LOCD_ASSIGN_OR_RETURN(auto site, FindSite(tenant, site_id));
-  std::lock_guard<std::mutex> l(site->mu_);
-  auto it = site->devices_.find(id);
-  if (it == site->devices_.end())
-    return Status::NotFound("device '" + DeviceResource(tenant, site_id, id) + "' not found");
-  std::shared_ptr<Device> dev = it->second;
+  std::lock_guard<std::mutex> w(site->write_mu_);
+  std::shared_ptr<Device> dev = site->FindDevice(id);
+  if (dev == nullptr) return Status::NotFound("device '" + DeviceResource(tenant, site_id, id) + "' not found");
   LOCD_RETURN_IF_ERROR(engine_->RemoveDevices({dev}, [&](uint64_t, WriteSet* w) {
     w->Delete(WriteSet::kCatalog, DeviceKey(tenant, site_id, id));
     w->Delete(WriteSet::kSnapshot, dev->name);
-    const std::string h = dev->name + '\0';
-    w->DeleteRange(WriteSet::kHistory, h, PrefixEnd(h));
+    Store::AddDeleteHistory(dev->name, w);
   }));
-  site->devices_.erase(it);
+  {
+    std::lock_guard<std::mutex> l(site->mu_);
+    site->devices_.erase(id);
+  }
   dev->deleted.store(true);
   return Status::Ok();
 }
 
 void Catalog::RestoreTenant(const TenantInfo& t) {
   std::lock_guard<std::mutex> l(mu_);
-  tenants_[t.id].info = t;
+  Tenant& r = tenants_[t.id];
+  r.info = t;
+  r.usage = std::make_shared<TenantUsage>(t.id, t.quota);
 }
 
 Status Catalog::RestoreSite(const std::string& tenant, const std::string& id, const std::string& display_name,
@@ -463,7 +597,7 @@ Status Catalog::RestoreSite(const std::string& tenant, const std::string& id, co
   auto it = tenants_.find(tenant);
   if (it == tenants_.end()) return Status::Internal("site '" + SiteResource(tenant, id) + "' of an unknown tenant");
   if (!map.map) map.map = EmptyMap();
-  it->second.sites[id] = std::make_shared<Site>(tenant, id, display_name, create_ns, std::move(map));
+  it->second.sites[id] = std::make_shared<Site>(tenant, id, display_name, create_ns, std::move(map), it->second.usage);
   return Status::Ok();
 }
 
@@ -475,6 +609,7 @@ StatusOr<std::shared_ptr<Device>> Catalog::RestoreDevice(const std::string& tena
   auto dev = std::make_shared<Device>(tenant, site_id, id, engine_->ShardFor(name), spec, create_ns);
   dev->SetSpec(std::move(spec), update_ns);
   dev->install_lsn.store(install_lsn);
+  dev->usage = site->usage;
   std::lock_guard<std::mutex> l(site->mu_);
   site->devices_[id] = dev;
   return dev;

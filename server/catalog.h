@@ -3,9 +3,12 @@
 // rebind, remove) are handed to the Engine, in order with the device's events.
 //
 // Thread safety: thread-safe. Catalog::mu_ protects the tenant/site tree; Site::mu_ protects
-// a site's map and device table. Lock order: Catalog::mu_ before Site::mu_. Map replacement
-// and device creation build estimators while holding Site::mu_ (rare admin calls; ingest of
-// that site waits for them at most that long).
+// a site's map and device table. Both are held only to read or to publish, never while a
+// change is committed to the store or an estimator is built: writers first take a write lock
+// (Catalog::write_mu_ for tenants and sites, Site::write_mu_ for a site's map and devices),
+// prepare and commit under it, then publish under mu_. So ingest and queries never wait on
+// an fsync or on another tenant's admin call. Lock order: Catalog::write_mu_, Site::write_mu_,
+// Catalog::mu_, Site::mu_.
 #pragma once
 
 #include <cstdint>
@@ -21,12 +24,14 @@
 #include "core/filters/estimator.h"
 #include "core/map/site_map.h"
 #include "server/device.h"
+#include "server/quota.h"
 
 namespace locd::server {
 
 class Engine;
 class KeyStore;
 class Store;
+struct WriteSet;
 class WatchHub;
 
 // Builds a device's estimator (core MakeEstimator in the product; tests may inject another).
@@ -37,6 +42,7 @@ struct TenantInfo {
   std::string id;
   std::string display_name;
   int64_t create_ns = 0;
+  TenantQuota quota;
 };
 
 struct MapInfo {
@@ -63,7 +69,7 @@ struct DeviceInfo {
 class Site {
  public:
   Site(std::string tenant, std::string id, std::string display_name, int64_t create_ns,
-       MapInfo map);
+       MapInfo map, std::shared_ptr<TenantUsage> usage);
   Site(const Site&) = delete;
   Site& operator=(const Site&) = delete;
 
@@ -72,6 +78,7 @@ class Site {
   const std::string id;
   const std::string name;  // tenants/t/sites/s
   const int64_t create_ns;
+  const std::shared_ptr<TenantUsage> usage;  // the tenant's quotas and usage; never null
 
   SiteInfo info() const;
   MapInfo map() const;
@@ -83,6 +90,7 @@ class Site {
 
  private:
   friend class Catalog;
+  std::mutex write_mu_;  // serializes changes of this site's map and devices
   mutable std::mutex mu_;
   // Protected by mu_.
   std::string display_name_;
@@ -99,7 +107,11 @@ class Catalog {
   Catalog(const Catalog&) = delete;
   Catalog& operator=(const Catalog&) = delete;
 
-  StatusOr<TenantInfo> CreateTenant(const std::string& id, const std::string& display_name);
+  StatusOr<TenantInfo> CreateTenant(const std::string& id, const std::string& display_name,
+                                    const TenantQuota& quota = {});
+  StatusOr<TenantInfo> SetTenantQuota(const std::string& id, const TenantQuota& quota);
+  // The tenant's quotas and usage counters; NOT_FOUND for an unknown tenant.
+  StatusOr<std::shared_ptr<TenantUsage>> Usage(const std::string& tenant) const;
   StatusOr<TenantInfo> GetTenant(const std::string& id) const;
   std::vector<TenantInfo> ListTenants() const;  // sorted by id
   Status DeleteTenant(const std::string& id);
@@ -151,24 +163,40 @@ class Catalog {
  private:
   struct Tenant {
     TenantInfo info;
+    std::shared_ptr<TenantUsage> usage;
     std::map<std::string, std::shared_ptr<Site>> sites;
   };
+  static void PutTenant(const TenantInfo& t, WriteSet* w);
+  // Devices over all sites of `tenant` (Catalog::mu_ not held).
+  int64_t CountDevices(const std::string& tenant) const;
+  // max_map_tags and max_particles.
+  static Status CheckMapQuota(const TenantUsage& u, const SiteMapSpec& spec);
+  static Status CheckDeviceQuota(const TenantUsage& u, const DeviceSpec& spec);
   StatusOr<std::unique_ptr<Estimator>> Build(const std::string& device_id, const DeviceConfig& cfg,
                                              std::shared_ptr<const SiteMap> map) const;
-  void RemoveSiteLocked(Site* site);
+  // Marks a site deleted and closes its watchers (site->write_mu_ held by the caller).
+  void RemoveSite(Site* site);
 
   Engine* const engine_;
   WatchHub* const hub_;
   KeyStore* const keys_;
   const EstimatorFactory factory_;
 
+  std::mutex write_mu_;  // serializes changes of the tenant/site tree
   mutable std::mutex mu_;
   // Protected by mu_.
   std::map<std::string, Tenant> tenants_;
 };
 
-// Returns OK iff the configuration's numbers are usable (finite, positive where needed),
-// naming the field (e.g. "rfid_reader.radius: must be > 0").
+// Bounds of a device configuration (docs/api.md): a floor reader is centimetres wide, a
+// variance of (1 km)^2 is already "unknown", and a particle costs ~120 bytes.
+inline constexpr double kMaxReaderSize = 10;       // m: radius, width, height
+inline constexpr double kMaxAntennaOffset = 100;   // m from the vehicle origin
+inline constexpr double kMaxVariance = 1e6;        // any variance or noise factor of the config
+inline constexpr int kMaxParticles = 100'000;      // a tenant's quota may be lower
+
+// Returns OK iff the configuration's numbers are usable (finite, positive where needed, within
+// the bounds above), naming the field (e.g. "rfid_reader.radius: must be > 0").
 Status ValidateDeviceConfig(const DeviceConfig& cfg);
 
 }  // namespace locd::server

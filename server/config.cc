@@ -17,6 +17,16 @@ extern char** environ;
 namespace locd::server {
 namespace {
 
+// The host of HOST:PORT ([v6]:PORT) is a loopback address.
+bool IsLoopbackListen(const std::string& listen) {
+  std::string host = listen;
+  const size_t colon = listen.rfind(':');
+  if (colon != std::string::npos) host = listen.substr(0, colon);
+  if (host.size() >= 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
+  if (host == "localhost" || host == "::1") return true;
+  return host.rfind("127.", 0) == 0 && host.find_first_not_of("0123456789.") == std::string::npos;
+}
+
 std::string EnvName(const std::string& flag) {
   std::string e = "LOCD_";
   for (char c : flag) e.push_back(c == '-' ? '_' : static_cast<char>(std::toupper(static_cast<unsigned char>(c))));
@@ -99,9 +109,14 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   int idle_ms = static_cast<int>(s.engine.idle_flush.count());
   double history_interval = static_cast<double>(s.engine.pipeline.history_interval_ns) / 1e9;
   int grace_ms = static_cast<int>(s.shutdown_grace.count());
+  int clock_skew_s = static_cast<int>(s.max_clock_skew.count() / 1000);
+  int stall_ms = static_cast<int>(s.engine.stall_budget.count());
   s.engine.workers = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 
   app.add_option("--listen", s.listen, "HOST:PORT to listen on")->capture_default_str();
+  bool allow_plaintext = false;
+  app.add_flag("--allow-plaintext", allow_plaintext,
+               "serve without TLS on a non-loopback --listen (a mesh or ingress terminates TLS)");
   std::string data_dir;
   bool ephemeral = false;
   std::string sync = "always";
@@ -144,10 +159,26 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   app.add_option("--max-batch-events", s.max_batch_events, "largest accepted EventBatch (more: RESOURCE_EXHAUSTED)")
       ->check(CLI::Range(1, 1'000'000))
       ->capture_default_str();
+  app.add_option("--max-clock-skew", clock_skew_s,
+                 "refuse device times (events, SetPose) more than this ahead of the server clock, s")
+      ->check(CLI::Range(1, 10 * 365 * 86400))
+      ->capture_default_str();
+  app.add_option("--max-seq-gap", s.max_seq_gap, "refuse an event whose seq is more than this past the device's accepted seq")
+      ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 62))
+      ->capture_default_str();
   app.add_option("--max-inflight-batches", s.max_inflight_batches, "batches an ingest stream may have unacknowledged")
       ->check(CLI::Range(1, 1024))
       ->capture_default_str();
-  app.add_option("--max-queued-events", s.engine.max_queued_events, "events queued over all shards before RESOURCE_EXHAUSTED")
+  app.add_option("--stall-budget-ms", stall_ms,
+                 "a worker running one task longer is reported stalled (log, health of locd.v1.Ingest)")
+      ->check(CLI::Range(100, 600000))
+      ->capture_default_str();
+  app.add_option("--max-buffered-per-device", s.engine.pipeline.max_buffered,
+                 "events one device's reorder buffer holds; past it the oldest is applied at once")
+      ->check(CLI::Range(1, 1'000'000))
+      ->capture_default_str();
+  app.add_option("--max-queued-events", s.engine.max_queued_events,
+                 "events queued over all shards and held in reorder buffers before RESOURCE_EXHAUSTED")
       ->check(CLI::Range(int64_t{1}, int64_t{1} << 40))
       ->capture_default_str();
   app.add_option("--watch-max-zone-events", s.watch_max_zone_events, "zone events queued per watch subscriber")
@@ -229,6 +260,8 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   s.engine.idle_flush = std::chrono::milliseconds(idle_ms);
   s.engine.pipeline.history_interval_ns = static_cast<int64_t>(history_interval * 1e9);
   s.shutdown_grace = std::chrono::milliseconds(grace_ms);
+  s.max_clock_skew = std::chrono::milliseconds(int64_t{clock_skew_s} * 1000);
+  s.engine.stall_budget = std::chrono::milliseconds(stall_ms);
   s.engine.snapshot_interval = std::chrono::milliseconds(int64_t{snapshot_s} * 1000);
   if (sync == "always") {
     s.sync = SyncMode::kAlways;
@@ -268,6 +301,14 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
       *message = "locd: " + (!c.ok() ? c.status() : k.status()).message();
       return 2;
     }
+    if (c->find("-----BEGIN CERTIFICATE-----") == std::string::npos) {
+      *message = "locd: --tls-cert '" + tls_cert + "': no PEM certificate (-----BEGIN CERTIFICATE-----) in it";
+      return 2;
+    }
+    if (k->find("-----BEGIN") == std::string::npos || k->find("PRIVATE KEY-----") == std::string::npos) {
+      *message = "locd: --tls-key '" + tls_key + "': no PEM private key (-----BEGIN ... PRIVATE KEY-----) in it";
+      return 2;
+    }
     s.tls_cert_pem = *c;
     s.tls_key_pem = *k;
     if (!tls_client_ca.empty()) {
@@ -278,6 +319,19 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
       }
       s.tls_client_ca_pem = *ca;
     }
+  }
+  // Safe defaults: keyless or plaintext service only where nobody else can reach it.
+  const bool loopback = IsLoopbackListen(s.listen);
+  if (s.insecure_dev && !loopback) {
+    *message = "locd: --insecure-dev serves a keyless global admin: only on a loopback --listen (127.0.0.1, [::1], "
+               "localhost), not '" + s.listen + "'";
+    return 2;
+  }
+  if (!loopback && s.tls_cert_pem.empty() && !allow_plaintext) {
+    *message = "locd: --listen '" + s.listen +
+               "' is not a loopback address: give --tls-cert and --tls-key, or --allow-plaintext where a mesh or "
+               "ingress terminates TLS";
+    return 2;
   }
   if (!s.admin_key.empty() && s.admin_key.size() < 16) {
     *message = "locd: --admin-key must be at least 16 characters";

@@ -145,6 +145,12 @@ void Device::Apply(PipelineOutput& out, size_t capacity) {
   history_end_ = out.history_end;
   stats_ = out.stats;
   ordering_ = out.ordering;
+  quarantine_ = out.quarantine;
+}
+
+std::shared_ptr<const std::string> Device::quarantine() const {
+  MutexLock l(&mu_);
+  return quarantine_;
 }
 
 bool Device::history_ready() const {

@@ -27,6 +27,8 @@
 
 namespace locd::server {
 
+class TenantUsage;
+
 struct PipelineOutput;
 
 using locd::DeviceKind;
@@ -87,6 +89,7 @@ struct DeviceStatsSnapshot {
   uint64_t rejected_invalid = 0;
   uint64_t rejected_by_filter = 0;
   uint32_t buffered = 0;
+  uint64_t buffer_overflows = 0;
   int64_t latest_event_ns = std::numeric_limits<int64_t>::min();
   int64_t watermark_ns = std::numeric_limits<int64_t>::min();
   uint64_t estimator_bytes = 0;
@@ -116,6 +119,8 @@ class Device {
   // Counted by ingest reactions: events dropped or refused before reaching the worker.
   std::atomic<uint64_t> pre_duplicates{0};
   std::atomic<uint64_t> refused_late{0};
+  // The tenant's quotas and usage (set once by the catalog before the device is published).
+  std::shared_ptr<TenantUsage> usage;
   std::atomic<uint64_t> refused_invalid{0};
 
   // Configuration.
@@ -137,6 +142,8 @@ class Device {
 
   // The ordering state the worker last published (the ingest pre-check runs on it).
   OrderingState published_ordering() const;
+  // Why the device is quarantined (its filter exceeded the work budget); null if it is not.
+  std::shared_ptr<const std::string> quarantine() const;
 
   // Worker side: takes one pipeline output — latest estimate, history entries (the oldest
   // beyond `capacity` are dropped), stats, ordering state — under one lock.
@@ -165,6 +172,7 @@ class Device {
   bool history_superseded_ LOCD_GUARDED_BY(mu_) = false;  // reset while loading: drop the load
   DeviceStatsSnapshot stats_ LOCD_GUARDED_BY(mu_);
   OrderingState ordering_ LOCD_GUARDED_BY(mu_);
+  std::shared_ptr<const std::string> quarantine_ LOCD_GUARDED_BY(mu_);
 };
 
 }  // namespace locd::server

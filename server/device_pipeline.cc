@@ -5,6 +5,7 @@
 #include "locd/store/v1/store.pb.h"
 #include "proto/convert/convert.h"
 #include "server/watch_hub.h"
+#include "server/quota.h"
 
 namespace locd::server {
 
@@ -14,7 +15,18 @@ void DeviceBatchOutcome::Reject(const std::string& device, uint64_t seq, Status 
     rejected_list.push_back({device, seq, std::move(st)});
 }
 
+DeviceSink::~DeviceSink() {
+  if (buffered_total_ != nullptr) buffered_total_->fetch_sub(buffered_, std::memory_order_relaxed);
+  if (device_->usage) device_->usage->queued_events.fetch_sub(buffered_, std::memory_order_relaxed);
+}
+
 void DeviceSink::Publish(PipelineOutput&& out) {
+  if (out.buffered != buffered_) {
+    const int64_t delta = static_cast<int64_t>(out.buffered) - buffered_;
+    if (buffered_total_ != nullptr) buffered_total_->fetch_add(delta, std::memory_order_relaxed);
+    if (device_->usage) device_->usage->queued_events.fetch_add(delta, std::memory_order_relaxed);
+    buffered_ = out.buffered;
+  }
   std::shared_ptr<const PoseSnapshot> latest = out.latest;
   device_->Apply(out, capacity_);
   if (hub_ != nullptr && hub_->HasSubscribers(device_->site_name)) {
@@ -129,6 +141,11 @@ void DevicePipeline::Admit(uint64_t seq, int64_t t_ns, ResolvedEvent ev, DeviceB
     pos = prev;
   }
   buffer_.insert(pos, std::move(b));
+  if (buffer_.size() > options_.max_buffered) {
+    // Full: the oldest event goes now, and nothing older than it is accepted any more.
+    ++buffer_overflows_;
+    order_.PoseAt(buffer_.front().t_ns);
+  }
   ReleaseUpTo(order_.state().watermark_ns, out);
   dirty_ = true;
 }
@@ -153,7 +170,13 @@ void DevicePipeline::FlushAll(int64_t now_ns, DeviceBatchOutcome* out) {
 }
 
 void DevicePipeline::ApplyOne(Buffered&& b, DeviceBatchOutcome* out) {
+  if (quarantine_) {
+    ++rejected_by_filter_;
+    out->Reject(id_.id, b.seq, QuarantineError(EventName(b.seq)));
+    return;
+  }
   Status st = est_->Apply(b.ev);
+  if (st.code() == StatusCode::kResourceExhausted) Quarantine(EventName(b.seq) + ": " + st.message());
   if (!st.ok()) {
     ++rejected_by_filter_;
     out->Reject(id_.id, b.seq, st.WithPrefix(EventName(b.seq)));
@@ -214,6 +237,7 @@ void DevicePipeline::ExitAllZones(int64_t t_ns) {
 
 Status DevicePipeline::SetPose(std::optional<int64_t> t_ns, const Vec3& pose, const Mat3& cov, int64_t now_ns) {
   FlushAll(now_ns, nullptr);
+  if (quarantine_) return QuarantineError("SetPose");
   const double last = est_->last_time();
   int64_t t = 0;
   if (t_ns) {
@@ -234,8 +258,9 @@ Status DevicePipeline::SetPose(std::optional<int64_t> t_ns, const Vec3& pose, co
   return Status::Ok();
 }
 
-void DevicePipeline::Reset(int64_t now_ns) {
+void DevicePipeline::Reset(int64_t now_ns, const ResetOptions& opts) {
   now_ns_ = now_ns;
+  const Estimate kept = est_->estimate();
   const int64_t t = last_applied_ns_ == kNever ? 0 : last_applied_ns_;
   ExitAllZones(t);
   buffer_.clear();
@@ -246,6 +271,14 @@ void DevicePipeline::Reset(int64_t now_ns) {
   pending_.new_history.clear();
   pending_.history_cleared = true;
   history_begin_ = history_end_;
+  quarantine_.reset();
+  if (opts.reset_sequence) order_.ResetSequence();
+  if (opts.keep_pose && kept.status == TrackStatus::kTracking && est_->SetPose(SecondsFromNanos(opts.pose_t_ns),
+                                                                                 kept.pose, kept.cov).ok()) {
+    order_.PoseAt(opts.pose_t_ns);
+    last_applied_ns_ = opts.pose_t_ns;
+    AfterStateChange(opts.pose_t_ns, true);
+  }
   dirty_ = true;
 }
 
@@ -273,6 +306,7 @@ void DevicePipeline::Rebind(DeviceSpec spec, std::unique_ptr<Estimator> estimato
   zones_in_ = std::move(new_in);
   spec_ = std::move(spec);
   est_ = std::move(estimator);
+  quarantine_.reset();
   map_ = std::move(map);
   map_revision_ = map_revision;
   if (keep_pose && old.status == TrackStatus::kTracking && std::isfinite(old_t)) {
@@ -282,6 +316,16 @@ void DevicePipeline::Rebind(DeviceSpec spec, std::unique_ptr<Estimator> estimato
   const int64_t t = last_applied_ns_ == kNever ? 0 : last_applied_ns_;
   AfterStateChange(t, true);
   dirty_ = true;
+}
+
+void DevicePipeline::Quarantine(const std::string& why) {
+  quarantine_ = std::make_shared<const std::string>(why);  // buffered events are refused as released
+  dirty_ = true;
+}
+
+Status DevicePipeline::QuarantineError(const std::string& what) const {
+  return Status::FailedPrecondition(what + ": device '" + id_.id + "' is quarantined (" + *quarantine_ +
+                                    "); ResetDevice releases it");
 }
 
 std::shared_ptr<const std::string> DevicePipeline::InternReason(const std::string& r) {
@@ -313,6 +357,7 @@ DeviceStatsSnapshot DevicePipeline::MakeStats() const {
   s.events_applied = events_applied_;
   s.duplicates_dropped = duplicates_;
   s.rejected_late = rejected_late_;
+  s.buffer_overflows = buffer_overflows_;
   s.rejected_invalid = rejected_invalid_;
   s.rejected_by_filter = rejected_by_filter_;
   s.buffered = static_cast<uint32_t>(buffer_.size());
@@ -327,6 +372,8 @@ void DevicePipeline::Publish() {
   out.stats = MakeStats();
   out.ordering = order_.state();
   out.history_end = history_end_;
+  out.buffered = static_cast<uint32_t>(buffer_.size());
+  out.quarantine = quarantine_;
   if (dirty_) {
     dirty_ = false;
     auto snap = std::make_shared<PoseSnapshot>();
@@ -336,6 +383,10 @@ void DevicePipeline::Publish() {
     snap->kind = spec_.kind;
     snap->filter = std::string(est_->kind());
     snap->est = est_->estimate();
+    if (quarantine_) {
+      snap->est.status = TrackStatus::kDiverged;
+      snap->est.reason = "quarantined: " + *quarantine_ + " (ResetDevice releases it)";
+    }
     snap->t_ns = last_applied_ns_ == kNever ? 0 : last_applied_ns_;
     snap->seq = last_applied_seq_;
     snap->update_ns = now_ns_;
@@ -379,6 +430,8 @@ void DevicePipeline::Save(store::v1::DeviceSnapshot* s) const {
   s->set_events_applied(events_applied_);
   s->set_duplicates(duplicates_);
   s->set_rejected_late(rejected_late_);
+  s->set_buffer_overflows(buffer_overflows_);
+  if (quarantine_) s->set_quarantine(*quarantine_);
   s->set_rejected_invalid(rejected_invalid_);
   s->set_rejected_by_filter(rejected_by_filter_);
   s->set_history_begin(history_begin_);
@@ -422,6 +475,8 @@ Status DevicePipeline::Load(const store::v1::DeviceSnapshot& s) {
   events_applied_ = s.events_applied();
   duplicates_ = s.duplicates();
   rejected_late_ = s.rejected_late();
+  buffer_overflows_ = s.buffer_overflows();
+  if (s.has_quarantine()) quarantine_ = std::make_shared<const std::string>(s.quarantine());
   rejected_invalid_ = s.rejected_invalid();
   rejected_by_filter_ = s.rejected_by_filter();
   history_end_ = s.history_end();

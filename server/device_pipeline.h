@@ -32,6 +32,9 @@ struct PipelineOptions {
   int64_t reorder_window_ns = 50'000'000;   // W
   int64_t history_interval_ns = 100'000'000;
   size_t history_capacity = 1000;
+  // Events held in one device's reorder buffer at most; past it the oldest is applied at once
+  // and the watermark moves to its time (events of one timestamp would otherwise wait forever).
+  size_t max_buffered = 1024;
 };
 
 // Per-batch, per-device outcome filled by Offer/Flush.
@@ -52,6 +55,8 @@ struct PipelineOutput {
   std::vector<ZoneEventRecord> zone_events;
   DeviceStatsSnapshot stats;
   OrderingState ordering;
+  uint32_t buffered = 0;  // events in the reorder buffer
+  std::shared_ptr<const std::string> quarantine;  // why the device is quarantined; null = it is not
 };
 
 // Receives a pipeline's outputs (the Device read side and the watch hub in the daemon).
@@ -66,15 +71,19 @@ class WatchHub;
 // The daemon's sink: the Device read side (queries) and the watch hub (live subscribers).
 class DeviceSink final : public PipelineSink {
  public:
-  // `hub` may be null.
-  DeviceSink(Device* device, WatchHub* hub, size_t history_capacity)
-      : device_(device), hub_(hub), capacity_(history_capacity) {}
+  // `hub` and `buffered_total` may be null. `buffered_total` is kept equal to the sum of the
+  // buffered counts last published by every live sink (the engine's admission control).
+  DeviceSink(Device* device, WatchHub* hub, size_t history_capacity, std::atomic<int64_t>* buffered_total = nullptr)
+      : device_(device), hub_(hub), capacity_(history_capacity), buffered_total_(buffered_total) {}
+  ~DeviceSink() override;
   void Publish(PipelineOutput&& out) override;
 
  private:
   Device* const device_;
   WatchHub* const hub_;
   const size_t capacity_;
+  std::atomic<int64_t>* const buffered_total_;
+  int64_t buffered_ = 0;  // last published
 };
 
 // Identity of the device a pipeline serves. Constant.
@@ -82,6 +91,13 @@ struct DeviceIdentity {
   std::string name;       // tenants/t/sites/s/devices/d
   std::string id;         // d
   std::string site_name;  // tenants/t/sites/s
+};
+
+// What a ResetDevice keeps (admin.proto ResetDeviceRequest).
+struct ResetOptions {
+  bool reset_sequence = false;  // the seq numbering starts again
+  bool keep_pose = false;       // the tracking estimate is kept, dated pose_t_ns
+  int64_t pose_t_ns = 0;
 };
 
 class DevicePipeline {
@@ -108,8 +124,9 @@ class DevicePipeline {
   // estimator for a bad pose/covariance.
   Status SetPose(std::optional<int64_t> t_ns, const Vec3& pose, const Mat3& cov, int64_t now_ns);
   // Drops buffered events, resets the estimator, times, zone membership (exit events) and
-  // history. Keeps the sequence.
-  void Reset(int64_t now_ns);
+  // history. Keeps the sequence unless opts.reset_sequence; with opts.keep_pose the estimate
+  // of a tracking filter is put back, dated opts.pose_t_ns.
+  void Reset(int64_t now_ns, const ResetOptions& opts = {});
   // Replaces the estimator (map replacement or configuration change). Flushes first. If
   // keep_pose and the old estimator was tracking, the new one is seeded with its pose and
   // covariance at the old time.
@@ -149,6 +166,8 @@ class DevicePipeline {
   void AddHistory(int64_t t_ns, const Estimate& e);
   void UpdateZones(int64_t t_ns, const Estimate& e);
   void ExitAllZones(int64_t t_ns);
+  void Quarantine(const std::string& why);
+  Status QuarantineError(const std::string& what) const;
   std::shared_ptr<const std::string> InternReason(const std::string& r);
   DeviceStatsSnapshot MakeStats() const;
   std::string EventName(uint64_t seq) const;
@@ -185,6 +204,10 @@ class DevicePipeline {
   uint64_t events_applied_ = 0;
   uint64_t duplicates_ = 0;
   uint64_t rejected_late_ = 0;
+  uint64_t buffer_overflows_ = 0;
+  // Set when an update exceeded the work budget: every later event is refused until a
+  // ResetDevice or a new filter (Rebind) releases the device.
+  std::shared_ptr<const std::string> quarantine_;
   uint64_t rejected_invalid_ = 0;
   uint64_t rejected_by_filter_ = 0;
 };

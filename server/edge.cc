@@ -1,5 +1,7 @@
 #include "server/edge.h"
 
+#include "core/common/text.h"
+
 namespace locd::server {
 namespace {
 
@@ -15,7 +17,9 @@ std::string Header(const grpc::CallbackServerContext* ctx, const char* key) {
 StatusOr<Principal> Authenticate(const grpc::CallbackServerContext* ctx, const ServiceEnv& env) {
   if (env.ready != nullptr && !env.ready->load(std::memory_order_acquire))
     return Status::Unavailable("locd is recovering its state from the data dir; retry shortly");
+  const bool present = ctx->client_metadata().count("authorization") > 0;
   const std::string auth = Header(ctx, "authorization");
+  if (present && auth.empty()) return Status::Unauthenticated("authorization: empty value (expected 'Bearer <key>')");
   if (auth.empty()) {
     if (env.insecure_dev) {
       Principal p;
@@ -37,7 +41,7 @@ Status Authorize(const grpc::CallbackServerContext* ctx, const ServiceEnv& env, 
   if (!p.ok()) return p.status();
   const std::string hdr = Header(ctx, "x-tenant");
   if (!hdr.empty() && hdr != tenant)
-    return Status::InvalidArgument("x-tenant: header '" + hdr + "' does not match the tenant '" + tenant +
+    return Status::InvalidArgument("x-tenant: header '" + EscapeForMessage(hdr) + "' does not match the tenant '" + tenant +
                                    "' of the resource");
   LOCD_RETURN_IF_ERROR(CheckAccess(*p, tenant, access));
   if (principal != nullptr) *principal = *p;

@@ -23,6 +23,7 @@ class Engine;
 class KeyStore;
 class WatchHub;
 class StreamRegistry;
+class FairExecutor;
 
 // Everything a service needs; owned by LocdServer.
 struct ServiceEnv {
@@ -31,9 +32,12 @@ struct ServiceEnv {
   KeyStore* keys = nullptr;
   WatchHub* hub = nullptr;
   StreamRegistry* streams = nullptr;
+  FairExecutor* admin_executor = nullptr;  // admin calls run here (null: inline)
   bool insecure_dev = false;
   size_t max_batch_events = 10000;
   int max_inflight_batches = 8;
+  int64_t max_clock_skew_ns = 300'000'000'000;  // device/SetPose times further ahead are refused
+  uint64_t max_seq_gap = 1'000'000;              // a seq further ahead of the accepted one is refused
   const std::atomic<bool>* shutting_down = nullptr;  // new streams are refused once set
   const std::atomic<bool>* ready = nullptr;          // false while recovering: every call UNAVAILABLE
   // Admin Backup: writes a checkpoint to a directory; returns (last LSN, bytes).

@@ -12,12 +12,14 @@
 #include "locd/store/v1/store.pb.h"
 #include "proto/convert/convert.h"
 #include "server/watch_hub.h"
+#include "server/ordering.h"
+#include "server/quota.h"
 
 namespace locd::server {
 namespace {
 
-int64_t NowUnixNs() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
+int64_t SteadyNs() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch())
       .count();
 }
 
@@ -26,7 +28,6 @@ std::string SerializeRecord(store::v1::LogRecord& r, int64_t now_ns) {
   return r.SerializeAsString();
 }
 
-std::string HistoryKey(const std::string& device, uint64_t index) { return device + '\0' + Store::LsnKey(index); }
 
 }  // namespace
 
@@ -61,6 +62,24 @@ class Engine::Shard {
   void Join() {
     if (thread_.joinable()) thread_.join();
   }
+  // Joins within `timeout`, else detaches the thread (stuck in a task) and returns false.
+  bool JoinFor(std::chrono::milliseconds timeout) {
+    if (!thread_.joinable()) return true;
+    {
+      UniqueLock l(&mu_);
+      if (!l.WaitFor(exit_cv_, timeout, [&]() LOCD_REQUIRES(mu_) { return exited_; })) {
+        thread_.detach();
+        return false;
+      }
+    }
+    thread_.join();
+    return true;
+  }
+  // How long the current task has run (0 when idle), steady ns.
+  int64_t BusyForNs(int64_t now_ns) const {
+    const int64_t since = busy_since_ns_.load(std::memory_order_relaxed);
+    return since == 0 ? 0 : now_ns - since;
+  }
 
   // --- worker thread only ---------------------------------------------------------------------
   struct Slot {
@@ -87,7 +106,8 @@ class Engine::Shard {
     slots_.erase(key);
     Slot& s = slots_[key];
     s.device = device;
-    s.sink = std::make_unique<DeviceSink>(device.get(), engine_->hub_, engine_->options_.pipeline.history_capacity);
+    s.sink = std::make_unique<DeviceSink>(device.get(), engine_->hub_, engine_->options_.pipeline.history_capacity,
+                                          &engine_->buffered_events_);
     s.pipeline = std::make_unique<DevicePipeline>(DeviceIdentity{device->name, device->id, device->site_name},
                                                   std::move(spec), std::move(est), std::move(map), map_revision,
                                                   engine_->options_.pipeline, s.sink.get());
@@ -122,10 +142,16 @@ class Engine::Shard {
   size_t size() const { return slots_.size(); }
   uint64_t applied_lsn() const { return applied_lsn_; }
 
-  // Serializes the devices in `devices` (those still installed) into `w`; returns the count.
-  size_t SnapshotInto(const std::vector<const Device*>& devices, WriteSet* w, uint64_t* bytes) {
+  // Serializes devices todo[*next...] (those still installed) into `w`, advancing *next, until
+  // `max_devices` were taken or `max_bytes` written (at least one device); returns the count.
+  // `undo` gets each device's previous history watermark, for UndoHistory() if the write fails.
+  using HistoryUndo = std::vector<std::pair<const Device*, uint64_t>>;
+  size_t SnapshotInto(const std::vector<const Device*>& todo, size_t* next, size_t max_devices, uint64_t max_bytes,
+                      WriteSet* w, uint64_t* bytes, HistoryUndo* undo) {
     size_t n = 0;
-    for (const Device* d : devices) {
+    const uint64_t bytes0 = *bytes;
+    while (*next < todo.size() && n < max_devices && (n == 0 || *bytes - bytes0 < max_bytes)) {
+      const Device* d = todo[(*next)++];
       Slot* s = FindSlot(d);
       if (s == nullptr) continue;
       store::v1::DeviceSnapshot snap;
@@ -152,12 +178,13 @@ class Engine::Shard {
         if (h.reason) r.set_reason(*h.reason);
         std::string v = r.SerializeAsString();
         *bytes += v.size();
-        w->Put(WriteSet::kHistory, HistoryKey(d->name, index++), std::move(v));
+        w->Put(WriteSet::kHistory, Store::HistoryKey(d->name, index++), std::move(v));
       }
       const uint64_t cap = engine_->options_.pipeline.history_capacity;
       const uint64_t keep_from = std::max<uint64_t>(snap.history_begin(), end > cap ? end - cap : 0);
       snap.set_history_end(end);
-      if (keep_from > 0) w->DeleteRange(WriteSet::kHistory, HistoryKey(d->name, 0), HistoryKey(d->name, keep_from));
+      if (keep_from > 0) w->DeleteRange(WriteSet::kHistory, Store::HistoryKey(d->name, 0), Store::HistoryKey(d->name, keep_from));
+      undo->emplace_back(d, s->history_persisted);
       s->history_persisted = end;
       std::string v = snap.SerializeAsString();
       *bytes += v.size();
@@ -165,6 +192,11 @@ class Engine::Shard {
       ++n;
     }
     return n;
+  }
+  // A snapshot write failed: its history entries are written again by the next round.
+  void UndoHistory(const HistoryUndo& undo) {
+    for (const auto& [d, persisted] : undo)
+      if (Slot* s = FindSlot(d)) s->history_persisted = std::min(s->history_persisted, persisted);
   }
 
  private:
@@ -199,6 +231,7 @@ class Engine::Shard {
         if (q_.empty()) {
           if (stop_) {
             exited_ = true;
+            exit_cv_.notify_all();
             break;
           }
           if (buffered_.empty())
@@ -209,7 +242,9 @@ class Engine::Shard {
         batch.swap(q_);
       }
       for (auto& it : batch) {
+        busy_since_ns_.store(SteadyNs(), std::memory_order_relaxed);
         it.task(*this);
+        busy_since_ns_.store(0, std::memory_order_relaxed);
         if (it.lsn > applied_lsn_) applied_lsn_ = it.lsn;
       }
       batch.clear();
@@ -222,6 +257,8 @@ class Engine::Shard {
   std::thread thread_;
   Mutex mu_;
   std::condition_variable cv_;
+  std::condition_variable exit_cv_;
+  std::atomic<int64_t> busy_since_ns_{0};  // steady ns when the running task started; 0 = idle
   std::deque<Item> q_ LOCD_GUARDED_BY(mu_);
   bool stop_ LOCD_GUARDED_BY(mu_) = false;
   bool exited_ LOCD_GUARDED_BY(mu_) = false;
@@ -268,9 +305,49 @@ Engine::Engine(EngineOptions options, WatchHub* hub, CommitLog* log, Store* stor
   const int n = std::max(1, options_.workers);
   for (int i = 0; i < n; ++i) shards_.push_back(std::make_unique<Shard>(this, i));
   for (auto& s : shards_) s->Start();
+  watchdog_ = std::thread([this] { WatchdogLoop(); });
 }
 
 Engine::~Engine() { Stop(); }
+
+// --- watchdog -------------------------------------------------------------------------------
+
+void Engine::WatchdogLoop() {
+  const int64_t budget = std::chrono::duration_cast<std::chrono::nanoseconds>(options_.stall_budget).count();
+  std::vector<bool> was(shards_.size(), false);
+  while (true) {
+    {
+      UniqueLock l(&stats_mu_);
+      if (l.WaitFor(watchdog_cv_, std::chrono::milliseconds(100), [&]() LOCD_REQUIRES(stats_mu_) { return watchdog_stop_; }))
+        return;
+    }
+    const int64_t now = SteadyNs();
+    int stalled = 0;
+    for (size_t k = 0; k < shards_.size(); ++k) {
+      const int64_t busy = shards_[k]->BusyForNs(now);
+      const bool is = busy > budget;
+      stalled += is ? 1 : 0;
+      if (is && !was[k]) {
+        stalls_total_.fetch_add(1, std::memory_order_relaxed);
+        spdlog::error("watchdog: worker {} has been running one task for {:.1f} s (budget {} ms); the devices on it "
+                      "wait",
+                      k, static_cast<double>(busy) / 1e9, options_.stall_budget.count());
+      } else if (!is && was[k]) {
+        spdlog::warn("watchdog: worker {} is running again", k);
+      }
+      was[k] = is;
+    }
+    const int before = stalled_shards_.exchange(stalled);
+    if ((before > 0) != (stalled > 0)) {
+      std::function<void(bool)> f;
+      {
+        MutexLock l(&stats_mu_);
+        f = on_stall_;
+      }
+      if (f) f(stalled > 0);
+    }
+  }
+}
 
 int Engine::ShardFor(const std::string& device_name) const {
   return static_cast<int>(std::hash<std::string>{}(device_name) % shards_.size());
@@ -280,50 +357,45 @@ bool Engine::Post(int shard, uint64_t lsn, std::function<void(Shard&)> task) {
   return shards_[static_cast<size_t>(shard)]->Post(lsn, std::move(task));
 }
 
-size_t Engine::device_count() const {
-  std::atomic<size_t> n{0};
-  std::vector<std::promise<void>> done(shards_.size());
-  std::vector<std::future<void>> f;
-  for (size_t k = 0; k < shards_.size(); ++k) {
-    f.push_back(done[k].get_future());
-    auto* p = &done[k];
-    if (!shards_[k]->Post(0, [&n, p](Shard& s) {
-          n += s.size();
-          p->set_value();
-        }))
-      p->set_value();
-  }
-  for (auto& x : f) x.wait();
-  return n.load();
-}
-
 // --- ingest ---------------------------------------------------------------------------------
 
 Status Engine::SubmitBatch(std::shared_ptr<ValidatedBatch> batch, IngestDone done) {
   if (stopped_.load()) return Status::Unavailable("server is shutting down");
   const int64_t n = static_cast<int64_t>(batch->events.size());
   const int64_t queued = queued_events_.load(std::memory_order_relaxed);
-  if (n > 0 && queued + n > options_.max_queued_events)
-    return Status::ResourceExhausted("ingest queues are full (" + std::to_string(queued) + " events queued, limit " +
-                                     std::to_string(options_.max_queued_events) + "); retry later");
+  const int64_t buffered = buffered_events_.load(std::memory_order_relaxed);
+  if (n > 0 && queued + buffered + n > options_.max_queued_events)
+    return Status::ResourceExhausted("ingest queues are full (" + std::to_string(queued) + " events queued, " +
+                                     std::to_string(buffered) + " held for reordering, limit " +
+                                     std::to_string(options_.max_queued_events) +
+                                     " (--max-queued-events)); retry later");
+  TenantUsage* usage = batch->usage.get();
+  if (usage != nullptr && n > 0) {
+    const int64_t max = usage->quota().max_queued_events;
+    const int64_t mine = usage->queued_events.load(std::memory_order_relaxed);
+    if (mine + n > max)
+      return QuotaExceeded(usage->tenant(), "max_queued_events", max,
+                           std::to_string(mine) + " events of the tenant queued or held for reordering; retry later");
+  }
   auto state = std::make_shared<BatchState>();
   state->batch = batch;
   state->done = std::move(done);
   state->events = n;
   queued_events_.fetch_add(n, std::memory_order_relaxed);
+  if (usage != nullptr) usage->queued_events.fetch_add(n, std::memory_order_relaxed);
   if (batch->events.empty() && !batch->flush) {
     // Nothing changes state (every event was a duplicate): no record, just the acks.
     DispatchBatch(0, 0, state);
     return Status::Ok();
   }
-  const int64_t now = NowUnixNs();
+  const int64_t now = WallNowNs();
   store::v1::LogRecord rec;
   ToRecord(*batch, rec.mutable_batch());
   CommitLog::Entry e;
   e.record = SerializeRecord(rec, now);
   e.done = [this, state, now](Status st, uint64_t lsn) {
     if (!st.ok()) {
-      queued_events_.fetch_sub(state->events, std::memory_order_relaxed);
+      Dequeued(*state, state->events);
       IngestResult r;
       r.batch_id = state->batch->batch_id;
       r.status = Status(st.code() == StatusCode::kResourceExhausted ? StatusCode::kResourceExhausted
@@ -337,6 +409,12 @@ Status Engine::SubmitBatch(std::shared_ptr<ValidatedBatch> batch, IngestDone don
   };
   log_->Append(std::move(e));
   return Status::Ok();
+}
+
+void Engine::Dequeued(const BatchState& state, int64_t events) {
+  if (state.batch == nullptr) return;  // a batch replayed from the log was never counted
+  queued_events_.fetch_sub(events, std::memory_order_relaxed);
+  if (state.batch->usage != nullptr) state.batch->usage->queued_events.fetch_sub(events, std::memory_order_relaxed);
 }
 
 void Engine::DispatchBatch(uint64_t lsn, int64_t now_ns, std::shared_ptr<BatchState> state) {
@@ -359,7 +437,7 @@ void Engine::DispatchBatch(uint64_t lsn, int64_t now_ns, std::shared_ptr<BatchSt
   for (size_t k = 0; k < nshards; ++k)
     if (!devices_of[k].empty()) ++involved;
   if (involved == 0) {
-    queued_events_.fetch_sub(state->events, std::memory_order_relaxed);
+    Dequeued(*state, state->events);
     state->Finish();
     return;
   }
@@ -398,12 +476,12 @@ void Engine::DispatchBatch(uint64_t lsn, int64_t now_ns, std::shared_ptr<BatchSt
         part.acks.push_back(p->Ack());
         shard.Touched(dev);
       }
-      queued_events_.fetch_sub(static_cast<int64_t>(evs.size()), std::memory_order_relaxed);
+      Dequeued(*state, static_cast<int64_t>(evs.size()));
       if (state->remaining.fetch_sub(1, std::memory_order_acq_rel) == 1) state->Finish();
     };
     if (!Post(static_cast<int>(k), lsn, std::move(task))) {
       // Stopped meanwhile: account for the part so that `done` still runs exactly once.
-      queued_events_.fetch_sub(shard_events, std::memory_order_relaxed);
+      Dequeued(*state, shard_events);
       if (state->remaining.fetch_sub(1, std::memory_order_acq_rel) == 1) state->Finish();
     }
   }
@@ -464,15 +542,15 @@ void Engine::DispatchSetPose(uint64_t lsn, int64_t now_ns, std::shared_ptr<Devic
   if (!posted && done) (*done)(Status::Unavailable("server is shutting down"));
 }
 
-void Engine::DispatchReset(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device> device,
+void Engine::DispatchReset(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device> device, const ResetOptions& opts,
                            std::shared_ptr<PoseDone> done) {
-  const bool posted = Post(device->shard, lsn, [now_ns, device, done](Shard& s) {
+  const bool posted = Post(device->shard, lsn, [now_ns, device, opts, done](Shard& s) {
     DevicePipeline* p = s.Find(device.get());
     if (p == nullptr) {
       if (done) (*done)(Status::NotFound("device '" + device->id + "' was deleted"));
       return;
     }
-    p->Reset(now_ns);
+    p->Reset(now_ns, opts);
     p->Publish();
     s.Touched(device.get());
     if (done) (*done)(device->latest());
@@ -517,7 +595,7 @@ store::v1::DeviceCommand* NewCommand(store::v1::LogRecord* r, const std::string&
 Status Engine::InstallDevice(std::shared_ptr<Device> device, DeviceSpec spec, std::unique_ptr<Estimator> estimator,
                              std::shared_ptr<const SiteMap> map, int64_t map_revision, CatalogWrites catalog) {
   if (stopped_.load()) return Status::Unavailable("server is shutting down");
-  const int64_t now = NowUnixNs();
+  const int64_t now = WallNowNs();
   store::v1::LogRecord rec;
   auto* c = NewCommand(&rec, device->name);
   convert::DeviceSpecToProto(spec, c->mutable_install()->mutable_spec());
@@ -536,7 +614,7 @@ Status Engine::InstallDevice(std::shared_ptr<Device> device, DeviceSpec spec, st
 Status Engine::RebindDevices(std::vector<Rebind> rebinds, std::shared_ptr<const SiteMap> map, int64_t map_revision,
                              bool keep_pose, CatalogWrites catalog) {
   if (stopped_.load()) return Status::Unavailable("server is shutting down");
-  const int64_t now = NowUnixNs();
+  const int64_t now = WallNowNs();
   store::v1::LogRecord rec;
   for (const auto& r : rebinds) {
     auto* c = NewCommand(&rec, r.device->name);
@@ -558,7 +636,7 @@ Status Engine::RebindDevices(std::vector<Rebind> rebinds, std::shared_ptr<const 
 }
 
 Status Engine::RemoveDevices(std::vector<std::shared_ptr<Device>> devices, CatalogWrites catalog) {
-  const int64_t now = NowUnixNs();
+  const int64_t now = WallNowNs();
   store::v1::LogRecord rec;
   for (const auto& d : devices) NewCommand(&rec, d->name)->mutable_remove();
   CommitLog::Entry e;
@@ -584,7 +662,7 @@ void Engine::SetPose(std::shared_ptr<Device> device, std::optional<int64_t> t_ns
     (*d)(Status::Unavailable("server is shutting down"));
     return;
   }
-  const int64_t now = NowUnixNs();
+  const int64_t now = WallNowNs();
   store::v1::LogRecord rec;
   auto* c = NewCommand(&rec, device->name)->mutable_set_pose();
   c->set_has_time(t_ns.has_value());
@@ -604,29 +682,32 @@ void Engine::SetPose(std::shared_ptr<Device> device, std::optional<int64_t> t_ns
   log_->Append(std::move(e));
 }
 
-void Engine::ResetDevice(std::shared_ptr<Device> device, PoseDone done) {
+void Engine::ResetDevice(std::shared_ptr<Device> device, const ResetOptions& opts, PoseDone done) {
   auto d = std::make_shared<PoseDone>(std::move(done));
   if (stopped_.load()) {
     (*d)(Status::Unavailable("server is shutting down"));
     return;
   }
-  const int64_t now = NowUnixNs();
+  const int64_t now = WallNowNs();
   store::v1::LogRecord rec;
-  NewCommand(&rec, device->name)->mutable_reset();
+  auto* r = NewCommand(&rec, device->name)->mutable_reset();
+  r->set_reset_sequence(opts.reset_sequence);
+  r->set_keep_pose(opts.keep_pose);
+  r->set_pose_t_ns(opts.pose_t_ns);
   CommitLog::Entry e;
   e.record = SerializeRecord(rec, now);
-  e.done = [this, device, d, now](Status st, uint64_t lsn) {
+  e.done = [this, device, d, now, opts](Status st, uint64_t lsn) {
     if (!st.ok()) {
       (*d)(Status::Unavailable("the event log cannot be written: " + st.message()));
       return;
     }
-    DispatchReset(lsn, now, device, d);
+    DispatchReset(lsn, now, device, opts, d);
   };
   log_->Append(std::move(e));
 }
 
 void Engine::RequestFlush(std::shared_ptr<Device> device) {
-  const int64_t now = NowUnixNs();
+  const int64_t now = WallNowNs();
   store::v1::LogRecord rec;
   NewCommand(&rec, device->name)->mutable_flush();
   CommitLog::Entry e;
@@ -662,26 +743,28 @@ void Engine::BarrierAll() {
 
 // --- recovery --------------------------------------------------------------------------------
 
-Status Engine::RestoreDevice(std::shared_ptr<Device> device, DeviceSpec spec, std::unique_ptr<Estimator> estimator,
-                             std::shared_ptr<const SiteMap> map, const store::v1::DeviceSnapshot& snapshot) {
-  std::promise<Status> p;
-  auto f = p.get_future();
+std::future<Status> Engine::RestoreDevice(std::shared_ptr<Device> device, DeviceSpec spec,
+                                          std::unique_ptr<Estimator> estimator, std::shared_ptr<const SiteMap> map,
+                                          std::shared_ptr<const store::v1::DeviceSnapshot> snapshot) {
+  auto p = std::make_shared<std::promise<Status>>();
+  auto f = p->get_future();
   auto est = std::make_shared<std::unique_ptr<Estimator>>(std::move(estimator));
-  const bool posted = Post(device->shard, 0, [&, est](Shard& s) {
-    Shard::Slot& slot = s.Install(device, spec, std::move(*est), map, snapshot.map_revision(), snapshot.install_lsn());
-    Status st = slot.pipeline->Load(snapshot);
+  auto sp = std::make_shared<DeviceSpec>(std::move(spec));
+  const bool posted = Post(device->shard, 0, [p, device, sp, est, map, snapshot](Shard& s) {
+    Shard::Slot& slot = s.Install(device, *sp, std::move(*est), map, snapshot->map_revision(), snapshot->install_lsn());
+    Status st = slot.pipeline->Load(*snapshot);
     if (!st.ok()) {
       s.Remove(device.get());
-      p.set_value(Status::Internal("snapshot of device '" + device->name + "': " + st.message()));
+      p->set_value(Status::Internal("snapshot of device '" + device->name + "': " + st.message()));
       return;
     }
-    slot.history_persisted = snapshot.history_end();
+    slot.history_persisted = snapshot->history_end();
     slot.pipeline->Publish();
     s.Touched(device.get());
-    p.set_value(Status::Ok());
+    p->set_value(Status::Ok());
   });
-  if (!posted) return Status::Unavailable("server is shutting down");
-  return f.get();
+  if (!posted) p->set_value(Status::Unavailable("server is shutting down"));
+  return f;
 }
 
 // --- snapshots -------------------------------------------------------------------------------
@@ -690,60 +773,69 @@ Status Engine::SnapshotNow() {
   if (store_ == nullptr) return Status::Ok();
   MutexLock round(&snap_mu_);
   const auto t0 = std::chrono::steady_clock::now();
+  // Every shard serializes its devices one small chunk per task (ingest runs between tasks);
+  // this thread writes the chunks, so no shard ever waits on the store.
   struct ShardRound {
-    std::promise<void> done;
-    Status status;
+    bool started = false, finished = false;
     uint64_t first_lsn = 0;
-    uint64_t devices = 0, bytes = 0;
-    double max_chunk_ms = 0;
     std::vector<const Device*> todo;
     size_t next = 0;
   };
+  struct Chunk {
+    WriteSet writes;
+    Shard::HistoryUndo undo;
+    size_t devices = 0;
+    uint64_t bytes = 0;
+    double ms = 0;
+  };
   std::vector<ShardRound> rounds(shards_.size());
-  std::vector<std::future<void>> futures;
-  const size_t chunk = std::max<size_t>(1, options_.snapshot_chunk);
-  for (size_t k = 0; k < shards_.size(); ++k) {
-    futures.push_back(rounds[k].done.get_future());
-    ShardRound* r = &rounds[k];
-    // One task per chunk, re-posted behind the shard's queue so ingest runs in between.
-    auto step = std::make_shared<std::function<void(Shard&)>>();
-    *step = [this, r, chunk, step, k](Shard& s) {
-      const auto c0 = std::chrono::steady_clock::now();
-      if (r->next == 0 && r->todo.empty()) {
-        r->todo = s.AllDevices();
-        r->first_lsn = s.applied_lsn();
-      }
-      const size_t end = std::min(r->todo.size(), r->next + chunk);
-      std::vector<const Device*> part(r->todo.begin() + static_cast<std::ptrdiff_t>(r->next),
-                                      r->todo.begin() + static_cast<std::ptrdiff_t>(end));
-      r->next = end;
-      WriteSet w;
-      r->devices += s.SnapshotInto(part, &w, &r->bytes);
-      if (!w.empty()) {
-        Status st = store_->Write(w, false);
-        if (!st.ok() && r->status.ok()) r->status = st;
-      }
-      r->max_chunk_ms = std::max(
-          r->max_chunk_ms, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - c0).count());
-      if (r->next >= r->todo.size() || !r->status.ok()) {
-        r->done.set_value();
-        return;
-      }
-      if (!Post(static_cast<int>(k), 0, *step)) r->done.set_value();
-    };
-    if (!Post(static_cast<int>(k), 0, *step)) r->done.set_value();
-  }
-  for (auto& f : futures) f.wait();
+  const size_t max_devices = std::max<size_t>(1, options_.snapshot_chunk);
+  const uint64_t max_bytes = std::max<uint64_t>(1, options_.snapshot_chunk_bytes);
   SnapshotStats add;
   Status st;
-  uint64_t truncate_to = UINT64_MAX;
-  for (auto& r : rounds) {
-    if (!r.status.ok() && st.ok()) st = r.status;
-    truncate_to = std::min(truncate_to, r.first_lsn);
-    add.devices += r.devices;
-    add.bytes += r.bytes;
-    add.max_chunk_ms = std::max(add.max_chunk_ms, r.max_chunk_ms);
+  while (st.ok()) {
+    std::vector<std::pair<size_t, std::future<std::unique_ptr<Chunk>>>> pending;
+    for (size_t k = 0; k < shards_.size(); ++k) {
+      ShardRound* r = &rounds[k];
+      if (r->finished) continue;
+      auto p = std::make_shared<std::promise<std::unique_ptr<Chunk>>>();
+      pending.emplace_back(k, p->get_future());
+      if (!Post(static_cast<int>(k), 0, [r, p, max_devices, max_bytes](Shard& s) {
+            const auto c0 = std::chrono::steady_clock::now();
+            if (!r->started) {
+              r->started = true;
+              r->todo = s.AllDevices();
+              r->first_lsn = s.applied_lsn();
+            }
+            auto c = std::make_unique<Chunk>();
+            c->devices = s.SnapshotInto(r->todo, &r->next, max_devices, max_bytes, &c->writes, &c->bytes, &c->undo);
+            r->finished = r->next >= r->todo.size();
+            c->ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - c0).count();
+            p->set_value(std::move(c));
+          }))
+        p->set_value(nullptr);
+    }
+    if (pending.empty()) break;
+    for (auto& [k, f] : pending) {
+      std::unique_ptr<Chunk> c = f.get();
+      if (c == nullptr) {
+        if (st.ok()) st = Status::Unavailable("snapshot: server is shutting down");
+        continue;
+      }
+      add.devices += c->devices;
+      add.bytes += c->bytes;
+      add.max_chunk_ms = std::max(add.max_chunk_ms, c->ms);
+      if (c->writes.empty()) continue;
+      Status w = st.ok() ? store_->Write(c->writes, false) : st;
+      if (!w.ok()) {
+        if (st.ok()) st = w;
+        auto undo = std::make_shared<Shard::HistoryUndo>(std::move(c->undo));
+        (void)Post(static_cast<int>(k), 0, [undo](Shard& s) { s.UndoHistory(*undo); });
+      }
+    }
   }
+  uint64_t truncate_to = UINT64_MAX;
+  for (auto& r : rounds) truncate_to = std::min(truncate_to, r.first_lsn);
   if (st.ok()) st = store_->SyncWal();
   // Every device now has a snapshot at or after truncate_to: the log up to it is not needed.
   if (st.ok() && truncate_to != UINT64_MAX && truncate_to > 0) {
@@ -783,6 +875,21 @@ void Engine::SnapshotLoop() {
   }
 }
 
+void Engine::StopShards() {
+  for (auto& s : shards_) s->RequestStop();
+  for (size_t k = 0; k < shards_.size(); ++k) {
+    if (shards_[k]->JoinFor(std::chrono::duration_cast<std::chrono::milliseconds>(options_.stall_budget))) continue;
+    abandoned_shards_.fetch_add(1);
+    spdlog::error("shutdown: worker {} is stuck in a task and was abandoned", k);
+  }
+  {
+    MutexLock s(&stats_mu_);
+    watchdog_stop_ = true;
+  }
+  watchdog_cv_.notify_all();
+  if (watchdog_.joinable()) watchdog_.join();
+}
+
 void Engine::Stop() {
   MutexLock l(&stop_mu_);
   if (stopped_.exchange(true)) return;
@@ -797,13 +904,18 @@ void Engine::Stop() {
   if (!OwnWritesAllowed()) {
     // A start that failed before recovery finished: leave the store exactly as it was.
     spdlog::warn("shutdown: the stored state was not (fully) recovered; no final flush or snapshot written");
-    BarrierAll();
-    for (auto& s : shards_) s->RequestStop();
-    for (auto& s : shards_) s->Join();
+    StopShards();
+    return;
+  }
+  if (stalled_shards_.load() > 0) {
+    // A worker is stuck: nothing that waits for every shard can finish. The log holds every
+    // acknowledged change; the next start replays it.
+    spdlog::error("shutdown: a worker is stuck; no final flush or snapshot written (the log is replayed at start)");
+    StopShards();
     return;
   }
   // Apply whatever is buffered — as a logged command, so a replay does the same.
-  const int64_t now = NowUnixNs();
+  const int64_t now = WallNowNs();
   store::v1::LogRecord rec;
   rec.mutable_flush_all();
   CommitLog::Entry e;
@@ -818,8 +930,7 @@ void Engine::Stop() {
     if (st.ok())
       spdlog::info("shutdown: snapshot of {} devices written", snapshot_stats().devices);
   }
-  for (auto& s : shards_) s->RequestStop();
-  for (auto& s : shards_) s->Join();
+  StopShards();
 }
 
 }  // namespace locd::server

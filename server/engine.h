@@ -24,6 +24,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <functional>
+#include <future>
 #include <memory>
 #include <optional>
 #include <string>
@@ -53,7 +54,11 @@ struct EngineOptions {
   std::chrono::milliseconds idle_flush{200};  // wall-clock idle time before buffered events are applied
   int64_t max_queued_events = 1'000'000;
   std::chrono::milliseconds snapshot_interval{60'000};  // 0 = only at shutdown
-  size_t snapshot_chunk = 256;                         // devices serialized per shard task
+  // A worker running one task longer than this is reported stalled (log, health of
+  // locd.v1.Ingest NOT_SERVING, counter); at shutdown it is abandoned after this long.
+  std::chrono::milliseconds stall_budget{5000};
+  size_t snapshot_chunk = 64;                          // at most this many devices per shard task
+  uint64_t snapshot_chunk_bytes = 256 * 1024;          // ... or this many serialized bytes
 };
 
 using PoseDone = std::function<void(StatusOr<std::shared_ptr<const PoseSnapshot>>)>;
@@ -109,16 +114,19 @@ class Engine {
 
   void SetPose(std::shared_ptr<Device> device, std::optional<int64_t> t_ns, const Vec3& pose, const Mat3& cov,
                PoseDone done);
-  void ResetDevice(std::shared_ptr<Device> device, PoseDone done);
+  void ResetDevice(std::shared_ptr<Device> device, const ResetOptions& opts, PoseDone done);
   // Runs `done` on the device's shard after everything dispatched before it (tests, flush).
   void Barrier(std::shared_ptr<Device> device, std::function<void()> done);
   // Waits until every shard processed everything dispatched so far.
   void BarrierAll();
 
   // --- recovery (server/recovery.cc): the same dispatch as the commit thread's ---------------
-  // Restores a pipeline from a snapshot (on its shard). INTERNAL naming the device on failure.
-  Status RestoreDevice(std::shared_ptr<Device> device, DeviceSpec spec, std::unique_ptr<Estimator> estimator,
-                       std::shared_ptr<const SiteMap> map, const store::v1::DeviceSnapshot& snapshot);
+  // Restores a pipeline from a snapshot on its shard, asynchronously (the shards load in
+  // parallel while recovery parses the next snapshot): the future is INTERNAL naming the device
+  // on failure, UNAVAILABLE if the engine is stopping.
+  std::future<Status> RestoreDevice(std::shared_ptr<Device> device, DeviceSpec spec,
+                                    std::unique_ptr<Estimator> estimator, std::shared_ptr<const SiteMap> map,
+                                    std::shared_ptr<const store::v1::DeviceSnapshot> snapshot);
   void DispatchRawBatch(uint64_t lsn, std::shared_ptr<RawBatch> batch);
   void DispatchInstall(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device> device, DeviceSpec spec,
                        std::shared_ptr<std::unique_ptr<Estimator>> estimator, std::shared_ptr<const SiteMap> map,
@@ -129,12 +137,12 @@ class Engine {
   void DispatchRemove(uint64_t lsn, std::shared_ptr<Device> device);
   void DispatchSetPose(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device> device, std::optional<int64_t> t_ns,
                        Vec3 pose, Mat3 cov, std::shared_ptr<PoseDone> done);
-  void DispatchReset(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device> device, std::shared_ptr<PoseDone> done);
+  void DispatchReset(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device> device, const ResetOptions& opts,
+                     std::shared_ptr<PoseDone> done);
   void DispatchFlush(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device> device);
   // Flushes every device that has buffered events (and passes `include`, if given).
   void DispatchFlushAll(uint64_t lsn, int64_t now_ns, std::function<bool(const Device*)> include = nullptr);
   // The LSN below which the log may be truncated once every device had a snapshot.
-  void set_recovered_lsn(uint64_t lsn) { recovered_lsn_.store(lsn); }
   // Recovery finished (Recover calls it last). With a store, until then the engine writes
   // nothing on its own — no idle flushes, and Stop() neither logs the final flush nor takes the
   // shutdown snapshot: after a failed start the state in memory is partial, and a snapshot of
@@ -151,7 +159,17 @@ class Engine {
   void Stop();
 
   int64_t queued_events() const { return queued_events_.load(std::memory_order_relaxed); }
-  size_t device_count() const;
+  int64_t buffered_events() const { return buffered_events_.load(std::memory_order_relaxed); }
+  // Watchdog: workers currently stalled, stalls seen, workers abandoned at shutdown.
+  int stalled_shards() const { return stalled_shards_.load(); }
+  uint64_t stalls_total() const { return stalls_total_.load(); }
+  int abandoned_shards() const { return abandoned_shards_.load(); }
+  // Called (from the watchdog thread) when the first worker stalls (true) / the last recovers.
+  // Set before serving.
+  void set_on_stall(std::function<void(bool)> f) {
+    MutexLock l(&stats_mu_);
+    on_stall_ = std::move(f);
+  }
 
   struct SnapshotStats {
     uint64_t rounds = 0;
@@ -178,8 +196,18 @@ class Engine {
   Store* const store_;
   std::vector<std::unique_ptr<Shard>> shards_;
   std::atomic<int64_t> queued_events_{0};
+  std::atomic<int64_t> buffered_events_{0};  // in reorder buffers (DeviceSink keeps it)
+  void WatchdogLoop();
+  void Dequeued(const BatchState& state, int64_t events);  // the queue accounting, engine and tenant
+  void StopShards();  // joins the workers (abandoning stuck ones) and the watchdog
+  std::thread watchdog_;
+  std::condition_variable watchdog_cv_;
+  bool watchdog_stop_ LOCD_GUARDED_BY(stats_mu_) = false;
+  std::atomic<int> stalled_shards_{0};
+  std::atomic<uint64_t> stalls_total_{0};
+  std::atomic<int> abandoned_shards_{0};
+  std::function<void(bool)> on_stall_ LOCD_GUARDED_BY(stats_mu_);
   std::atomic<bool> stopped_{false};
-  std::atomic<uint64_t> recovered_lsn_{0};
   std::atomic<bool> recovered_{false};
   bool OwnWritesAllowed() const { return store_ == nullptr || recovered_.load(); }
 

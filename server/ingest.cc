@@ -2,6 +2,7 @@
 
 #include <unordered_map>
 
+#include "core/common/text.h"
 #include "locd/store/v1/store.pb.h"
 #include "proto/convert/convert.h"
 #include "server/catalog.h"
@@ -10,14 +11,22 @@
 
 namespace locd::server {
 
+Status CheckBatchSize(size_t events, size_t max) {
+  if (events > max)
+    return Status::ResourceExhausted("events: batch of " + std::to_string(events) + " events exceeds the limit of " +
+                                     std::to_string(max) + " (--max-batch-events); split it");
+  return Status::Ok();
+}
+
 StatusOr<std::shared_ptr<ValidatedBatch>> ValidateBatch(IngestBatch&& b, const Site& site,
                                                         const IngestLimits& limits) {
-  if (b.events.size() > limits.max_batch_events)
-    return Status::ResourceExhausted("events: batch of " + std::to_string(b.events.size()) +
-                                     " events exceeds the limit of " + std::to_string(limits.max_batch_events) +
-                                     " (--max-batch-events); split it");
+  LOCD_RETURN_IF_ERROR(CheckBatchSize(b.events.size(), limits.max_batch_events));
+  const int64_t newest_allowed = limits.now_ns > INT64_MAX - limits.max_clock_skew_ns
+                                     ? INT64_MAX
+                                     : limits.now_ns + limits.max_clock_skew_ns;
   auto out = std::make_shared<ValidatedBatch>();
   out->site_name = site.name;
+  out->usage = site.usage;
   out->batch_id = b.batch_id;
   out->flush = b.flush;
 
@@ -42,7 +51,7 @@ StatusOr<std::shared_ptr<ValidatedBatch>> ValidateBatch(IngestBatch&& b, const S
       if (out->devices[k]) continue;
       size_t first = 0;
       while (b.events[first].device != ids[k]) ++first;
-      return Status::NotFound("events[" + std::to_string(first) + "].device: device '" + ids[k] +
+      return Status::NotFound("events[" + std::to_string(first) + "].device: device '" + EscapeForMessage(ids[k]) +
                               "' not found in site '" + site.name + "'");
     }
   }
@@ -51,8 +60,12 @@ StatusOr<std::shared_ptr<ValidatedBatch>> ValidateBatch(IngestBatch&& b, const S
 
   // The worker's policy on the state each device last published.
   std::vector<OrderingPolicy> run;
+  std::vector<std::shared_ptr<const std::string>> quarantined;
   run.reserve(out->devices.size());
-  for (const auto& d : out->devices) run.emplace_back(limits.reorder_window_ns, d->published_ordering());
+  for (const auto& d : out->devices) {
+    run.emplace_back(limits.reorder_window_ns, d->published_ordering());
+    quarantined.push_back(d->quarantine());
+  }
 
   out->events.reserve(b.events.size());
   for (size_t i = 0; i < b.events.size(); ++i) {
@@ -60,14 +73,27 @@ StatusOr<std::shared_ptr<ValidatedBatch>> ValidateBatch(IngestBatch&& b, const S
     const uint32_t k = dev_of[i];
     // Built only on an error path (this loop runs for every event).
     auto field = [&] {
-      return "events[" + std::to_string(i) + "] (device '" + e.device + "', seq " + std::to_string(e.seq) + ")";
+      return "events[" + std::to_string(i) + "] (device '" + EscapeForMessage(e.device) + "', seq " +
+             std::to_string(e.seq) + ")";
     };
     Device& dev = *out->devices[k];
     if (e.seq == 0) {
       dev.refused_invalid.fetch_add(1, std::memory_order_relaxed);
       return Status::InvalidArgument(field() + ": seq: must be >= 1");
     }
+    if (quarantined[k]) {
+      dev.refused_invalid.fetch_add(1, std::memory_order_relaxed);
+      return Status::FailedPrecondition(field() + ": the device is quarantined (" + *quarantined[k] +
+                                        "); ResetDevice releases it");
+    }
     OrderingPolicy& r = run[k];
+    const uint64_t accepted = r.state().accepted_seq;
+    if (e.seq > accepted && e.seq - accepted > limits.max_seq_gap) {
+      dev.refused_invalid.fetch_add(1, std::memory_order_relaxed);
+      return Status::InvalidArgument(field() + ": seq: jumps more than " + std::to_string(limits.max_seq_gap) +
+                                     " (--max-seq-gap) past the device's accepted seq " + std::to_string(accepted) +
+                                     "; a device that restarts its sequence is reset with ResetDevice");
+    }
     if (r.Classify(e.seq, e.t_ns) == OrderingPolicy::Verdict::kDuplicate) {
       // A resent event: dropped without looking at it further.
       ++out->pre_duplicates;
@@ -77,6 +103,12 @@ StatusOr<std::shared_ptr<ValidatedBatch>> ValidateBatch(IngestBatch&& b, const S
     if (!e.error.ok()) {
       dev.refused_invalid.fetch_add(1, std::memory_order_relaxed);
       return e.error.WithPrefix(field());
+    }
+    if (e.t_ns > newest_allowed) {
+      dev.refused_invalid.fetch_add(1, std::memory_order_relaxed);
+      return Status::InvalidArgument(field() + ": time: " + FormatUtc(e.t_ns) + " is more than " +
+                                     FormatEventTime(limits.max_clock_skew_ns) +
+                                     " (--max-clock-skew) ahead of the server clock (" + FormatUtc(limits.now_ns) + ")");
     }
     auto resolved = Resolve(e.ev, *map.map);
     if (!resolved.ok()) {

@@ -27,6 +27,7 @@ namespace locd::server {
 
 class Device;
 class Site;
+class TenantUsage;
 
 // One event as a device sent it: names, not map indices.
 struct IngestEvent {
@@ -65,15 +66,27 @@ struct ValidatedBatch {
   std::vector<std::shared_ptr<Device>> devices;  // distinct devices, in first-seen order
   std::vector<ValidatedEvent> events;            // client order, duplicates dropped
   uint32_t pre_duplicates = 0;                   // dropped by the seq pre-check
+  std::shared_ptr<TenantUsage> usage;            // the site's tenant (quotas); may be null in tools
 };
 
 struct IngestLimits {
   size_t max_batch_events = 10000;
   int64_t reorder_window_ns = 50'000'000;
+  // Device times further ahead of now_ns (the server's wall clock at receipt) are refused:
+  // one event dated 2200 would make every later event late (--max-clock-skew).
+  int64_t now_ns = 0;
+  int64_t max_clock_skew_ns = 300'000'000'000;
+  // A seq more than this ahead of the device's accepted seq is refused: one event with seq
+  // 2^63 would make every later event a duplicate (--max-seq-gap).
+  uint64_t max_seq_gap = 1'000'000;
 };
 
-// Validates `b` against `site`: size, devices, every event through core Resolve(), and the
-// ordering pre-check (OrderingPolicy on each device's published state). All or nothing: the
+// RESOURCE_EXHAUSTED for a batch of more than `max` events (the edge checks before decoding).
+Status CheckBatchSize(size_t events, size_t max);
+
+// Validates `b` against `site`: size, devices, every event through core Resolve(), device
+// time within the clock skew, seq within the gap, and the ordering pre-check (OrderingPolicy
+// on each device's published state). All or nothing: the
 // first bad event fails the batch with a status naming "events[i] (device 'd', seq n)".
 // Counts refusals on the devices' read-side counters.
 StatusOr<std::shared_ptr<ValidatedBatch>> ValidateBatch(IngestBatch&& b, const Site& site,

@@ -15,6 +15,7 @@
 #include <unordered_map>
 
 #include "locd/v1/ingest.grpc.pb.h"
+#include "server/ordering.h"
 #include "server/catalog.h"
 #include "proto/convert/convert.h"
 #include "server/convert.h"
@@ -33,11 +34,9 @@ StatusOr<std::shared_ptr<ValidatedBatch>> ValidateProtoBatch(grpc::CallbackServe
                                                              const v1::EventBatch& b) {
   LOCD_ASSIGN_OR_RETURN(SiteName sn, ParseSiteName(b.site(), "site"));
   LOCD_RETURN_IF_ERROR(Authorize(ctx, env, sn.tenant, Access::kIngest));
-  if (static_cast<size_t>(b.events_size()) > env.max_batch_events)
-    return Status::ResourceExhausted("events: batch of " + std::to_string(b.events_size()) +
-                                     " events exceeds the limit of " + std::to_string(env.max_batch_events) +
-                                     " (--max-batch-events); split it");
+  LOCD_RETURN_IF_ERROR(CheckBatchSize(static_cast<size_t>(b.events_size()), env.max_batch_events));
   LOCD_ASSIGN_OR_RETURN(auto site, env.catalog->FindSite(sn.tenant, sn.site));
+  LOCD_RETURN_IF_ERROR(site->usage->TakeIngestTokens(b.events_size()));
   IngestBatch in;
   in.site = site->name;
   in.batch_id = b.batch_id();
@@ -57,6 +56,9 @@ StatusOr<std::shared_ptr<ValidatedBatch>> ValidateProtoBatch(grpc::CallbackServe
   IngestLimits limits;
   limits.max_batch_events = env.max_batch_events;
   limits.reorder_window_ns = env.engine->options().pipeline.reorder_window_ns;
+  limits.now_ns = WallNowNs();
+  limits.max_clock_skew_ns = env.max_clock_skew_ns;
+  limits.max_seq_gap = env.max_seq_gap;
   return ValidateBatch(std::move(in), *site, limits);
 }
 

@@ -1,4 +1,5 @@
 // locd: the localization daemon. See docs/operations.md.
+#include <cstdlib>
 #include <pthread.h>
 #include <signal.h>
 
@@ -50,8 +51,11 @@ int main(int argc, char** argv) {
   signal(SIGPIPE, SIG_IGN);
 
   if (cfg.demo && cfg.server.admin_key.empty() && !cfg.server.insecure_dev) {
+    // The global admin key is not logged (logs are shipped and kept); the demo's own tenant
+    // key is printed in the banner. An operator who needs the global admin passes --admin-key.
     cfg.server.admin_key = RandomKey("locd_admin_");
-    spdlog::info("--demo without --admin-key: generated a bootstrap admin key {}", cfg.server.admin_key);
+    spdlog::info("--demo without --admin-key: generated a bootstrap global admin key (not shown; pass "
+                 "--admin-key to choose one)");
   }
   if (cfg.server.insecure_dev) spdlog::warn("--insecure-dev: calls without an API key act as the global admin");
 
@@ -109,6 +113,13 @@ int main(int argc, char** argv) {
   if (fleet) fleet->Stop();
 #endif
   server.Shutdown();
+  if (server.abandoned_shards() > 0) {
+    // A worker is stuck in a task: its thread still uses the engine, so the process ends here
+    // without running destructors. Everything acknowledged is in the log.
+    spdlog::error("locd stopped with {} stuck worker(s) abandoned", server.abandoned_shards());
+    spdlog::shutdown();
+    std::_Exit(1);
+  }
   spdlog::info("locd stopped");
   spdlog::shutdown();
   return 0;

@@ -2,6 +2,8 @@
 
 #include <vector>
 
+#include "core/common/text.h"
+
 namespace locd::server {
 namespace {
 
@@ -28,15 +30,15 @@ std::string IdProblem(std::string_view id) {
   if (id.empty()) return "empty id";
   if (id.size() > 63) return "id longer than 63 characters";
   if (!((id[0] >= 'a' && id[0] <= 'z') || (id[0] >= '0' && id[0] <= '9')))
-    return "id '" + std::string(id) + "' must start with a lower-case letter or digit";
+    return "id '" + EscapeForMessage(id) + "' must start with a lower-case letter or digit";
   for (char c : id)
-    if (!IsIdChar(c)) return "id '" + std::string(id) + "' may contain only [a-z0-9-_.]";
+    if (!IsIdChar(c)) return "id '" + EscapeForMessage(id) + "' may contain only [a-z0-9-_.]";
   return "";
 }
 
 Status Malformed(std::string_view name, std::string_view field, std::string_view what,
                  std::string_view pattern) {
-  return Status::InvalidArgument(std::string(field) + ": '" + std::string(name) + "' is not " +
+  return Status::InvalidArgument(std::string(field) + ": '" + EscapeForMessage(name, 128) + "' is not " +
                                  std::string(what) + " (expected " + std::string(pattern) + ")");
 }
 

@@ -68,6 +68,8 @@ class OrderingPolicy {
   }
   // ResetDevice: times are forgotten, the sequence is kept.
   void ResetTimes() { s_.latest_ns = s_.watermark_ns = kNever; }
+  // ResetDevice with reset_sequence: any seq >= 1 is new again.
+  void ResetSequence() { s_.accepted_seq = 0; }
 
   // The FAILED_PRECONDITION of a late event, `what` naming it.
   Status LateError(const std::string& what, int64_t t_ns) const;
@@ -82,5 +84,9 @@ class OrderingPolicy {
 
 // "12.000000001 s" (or "-inf" for kNever).
 std::string FormatEventTime(int64_t ns);
+// The server's wall clock, unix ns.
+int64_t WallNowNs();
+// "2026-12-15T09:10:11.123Z" (UTC) of a unix time in ns.
+std::string FormatUtc(int64_t ns);
 
 }  // namespace locd::server

@@ -145,6 +145,7 @@ class QueryService final : public v1::Query::CallbackService {
     resp->set_events_applied(s.events_applied);
     resp->set_duplicates_dropped(s.duplicates_dropped);
     resp->set_rejected_late(s.rejected_late);
+    resp->set_buffer_overflows(s.buffer_overflows);
     resp->set_rejected_invalid(s.rejected_invalid);
     resp->set_rejected_by_filter(s.rejected_by_filter);
     resp->set_buffered(s.buffered);

@@ -96,7 +96,12 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
     store::v1::TenantRecord r;
     LOCD_RETURN_IF_ERROR(ParseRecord(k, v, "catalog tenant", &r));
     LOCD_RETURN_IF_ERROR(CheckVersion(r, k, "catalog tenant"));
-    catalog.RestoreTenant(TenantInfo{r.id(), r.display_name(), r.create_ns()});
+    TenantInfo t{r.id(), r.display_name(), r.create_ns(), {}};
+    if (r.has_quota()) {
+      Status q = MergeQuota(r.quota(), &t.quota);
+      if (!q.ok()) return Status::Internal("catalog tenant '" + std::string(k) + "': " + q.message());
+    }
+    catalog.RestoreTenant(t);
     ++report->tenants;
   }
   for (const auto& [k, v] : keyrecs) {
@@ -137,26 +142,27 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
     ++report->devices;
   }
 
-  // 2. Snapshots.
+  // 2. Snapshots. Each is parsed here and loaded on its shard while the next one is parsed.
   std::vector<std::string> stale;
+  std::vector<std::future<Status>> loads;
   Status snap_status;
   LOCD_RETURN_IF_ERROR(store.Scan(WriteSet::kSnapshot, "", "", [&](std::string_view k, std::string_view v) {
-    store::v1::DeviceSnapshot s;
-    snap_status = ParseRecord(k, v, "snapshot", &s);
-    if (snap_status.ok()) snap_status = CheckVersion(s, k, "snapshot");
+    auto s = std::make_shared<store::v1::DeviceSnapshot>();
+    snap_status = ParseRecord(k, v, "snapshot", s.get());
+    if (snap_status.ok()) snap_status = CheckVersion(*s, k, "snapshot");
     if (!snap_status.ok()) return false;
     auto it = by_name.find(std::string(k));
-    if (it == by_name.end() || it->second.install_lsn != s.install_lsn()) {
+    if (it == by_name.end() || it->second.install_lsn != s->install_lsn()) {
       stale.emplace_back(k);  // a deleted device, or its predecessor of the same name
       return true;
     }
     RecDevice& rd = it->second;
-    auto spec = convert::DeviceSpecFromProto(s.spec());
+    auto spec = convert::DeviceSpecFromProto(s->spec());
     if (!spec.ok()) {
       snap_status = Status::Internal("snapshot '" + std::string(k) + "': " + spec.status().message());
       return false;
     }
-    auto map = maps.Get(rd.device->tenant, rd.device->site, s.map_revision());
+    auto map = maps.Get(rd.device->tenant, rd.device->site, s->map_revision());
     if (!map.ok()) {
       snap_status = map.status();
       return false;
@@ -167,20 +173,27 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
       return false;
     }
     rd.device->set_history_ready(false);
-    snap_status = engine.RestoreDevice(rd.device, *spec, std::move(est).value(), *map, s);
-    if (!snap_status.ok()) return false;
-    rd.start_lsn = s.lsn();
+    loads.push_back(engine.RestoreDevice(rd.device, *std::move(spec), std::move(est).value(), *map, s));
+    rd.start_lsn = s->lsn();
     rd.installed = true;
     ++report->snapshots;
     const uint64_t cap = history_capacity;
-    const uint64_t begin = std::max<uint64_t>(s.history_begin(), s.history_end() > cap ? s.history_end() - cap : 0);
-    report->history.push_back({rd.device, begin, s.history_end()});
+    const uint64_t begin = std::max<uint64_t>(s->history_begin(), s->history_end() > cap ? s->history_end() - cap : 0);
+    report->history.push_back({rd.device, begin, s->history_end()});
     return true;
   }));
+  for (auto& f : loads) {
+    Status st = f.get();
+    if (snap_status.ok() && !st.ok()) snap_status = st;
+  }
   LOCD_RETURN_IF_ERROR(snap_status);
   if (!stale.empty()) {
     WriteSet w;
-    for (const auto& k : stale) w.Delete(WriteSet::kSnapshot, k);
+    for (const auto& k : stale) {
+      w.Delete(WriteSet::kSnapshot, k);
+      // A deleted device: its history rows too (a snapshot round may have raced the delete).
+      if (by_name.count(k) == 0) Store::AddDeleteHistory(k, &w);
+    }
     LOCD_RETURN_IF_ERROR(store.Write(w, false));
   }
 
@@ -294,9 +307,12 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
           engine.DispatchSetPose(lsn, now, dev, t, pose, cov, nullptr);
           break;
         }
-        case store::v1::DeviceCommand::kReset:
-          if (rd->installed) engine.DispatchReset(lsn, now, dev, nullptr);
+        case store::v1::DeviceCommand::kReset: {
+          const auto& r = c.reset();
+          if (rd->installed)
+            engine.DispatchReset(lsn, now, dev, ResetOptions{r.reset_sequence(), r.keep_pose(), r.pose_t_ns()}, nullptr);
           break;
+        }
         case store::v1::DeviceCommand::kFlush:
           if (rd->installed) engine.DispatchFlush(lsn, now, dev);
           break;
@@ -321,7 +337,7 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
 Status LoadHistory(const Store& store, const RecoveryReport& report) {
   for (const auto& p : report.history) {
     std::vector<HistoryEntry> entries;
-    const std::string prefix = p.device->name + '\0';
+    const std::string prefix = Store::HistoryPrefix(p.device->name);
     std::shared_ptr<const std::string> reason;
     Status st = store.Scan(WriteSet::kHistory, prefix, prefix + Store::LsnKey(p.begin),
                            [&](std::string_view k, std::string_view v) {

@@ -11,6 +11,7 @@
 #include "locd/store/v1/store.pb.h"
 #include "server/auth.h"
 #include "server/services.h"
+#include "server/fair_executor.h"
 #include "server/stream_registry.h"
 #include "server/watch_hub.h"
 
@@ -44,6 +45,7 @@ LocdServer::LocdServer(ServerOptions options) : options_(std::move(options)) {
   ho.max_zone_events = options_.watch_max_zone_events;
   hub_ = std::make_unique<WatchHub>(ho);
   streams_ = std::make_unique<StreamRegistry>();
+  admin_executor_ = std::make_unique<FairExecutor>(4);
 }
 
 LocdServer::~LocdServer() { Shutdown(); }
@@ -101,8 +103,11 @@ Status LocdServer::Start() {
   env.keys = keys_.get();
   env.hub = hub_.get();
   env.streams = streams_.get();
+  env.admin_executor = admin_executor_.get();
   env.insecure_dev = options_.insecure_dev;
   env.max_batch_events = options_.max_batch_events;
+  env.max_clock_skew_ns = static_cast<int64_t>(options_.max_clock_skew.count()) * 1'000'000;
+  env.max_seq_gap = options_.max_seq_gap;
   env.max_inflight_batches = std::max(1, options_.max_inflight_batches);
   env.shutting_down = &shutting_down_;
   env.ready = &ready_;
@@ -138,6 +143,10 @@ Status LocdServer::Start() {
   server_ = builder.BuildAndStart();
   if (!server_ || port_ == 0) {
     server_.reset();
+    if (!options_.tls_cert_pem.empty())  // most likely the certificate or key (a configuration error)
+      return Status::FailedPrecondition("cannot start the TLS listener on '" + options_.listen +
+                                        "': check --tls-cert / --tls-key (a PEM certificate chain and its private "
+                                        "key) and that the address is free");
     return Status::Unavailable("cannot listen on '" + options_.listen + "'");
   }
   server_->GetHealthCheckService()->SetServingStatus(false);
@@ -174,6 +183,12 @@ Status LocdServer::Start() {
   }
   ready_.store(true, std::memory_order_release);
   server_->GetHealthCheckService()->SetServingStatus(true);
+  // A stalled worker (watchdog): the ingest service reports NOT_SERVING until it runs again;
+  // the server as a whole ("") keeps serving the devices of the other workers.
+  engine_->set_on_stall([this](bool stalled) {
+    if (!shutting_down_.load()) server_->GetHealthCheckService()->SetServingStatus("locd.v1.Ingest", !stalled);
+  });
+  server_->GetHealthCheckService()->SetServingStatus("locd.v1.Ingest", true);
   return Status::Ok();
 }
 
@@ -206,11 +221,20 @@ void LocdServer::Shutdown() {
     streams_->CloseAll();
     server_->Shutdown(std::chrono::system_clock::now() + options_.shutdown_grace);
     server_->Wait();
+    admin_executor_->Stop();
     spdlog::info("shutdown: gRPC server stopped after {} ms",
                  std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - t0).count());
   }
   if (history_loader_.joinable()) history_loader_.join();
   if (engine_) engine_->Stop();
+  if (engine_ && engine_->abandoned_shards() > 0) {
+    // A stuck worker still runs inside the engine: nothing it can touch may be destroyed.
+    // The caller ends the process (main: std::_Exit); everything acknowledged is in the log.
+    abandoned_shards_ = engine_->abandoned_shards();
+    spdlog::error("shutdown: {} stuck worker(s) abandoned; the process must exit without cleanup", abandoned_shards_);
+    if (log_) log_->Stop();
+    return;
+  }
   if (log_) log_->Stop();
   server_.reset();
   engine_.reset();  // before the store it writes snapshots to

@@ -29,9 +29,10 @@ namespace locd::server {
 class KeyStore;
 class WatchHub;
 class StreamRegistry;
+class FairExecutor;
 
 struct ServerOptions {
-  std::string listen = "0.0.0.0:50051";  // HOST:PORT; port 0 picks a free port
+  std::string listen = "127.0.0.1:50051";  // HOST:PORT; port 0 picks a free port
   bool insecure_dev = false;             // allow calls without a key (as global admin)
   std::string admin_key;                 // bootstrap global admin key (required unless insecure_dev)
   // TLS: all three are PEM file contents (not paths). Empty cert = plaintext.
@@ -45,6 +46,8 @@ struct ServerOptions {
   std::chrono::milliseconds sync_interval{100};  // --sync interval:MS
   size_t max_batch_events = 10000;
   int max_inflight_batches = 8;          // per ingest stream
+  std::chrono::milliseconds max_clock_skew{300'000};  // device times further ahead of the server clock refused
+  uint64_t max_seq_gap = 1'000'000;      // seq jumps beyond this past the accepted seq refused
   size_t watch_max_zone_events = 1024;   // per subscriber
   int max_message_bytes = 16 * 1024 * 1024;
   std::chrono::milliseconds shutdown_grace{5000};  // then open calls are cancelled
@@ -93,6 +96,8 @@ class LocdServer {
   Catalog& catalog() { return *catalog_; }
   KeyStore& keys() { return *keys_; }
   Engine& engine() { return *engine_; }
+  // After Shutdown(): workers that were stuck and abandoned (then the process must _Exit).
+  int abandoned_shards() const { return abandoned_shards_; }
   WatchHub& hub() { return *hub_; }
   const ServerOptions& options() const { return options_; }
 
@@ -107,6 +112,8 @@ class LocdServer {
   std::unique_ptr<Engine> engine_;
   std::unique_ptr<Catalog> catalog_;
   std::unique_ptr<StreamRegistry> streams_;
+  std::unique_ptr<FairExecutor> admin_executor_;
+  int abandoned_shards_ = 0;
   std::vector<std::unique_ptr<grpc::Service>> services_;
   std::unique_ptr<grpc::Server> server_;
   int port_ = 0;

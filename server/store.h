@@ -112,6 +112,16 @@ class Store {
   static std::string LsnKey(uint64_t lsn);
   static uint64_t LsnFromKey(std::string_view key);
 
+  // History family keys: <device resource name> NUL <LsnKey(index)>.
+  static std::string HistoryPrefix(const std::string& device) { return device + '\0'; }
+  static std::string HistoryKey(const std::string& device, uint64_t index) {
+    return HistoryPrefix(device) + LsnKey(index);
+  }
+  // Adds to `w` the deletion of every history entry of `device`.
+  static void AddDeleteHistory(const std::string& device, WriteSet* w) {
+    w->DeleteRange(WriteSet::kHistory, HistoryKey(device, 0), HistoryPrefix(device) + '\xff');
+  }
+
  private:
   explicit Store(StoreOptions options);
   rocksdb::ColumnFamilyHandle* handle(WriteSet::Family f) const;

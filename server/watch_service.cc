@@ -4,21 +4,20 @@
 #include <chrono>
 #include <memory>
 
+#include "core/common/text.h"
 #include "locd/v1/watch.grpc.pb.h"
 #include "server/catalog.h"
 #include "server/convert.h"
 #include "server/names.h"
+#include "server/ordering.h"
 #include "server/services.h"
 #include "server/watch_hub.h"
 
 namespace locd::server {
 namespace {
 
-int64_t NowUnixNs() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(
-             std::chrono::system_clock::now().time_since_epoch())
-      .count();
-}
+constexpr double kMinWatchRateHz = 0.01;  // a pose at least every 100 s
+constexpr double kMaxWatchRateHz = 1000;
 
 class WatchStream final : public grpc::ServerWriteReactor<v1::WatchResponse>, public WatchWriter {
  public:
@@ -41,7 +40,7 @@ class WatchStream final : public grpc::ServerWriteReactor<v1::WatchResponse>, pu
     buf_.set_conflated(item.conflated);
     buf_.set_conflated_total(item.conflated_total);
     buf_.set_zone_events_dropped_total(item.zone_events_dropped_total);
-    convert::SetTimestampNanos(NowUnixNs(), buf_.mutable_server_time());
+    convert::SetTimestampNanos(WallNowNs(), buf_.mutable_server_time());
     StartWrite(&buf_);
   }
   void Finish(Status status) override { grpc::ServerWriteReactor<v1::WatchResponse>::Finish(ToGrpc(status)); }
@@ -56,6 +55,7 @@ class WatchStream final : public grpc::ServerWriteReactor<v1::WatchResponse>, pu
       sub_->Detach();
       env_.hub->Unsubscribe(sub_);
     }
+    if (usage_) usage_->watchers.fetch_sub(1);
     delete this;
   }
 
@@ -66,20 +66,28 @@ class WatchStream final : public grpc::ServerWriteReactor<v1::WatchResponse>, pu
     if (env_.shutting_down != nullptr && env_.shutting_down->load())
       return Status::Unavailable("server shutting down");
     LOCD_ASSIGN_OR_RETURN(auto site, env_.catalog->FindSite(n.tenant, n.site));
-    if (!(req.max_rate_hz() >= 0) || !std::isfinite(req.max_rate_hz()))
-      return Status::InvalidArgument("max_rate_hz: must be finite and >= 0");
+    const int64_t max_watchers = site->usage->quota().max_watchers;
+    if (site->usage->watchers.fetch_add(1) >= max_watchers) {
+      site->usage->watchers.fetch_sub(1);
+      return QuotaExceeded(n.tenant, "max_watchers", max_watchers);
+    }
+    usage_ = site->usage;  // released in OnDone
+    // 0 = every pose; otherwise at most one pose per device per 1/max_rate_hz, and the latest
+    // pose of a device always arrives within that interval.
+    if (req.max_rate_hz() != 0 && !(req.max_rate_hz() >= kMinWatchRateHz && req.max_rate_hz() <= kMaxWatchRateHz))
+      return Status::InvalidArgument("max_rate_hz: must be 0 (no limit) or within [0.01, 1000] Hz");
     WatchFilter f;
     for (int i = 0; i < req.devices_size(); ++i) {
       LOCD_RETURN_IF_ERROR(ValidateId(req.devices(i), "devices[" + std::to_string(i) + "]"));
       if (!site->FindDevice(req.devices(i)))
-        return Status::NotFound("devices[" + std::to_string(i) + "]: device '" + req.devices(i) +
+        return Status::NotFound("devices[" + std::to_string(i) + "]: device '" + EscapeForMessage(req.devices(i)) +
                                 "' not found in site '" + site->name + "'");
       f.devices.insert(req.devices(i));
     }
     const auto map = site->map().map;
     for (int i = 0; i < req.zones_size(); ++i) {
       if (map->FindZone(req.zones(i)) == nullptr)
-        return Status::NotFound("zones[" + std::to_string(i) + "]: zone '" + req.zones(i) +
+        return Status::NotFound("zones[" + std::to_string(i) + "]: zone '" + EscapeForMessage(req.zones(i)) +
                                 "' not in the map of '" + site->name + "'");
       f.zones.insert(req.zones(i));
     }
@@ -93,6 +101,7 @@ class WatchStream final : public grpc::ServerWriteReactor<v1::WatchResponse>, pu
   }
 
   const ServiceEnv env_;
+  std::shared_ptr<TenantUsage> usage_;  // counted in its watchers while this stream lives
   std::shared_ptr<WatchSubscriber> sub_;
   v1::WatchResponse buf_;  // the write buffer (one write in flight)
 };

@@ -11,3 +11,11 @@ locd_add_test(server_sigterm_test SOURCES server/server_sigterm_test.cc LIBS loc
 target_compile_definitions(server_sigterm_test PRIVATE LOCD_BINARY="$<TARGET_FILE:locd>")
 add_dependencies(server_sigterm_test locd)
 locd_add_test(server_tls_test SOURCES server/server_tls_test.cc LIBS locd_server locd_proto)
+locd_add_test(server_hardening_test SOURCES server/server_hardening_test.cc LIBS locd_server locd_proto)
+# Clang thread-safety analysis of server/ (the LOCD_GUARDED_BY annotations), when clang++ is there.
+find_program(LOCD_CLANGXX NAMES clang++-14 clang++)
+if(LOCD_CLANGXX)
+  add_test(NAME server_thread_safety_check
+           COMMAND ${PROJECT_SOURCE_DIR}/tests/thread_safety_check.sh ${PROJECT_BINARY_DIR})
+  set_tests_properties(server_thread_safety_check PROPERTIES TIMEOUT 600 DEPENDS locd_server)
+endif()

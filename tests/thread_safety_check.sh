@@ -11,20 +11,27 @@ CXX=$(command -v clang++-14 || command -v clang++ || true)
 [ -n "$CXX" ] || { echo "thread-safety: no clang++; skipped"; exit 0; }
 GEN=$BUILD/proto/gen
 [ -d "$GEN/locd/v1" ] || { echo "thread-safety: $GEN has no generated headers (build first)" >&2; exit 1; }
-status=0
-for f in server/*.cc; do
+# One clang per file, as many in parallel as there are cores.
+check() {
+  local f=$1 log
+  log=$(mktemp)
   if ! "$CXX" -std=c++20 -fsyntax-only -Wthread-safety -Werror=thread-safety -Wno-unknown-warning-option \
-      -I. -I"$GEN" -I/usr/include/eigen3 "$f" 2> /tmp/locd_tsa_$$.log; then
-    if grep -q "thread-safety" /tmp/locd_tsa_$$.log; then
-      cat /tmp/locd_tsa_$$.log >&2
-      status=1
+      -I. -I"$GEN" -I/usr/include/eigen3 "$f" 2> "$log"; then
+    if grep -q "thread-safety" "$log"; then
+      cat "$log" >&2
     else
       echo "thread-safety: $f does not compile with clang (not a lock error):" >&2
-      head -5 /tmp/locd_tsa_$$.log >&2
-      status=1
+      head -5 "$log" >&2
     fi
+    rm -f "$log"
+    return 1
   fi
-done
-rm -f /tmp/locd_tsa_$$.log
-[ $status -eq 0 ] && echo "thread-safety: server/*.cc clean"
-exit $status
+  rm -f "$log"
+}
+export -f check
+export CXX GEN
+if ls server/*.cc | xargs -P "$(nproc)" -n 1 bash -c 'check "$0"'; then
+  echo "thread-safety: server/*.cc clean"
+  exit 0
+fi
+exit 1

@@ -4,6 +4,8 @@
 #include <string_view>
 #include <unordered_set>
 
+#include "core/common/text.h"
+
 namespace locd {
 namespace {
 
@@ -21,8 +23,8 @@ constexpr double kMinRssi = -150.0, kMaxRssi = 30.0;
 Status CheckBound(double v, double bound, std::string_view field) {
   LOCD_RETURN_IF_ERROR(CheckFinite(v, field));
   if (std::fabs(v) > bound)
-    return Status::InvalidArgument(std::string(field) + ": |value| " + std::to_string(v) +
-                                   " exceeds " + std::to_string(bound));
+    return Status::InvalidArgument(std::string(field) + ": |value| " + FormatNumber(v) + " exceeds " +
+                                   FormatNumber(bound));
   return Status::Ok();
 }
 
@@ -49,13 +51,20 @@ Status ValidateEvent(const Event& e) {
     LOCD_RETURN_IF_ERROR(CheckBound(u->dvx, kMaxVelocityStep, "imu.dvx"));
     LOCD_RETURN_IF_ERROR(CheckBound(u->dvy, kMaxVelocityStep, "imu.dvy"));
     LOCD_RETURN_IF_ERROR(CheckBound(u->dtheta, kMaxAngleStep, "imu.dtheta"));
+  } else if (const auto* r = std::get_if<RfidScanEvent>(&e.payload)) {
+    if (r->tag_ids.size() > kMaxTagsPerScan)
+      return Status::InvalidArgument("rfid.tag_ids: " + std::to_string(r->tag_ids.size()) + " tags, at most " +
+                                     std::to_string(kMaxTagsPerScan) + " per scan");
   } else if (const auto* w = std::get_if<WifiScanEvent>(&e.payload)) {
+    if (w->readings.size() > kMaxReadingsPerScan)
+      return Status::InvalidArgument("wifi.readings: " + std::to_string(w->readings.size()) + " readings, at most " +
+                                     std::to_string(kMaxReadingsPerScan) + " per scan");
     for (size_t i = 0; i < w->readings.size(); ++i) {
       const double rssi = w->readings[i].rssi_dbm;
       if (std::isfinite(rssi) && rssi >= kMinRssi && rssi <= kMaxRssi) continue;
       const std::string field = "wifi.readings[" + std::to_string(i) + "].rssi_dbm";
       LOCD_RETURN_IF_ERROR(CheckFinite(rssi, field));
-      return Status::InvalidArgument(field + ": " + std::to_string(rssi) + " outside [-150, 30] dBm");
+      return Status::InvalidArgument(field + ": " + FormatNumber(rssi) + " outside [-150, 30] dBm");
     }
   }
   return Status::Ok();
@@ -72,13 +81,13 @@ StatusOr<ResolvedEvent> Resolve(const Event& e, const SiteMap& map) {
   } else if (const auto* r = std::get_if<RfidScanEvent>(&e.payload)) {
     RfidScan s;
     s.tags.reserve(r->tag_ids.size());
+    std::unordered_set<TagIndex> seen(r->tag_ids.size());
     for (size_t i = 0; i < r->tag_ids.size(); ++i) {
       const std::string field = "rfid.tag_ids[" + std::to_string(i) + "]";
       auto idx = map.ResolveTag(r->tag_ids[i]);
       if (!idx.ok()) return idx.status().WithPrefix(field);
-      for (TagIndex prev : s.tags)
-        if (prev == *idx)
-          return Status::InvalidArgument(field + ": duplicate tag id '" + r->tag_ids[i] + "'");
+      if (!seen.insert(*idx).second)
+        return Status::InvalidArgument(field + ": duplicate tag id '" + EscapeForMessage(r->tag_ids[i]) + "'");
       s.tags.push_back(*idx);
     }
     out.payload = std::move(s);
@@ -86,14 +95,14 @@ StatusOr<ResolvedEvent> Resolve(const Event& e, const SiteMap& map) {
     const auto& w = std::get<WifiScanEvent>(e.payload);
     WifiScan s;
     s.readings.reserve(w.readings.size());
+    std::unordered_set<ApIndex> seen(w.readings.size());
     for (size_t i = 0; i < w.readings.size(); ++i) {
       const std::string field = "wifi.readings[" + std::to_string(i) + "]";
       auto idx = map.ResolveAp(w.readings[i].ap_id);
       if (!idx.ok()) return idx.status().WithPrefix(field + ".ap_id");
-      for (const WifiReading& prev : s.readings)
-        if (prev.ap == *idx)
-          return Status::InvalidArgument(field + ": duplicate access point '" +
-                                         w.readings[i].ap_id + "'");
+      if (!seen.insert(*idx).second)
+        return Status::InvalidArgument(field + ": duplicate access point '" + EscapeForMessage(w.readings[i].ap_id) +
+                                       "'");
       s.readings.push_back({*idx, w.readings[i].rssi_dbm});
     }
     out.payload = std::move(s);

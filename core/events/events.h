@@ -70,9 +70,15 @@ struct ResolvedEvent {
   ResolvedPayload payload;
 };
 
+// A floor reader sees a handful of tags and a Wi-Fi scan lists tens of access points; these
+// caps bound the work and memory of one event.
+inline constexpr size_t kMaxTagsPerScan = 1024;
+inline constexpr size_t kMaxReadingsPerScan = 1024;
+
 // Validates what an event can be checked for without a map: finite numbers, non-negative
-// finite time, plausible magnitudes, RSSI within [-150, 30] dBm. Errors name the field, e.g.
-// "odometry.dx: not finite". Every wire conversion (proto/convert EventFromProto) applies it.
+// finite time, plausible magnitudes, RSSI within [-150, 30] dBm, at most kMaxTagsPerScan tags
+// / kMaxReadingsPerScan readings. Errors name the field, e.g. "odometry.dx: not finite".
+// Every wire conversion (proto/convert EventFromProto) applies it.
 Status ValidateEvent(const Event& e);
 
 // ValidateEvent, then resolves ids against `map` (known ids, no duplicate ids within a scan).

@@ -6,6 +6,7 @@
 #include <memory>
 
 #include "core/common/byte_io.h"
+#include "core/common/work_budget.h"
 #include "core/filters/state_io.h"
 
 namespace locd {
@@ -29,15 +30,20 @@ Status Estimator::Apply(const ResolvedEvent& e) {
     return Status::InvalidArgument("t: zero or negative time step since the previous " +
                                    std::string(k == 0 ? "odometry" : "imu") + " sample");
   Status st;
-  switch (k) {
-    case 0: st = Predict(e.t, std::get<OdometryIncrement>(e.payload)); break;
-    case 1: {
-      const double dt = last_sensor_t_[1] == kNever ? 0.0 : e.t - last_sensor_t_[1];
-      st = Predict(e.t, dt, std::get<ImuIncrement>(e.payload));
-      break;
+  try {
+    WorkBudget::Scope budget;
+    switch (k) {
+      case 0: st = Predict(e.t, std::get<OdometryIncrement>(e.payload)); break;
+      case 1: {
+        const double dt = last_sensor_t_[1] == kNever ? 0.0 : e.t - last_sensor_t_[1];
+        st = Predict(e.t, dt, std::get<ImuIncrement>(e.payload));
+        break;
+      }
+      case 2: st = Correct(e.t, std::get<RfidScan>(e.payload)); break;
+      default: st = Correct(e.t, std::get<WifiScan>(e.payload)); break;
     }
-    case 2: st = Correct(e.t, std::get<RfidScan>(e.payload)); break;
-    default: st = Correct(e.t, std::get<WifiScan>(e.payload)); break;
+  } catch (const WorkBudgetExceeded&) {
+    return BudgetExceeded("event");
   }
   if (!st.ok()) return st;
   last_t_ = e.t;
@@ -56,9 +62,21 @@ Status Estimator::SetPose(double t, const Vec3& pose, const Mat3& cov) {
     return Status::InvalidArgument("covariance: not positive definite");
   Vec3 p = pose;
   p.z() = WrapAngle(p.z());
-  LOCD_RETURN_IF_ERROR(DoSetPose(t, p, cov));
+  try {
+    WorkBudget::Scope budget;
+    LOCD_RETURN_IF_ERROR(DoSetPose(t, p, cov));
+  } catch (const WorkBudgetExceeded&) {
+    return BudgetExceeded("pose");
+  }
   if (t > last_t_) last_t_ = t;
   return Status::Ok();
+}
+
+Status Estimator::BudgetExceeded(const char* what) {
+  Reset();  // the aborted update may have left the state half-changed
+  return Status::ResourceExhausted(std::string("the ") + what + " needed more than " +
+                                   std::to_string(WorkBudget::kDefaultUnits) +
+                                   " units of filter work (the per-event budget); the estimator was reset");
 }
 
 void Estimator::Reset() {

@@ -58,10 +58,12 @@ class Estimator {
 
   // Applies one resolved event. Rejects (INVALID_ARGUMENT) a timestamp before the last
   // applied event's, or not after the last event of the same sensor (zero or negative step).
+  // An update that exceeds the per-event work budget (core/common/work_budget.h) is aborted:
+  // RESOURCE_EXHAUSTED, and the estimator is reset.
   Status Apply(const ResolvedEvent& e);
 
   // Manual pose (like VDA 5050 initPosition): validated (finite, cov symmetric positive
-  // definite); status becomes tracking.
+  // definite); status becomes tracking. The same work budget as Apply.
   Status SetPose(double t, const Vec3& pose, const Mat3& cov);
 
   // Forgets everything: back to initializing, as newly constructed.
@@ -122,6 +124,8 @@ class Estimator {
   virtual Status Predict(double t, double dt, const ImuIncrement& u);  // dt <= 0: first sample
   virtual Status Correct(double t, const RfidScan& z);
   virtual Status Correct(double t, const WifiScan& z);
+  // Resets and returns the RESOURCE_EXHAUSTED of an aborted update.
+  Status BudgetExceeded(const char* what);
   virtual Status DoSetPose(double t, const Vec3& pose, const Mat3& cov) = 0;
   virtual void DoReset() = 0;
 

@@ -6,6 +6,7 @@
 #include <numbers>
 
 #include "core/common/byte_io.h"
+#include "core/common/work_budget.h"
 #include "core/filters/rfid_common.h"
 #include "core/filters/state_io.h"
 
@@ -95,7 +96,7 @@ ParticleFilter::ParticleFilter(std::shared_ptr<const SiteMap> map, const DeviceC
                                const DetectionRegion& region)
     : map_(std::move(map)),
       region_(region),
-      fit_(region),
+      fit_(QuantizedFit::Of(region)),
       odometry_(cfg.odometry),
       R_(cfg.reader.R),
       n_(cfg.filter.particles),
@@ -137,6 +138,7 @@ ParticleFilter::Moments ParticleFilter::ComputeMoments(const Particles& p) const
 }
 
 ParticleFilter::Moments ParticleFilter::ComputeMoments(const Particles& p, const double* wt) const {
+  WorkBudget::Charge(static_cast<uint64_t>(n_));
   double sw = 0, sx = 0, sy = 0, sc = 0, ss = 0;
   for (int j = 0; j < n_; ++j) {
     const double w = wt[j];
@@ -188,6 +190,7 @@ Status ParticleFilter::Check(const Moments& m, const std::string& what) {
 }
 
 void ParticleFilter::SampleGaussian(const Vec3& x0, const Mat3& P0) {
+  WorkBudget::Charge(static_cast<uint64_t>(n_));
   const Eigen::LLT<Mat3> llt(P0);
   const Mat3 L = llt.matrixL();
   const double w = 1.0 / n_;
@@ -205,6 +208,7 @@ void ParticleFilter::SampleGaussian(const Vec3& x0, const Mat3& P0) {
 }
 
 Status ParticleFilter::Predict(double t, const OdometryIncrement& u) {
+  WorkBudget::Charge(static_cast<uint64_t>(n_));
   LOCD_RETURN_IF_ERROR(ValidateIncrement(u));
   if (status_ != TrackStatus::kTracking) {
     gl_.Predict(u);
@@ -255,6 +259,7 @@ Status ParticleFilter::Predict(double t, const OdometryIncrement& u) {
 }
 
 void ParticleFilter::Weigh(const Particles& p, TagIndex i, bool read, std::vector<double>* wv) const {
+  WorkBudget::Charge(static_cast<uint64_t>(n_));
   const Vec2 t = map_->tag(i).pos;
   const Mat2 R = TagNoise(R_, map_->tag(i));
   const Pose2& a = region_.antenna();
@@ -306,6 +311,7 @@ void ParticleFilter::Weigh(const Particles& p, TagIndex i, bool read, std::vecto
 }
 
 void ParticleFilter::Resample() {
+  WorkBudget::Charge(static_cast<uint64_t>(n_));
   // Roughening (Gordon, Salmond & Smith 1993): after resampling every particle is jittered by
   // N(0, sigma_k^2) per dimension, sigma_k = K E_k N^(-1/3), E_k = sqrt(12) x the weighted
   // standard deviation (the range of a uniform with that spread), K = 0.2. It keeps the set
@@ -349,6 +355,7 @@ void ParticleFilter::Resample() {
 }
 
 void ParticleFilter::ReinitInRegion(TagIndex i) {
+  WorkBudget::Charge(static_cast<uint64_t>(n_));
   const Vec2 t = map_->tag(i).pos;
   const double w = 1.0 / n_;
   for (int j = 0; j < n_; ++j) {
@@ -404,7 +411,13 @@ Status ParticleFilter::Correct(double t, const RfidScan& z) {
     const double radius = 0.5 * std::hypot(xmax - xmin, ymax - ymin) + region_.VehicleReach() +
                           8.0 * std::sqrt(R_.trace());
     near_.clear();
-    map_->TagsNear(center, radius, &near_);
+    // A cloud so wide that more than kMaxNegativeTags tags lie around it gains little from
+    // "seen nothing" and would cost particles x tags: skipped this cycle (counted).
+    const bool complete = map_->TagsNear(center, radius, &near_, kMaxNegativeTags + 1);
+    if (!complete) {
+      near_.clear();
+      ++stats_.ignored_negative;
+    }
     bool any = false;
     const double reach = region_.VehicleReach() + 8.0 * std::sqrt(R_.trace());
     for (TagIndex k : near_) {

@@ -79,6 +79,8 @@ class ParticleFilter final : public Estimator {
     int64_t ignored_negative = 0; // cycles whose "seen nothing" factors were dropped
   };
   static constexpr int kMaxParticles = 1'000'000;
+  // Tags around the cloud past which a "seen nothing" update is skipped (see Correct).
+  static constexpr size_t kMaxNegativeTags = 256;
 
   // FAILED_PRECONDITION "site map has no RFID tags" for a map without tags; INVALID_ARGUMENT
   // for a bad reader or odometry configuration (see ValidateRfidSetup) or

@@ -13,7 +13,7 @@ RfidKalmanFilter::RfidKalmanFilter(std::shared_ptr<const SiteMap> map, const Dev
                                    const DetectionRegion& region)
     : map_(std::move(map)),
       region_(region),
-      fit_(region),
+      fit_(QuantizedFit::Of(region)),
       odometry_(cfg.odometry),
       R_(cfg.reader.R),
       gl_(region_, fit_, odometry_, cfg.reader.R) {

@@ -83,9 +83,20 @@ struct SiteMapSpec {
 
 class SiteMap {
  public:
-  // Validates the spec (finite coordinates, unique ids, positive pitch and sizes,
-  // xmin < xmax, sigma > 0, polygons with >= 3 vertices) and builds the lookups.
-  // Errors name the offending element, e.g. "access_points[2] (id 'ap3'): n must be > 0".
+  // Limits of one map (a tenant's quotas may be lower). Every coordinate is within
+  // +-kMaxCoordinate metres of the site origin (a warehouse is far smaller; the bound keeps
+  // the spatial hash's cell indices exact and every distance finite).
+  static constexpr double kMaxCoordinate = 1e6;
+  static constexpr int64_t kMaxTags = 10'000'000;  // over all grids and explicit tags
+  static constexpr size_t kMaxAccessPoints = 10'000;
+  static constexpr size_t kMaxStorageAreas = 10'000;
+  static constexpr size_t kMaxZones = 10'000;
+  static constexpr size_t kMaxZoneVertices = 1'000;
+
+  // Validates the spec (finite coordinates within kMaxCoordinate, unique ids, positive pitch
+  // and sizes, xmin < xmax, sigma > 0, zones simple polygons of >= 3 vertices with an area,
+  // the limits above) and builds the lookups. Errors name the offending element, e.g.
+  // "access_points[2] (id 'ap3'): n must be > 0"; a limit exceeded is RESOURCE_EXHAUSTED.
   static StatusOr<std::shared_ptr<const SiteMap>> Create(SiteMapSpec spec);
 
   SiteMap(const SiteMap&) = delete;
@@ -96,8 +107,12 @@ class SiteMap {
   std::optional<TagIndex> FindTag(std::string_view id) const;
   // As FindTag, but NOT_FOUND naming the id.
   StatusOr<TagIndex> ResolveTag(std::string_view id) const;
-  // Appends to `out` the indices of tags within `radius` of `p` (uses a spatial hash).
-  void TagsNear(const Vec2& p, double radius, std::vector<TagIndex>* out) const;
+  // Appends to `out` the indices of tags within `radius` of `p` (uses a spatial hash), at most
+  // `limit` of them: returns false iff it stopped at the limit. The cost is bounded by the
+  // map, whatever the radius: the cells searched are clipped to the tags' extent, and past as
+  // many cells as there are tags every tag is tested instead (charged to the WorkBudget).
+  // Nothing for a non-finite p or radius.
+  bool TagsNear(const Vec2& p, double radius, std::vector<TagIndex>* out, size_t limit = SIZE_MAX) const;
 
   const std::vector<AccessPoint>& access_points() const { return aps_; }
   const AccessPoint& access_point(ApIndex i) const { return aps_[i]; }
@@ -123,6 +138,7 @@ class SiteMap {
   std::unordered_map<std::string, TagIndex> tag_by_id_;
   double cell_ = 0.5;
   std::unordered_map<int64_t, std::vector<TagIndex>> cells_;
+  int64_t cx_min_ = 0, cx_max_ = -1, cy_min_ = 0, cy_max_ = -1;  // cells holding tags (empty: none)
   std::vector<AccessPoint> aps_;
   std::unordered_map<std::string, ApIndex> ap_by_id_;
   std::vector<StorageArea> areas_;

@@ -1,7 +1,10 @@
 #include "core/models/quantized_fit.h"
 
 #include <cmath>
+#include <map>
+#include <mutex>
 #include <numbers>
+#include <tuple>
 
 namespace locd {
 
@@ -32,6 +35,23 @@ QuantizedFit::QuantizedFit(const DetectionRegion& region) {
   mu_ = Vec2(mx / m0, my / m0);
   Sigma_ << mxx / m0 - mu_.x() * mu_.x(), mxy / m0 - mu_.x() * mu_.y(),
             mxy / m0 - mu_.x() * mu_.y(), myy / m0 - mu_.y() * mu_.y();
+}
+
+QuantizedFit QuantizedFit::Of(const DetectionRegion& region) {
+  using Key = std::tuple<int, double, double, double>;
+  constexpr size_t kMaxEntries = 256;  // distinct reader geometries kept; beyond, computed anew
+  static std::mutex mu;
+  static std::map<Key, QuantizedFit> cache;
+  const Key key{static_cast<int>(region.shape()), region.radius(), region.width(), region.height()};
+  {
+    std::lock_guard<std::mutex> l(mu);
+    auto it = cache.find(key);
+    if (it != cache.end()) return it->second;
+  }
+  QuantizedFit fit(region);
+  std::lock_guard<std::mutex> l(mu);
+  if (cache.size() < kMaxEntries) cache.emplace(key, fit);
+  return fit;
 }
 
 }  // namespace locd

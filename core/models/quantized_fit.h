@@ -10,7 +10,12 @@
 // DetectionRegion::Chord (so any convex shape with a chord function works). For the disk the closed form is mu = 0, Sigma = r^2/4 I; for
 // a w x h rectangle mu = 0, Sigma = diag(w^2/12, h^2/12) (tests compare against these).
 //
-// Thread safety: immutable after construction; safe to share.
+// The fit depends on the shape and size of A only (it is in the antenna frame), and costs
+// ~0.1 ms (4096 chords); Of() memoizes it per (shape, r, w, h) for the process, so building
+// 10,000 estimators of one reader type (a restart) computes it once. Of() returns exactly the
+// constructor's values.
+//
+// Thread safety: immutable after construction; safe to share. Of() is thread-safe.
 #pragma once
 
 #include "core/common/geometry.h"
@@ -21,6 +26,8 @@ namespace locd {
 class QuantizedFit {
  public:
   explicit QuantizedFit(const DetectionRegion& region);
+  // The fit of `region`, memoized (bounded cache; computed anew past it).
+  static QuantizedFit Of(const DetectionRegion& region);
 
   const Vec2& mu() const { return mu_; }
   const Mat2& Sigma() const { return Sigma_; }

@@ -248,7 +248,14 @@ StatusOr<DeviceSpec> DeviceSpecFromProto(const v1::Device& d) {
   if (r.has_antenna_x()) c.reader.antenna.x = r.antenna_x();
   if (r.has_antenna_y()) c.reader.antenna.y = r.antenna_y();
   if (r.has_antenna_phi()) c.reader.antenna.theta = r.antenna_phi();
-  if (r.shape() == v1::DETECTION_SHAPE_RECTANGLE) c.reader.shape = DetectionShape::kRectangle;
+  switch (r.shape()) {
+    case v1::DETECTION_SHAPE_UNSPECIFIED:
+    case v1::DETECTION_SHAPE_CIRCLE: break;
+    case v1::DETECTION_SHAPE_RECTANGLE: c.reader.shape = DetectionShape::kRectangle; break;
+    default:
+      return Status::InvalidArgument("device.rfid_reader.shape: unknown value " + std::to_string(r.shape()) +
+                                     " (DETECTION_SHAPE_CIRCLE or DETECTION_SHAPE_RECTANGLE)");
+  }
   if (r.has_radius()) c.reader.radius = r.radius();
   if (r.has_width()) c.reader.width = r.width();
   if (r.has_height()) c.reader.height = r.height();

@@ -1,9 +1,12 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <functional>
 #include <limits>
 
 #include "core/common/geometry.h"
+#include "core/common/text.h"
+#include "core/common/work_budget.h"
 #include "core/events/events.h"
 #include "core/map/site_map.h"
 
@@ -90,6 +93,88 @@ TEST(Events, ResolveNamesTheBadField) {
   EXPECT_NE(Resolve(wifi, *m).status().message().find("duplicate"), std::string::npos);
   Event ok{1.0, WifiScanEvent{{{"ap1", -60}}}};
   EXPECT_TRUE(Resolve(ok, *m).ok());
+}
+
+TEST(SiteMap, TagsNearWithAHugeRadiusCostsAtMostTheMap) {
+  // The wedge of issue 7: a search radius of 1e6 m visited (2e6/0.5)^2 cells.
+  auto m = SmallMap();
+  std::vector<TagIndex> near;
+  {
+    WorkBudget::Scope budget(1000);  // far fewer units than the cells of the query box
+    EXPECT_TRUE(m->TagsNear({0.5, 0.5}, 1e6, &near));
+  }
+  EXPECT_EQ(near.size(), m->tags().size());
+  near.clear();
+  EXPECT_FALSE(m->TagsNear({0.5, 0.5}, 1e6, &near, 3));  // stopped at the limit
+  EXPECT_EQ(near.size(), 3u);
+  near.clear();
+  EXPECT_TRUE(m->TagsNear({std::nan(""), 0}, 1.0, &near));
+  EXPECT_TRUE(m->TagsNear({0, 0}, std::numeric_limits<double>::infinity(), &near));
+  EXPECT_TRUE(near.empty());
+  // Far away from every tag: nothing, whatever the radius' cell count.
+  EXPECT_TRUE(m->TagsNear({5e5, 5e5}, 1000, &near));
+  EXPECT_TRUE(near.empty());
+}
+
+TEST(SiteMap, RefusesHugeCoordinatesTooManyTagsAndBadZones) {
+  auto bad = [](const std::function<void(SiteMapSpec*)>& f) {
+    SiteMapSpec spec;
+    spec.tag_grids.push_back({"T", {0, 0}, 0.25, 4, 5, 0.0});
+    f(&spec);
+    return SiteMap::Create(spec).status();
+  };
+  Status st = bad([](SiteMapSpec* s) { s->tags.push_back({"far", {1e300, 0}, 0.0}); });
+  EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(st.message().find("tags[0] (id 'far'): position must be finite and within"), std::string::npos)
+      << st.message();
+  st = bad([](SiteMapSpec* s) { s->tag_grids[0].pitch = 1e6; });  // far corner out of the site
+  EXPECT_NE(st.message().find("far corner"), std::string::npos) << st.message();
+  st = bad([](SiteMapSpec* s) {
+    s->tag_grids.push_back({"A", {0, 0}, 0.1, 2345, 2345, 0.0});
+    s->tag_grids.push_back({"B", {0, 0}, 0.1, 2345, 2345, 0.0});
+  });
+  EXPECT_EQ(st.code(), StatusCode::kResourceExhausted);
+  st = bad([](SiteMapSpec* s) { s->zones.push_back({"bow", {{0, 0}, {1, 0}, {0, 1}, {1, 1}}}); });
+  EXPECT_NE(st.message().find("self-intersecting"), std::string::npos) << st.message();
+  st = bad([](SiteMapSpec* s) { s->zones.push_back({"line", {{0, 0}, {1, 0}, {2, 0}}}); });
+  EXPECT_NE(st.message().find("no area"), std::string::npos) << st.message();
+  // A concave (L-shaped) zone is fine.
+  st = bad([](SiteMapSpec* s) { s->zones.push_back({"L", {{0, 0}, {2, 0}, {2, 1}, {1, 1}, {1, 2}, {0, 2}}}); });
+  EXPECT_TRUE(st.ok()) << st.message();
+}
+
+TEST(WorkBudget, ChargeThrowsPastTheBudgetOfItsScopeOnly) {
+  WorkBudget::Charge(UINT64_MAX / 2);  // unarmed: free
+  {
+    WorkBudget::Scope s(100);
+    WorkBudget::Charge(60);
+    {
+      WorkBudget::Scope inner(1'000'000);  // nested: the outer budget stays
+      EXPECT_THROW(WorkBudget::Charge(50), WorkBudgetExceeded);
+    }
+  }
+  WorkBudget::Charge(UINT64_MAX / 2);  // disarmed again
+}
+
+TEST(Text, MessagesEchoInputBoundedAndEscaped) {
+  EXPECT_EQ(FormatNumber(1e300), "1e+300");
+  EXPECT_EQ(FormatNumber(0.05), "0.05");
+  EXPECT_EQ(EscapeForMessage("a\nb'c\x01"), "a\\nb\\'c\\x01");
+  const std::string big(100000, 'x');
+  const std::string e = EscapeForMessage(big);
+  EXPECT_EQ(e.size(), 64u + std::string("...(100000 bytes)").size());
+  EXPECT_NE(e.find("...(100000 bytes)"), std::string::npos);
+}
+
+TEST(Events, ScansAreCappedAndDuplicateChecksLinear) {
+  RfidScanEvent r;
+  for (size_t i = 0; i <= kMaxTagsPerScan; ++i) r.tag_ids.push_back("T0-0");
+  Status st = ValidateEvent(Event{1.0, r});
+  EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(st.message().find("rfid.tag_ids: 1025 tags, at most 1024 per scan"), std::string::npos) << st.message();
+  WifiScanEvent w;
+  for (size_t i = 0; i <= kMaxReadingsPerScan; ++i) w.readings.push_back({"ap1", -50});
+  EXPECT_EQ(ValidateEvent(Event{1.0, w}).code(), StatusCode::kInvalidArgument);
 }
 
 }  // namespace

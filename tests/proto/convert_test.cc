@@ -218,7 +218,7 @@ TEST(ConvertEventTest, RejectsWhatTheServerRejectsNamingTheField) {
     EventToProto({0.5, WifiScanEvent{{{"ap1", -60}, {"ap2", nan}}}}, "hh", 1, &p);
     EXPECT_EQ(Message(p), "wifi.readings[1].rssi_dbm: not finite");
     p.mutable_wifi()->mutable_readings(1)->set_rssi_dbm(31);
-    EXPECT_EQ(Message(p), "wifi.readings[1].rssi_dbm: 31.000000 outside [-150, 30] dBm");
+    EXPECT_EQ(Message(p), "wifi.readings[1].rssi_dbm: 31 outside [-150, 30] dBm");
   }
   v1::Event p = Odometry(0.1);
   p.mutable_time()->set_seconds(-1);

@@ -203,7 +203,7 @@ TEST(ConfigTest, FlagsBeatEnvironmentBeatFile) {
   const std::string path = ::testing::TempDir() + "/locd_config_test.yaml";
   {
     std::ofstream f(path);
-    f << "listen: 10.0.0.1:1\nworkers: 3\nreorder_window_ms: 7\nlog:\n  format: json\n";
+    f << "listen: 10.0.0.1:1\nallow-plaintext: true\nworkers: 3\nreorder_window_ms: 7\nlog:\n  format: json\n";
   }
   std::map<std::string, std::string> env = {{"LOCD_WORKERS", "5"}, {"LOCD_ADMIN_KEY", "env-admin-key-0123456"}};
   const char* argv[] = {"locd", "--config", path.c_str(), "--workers", "9"};

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <memory>
 
+#include "core/common/work_budget.h"
 #include "core/filters/estimator.h"
 #include "server/catalog.h"
 #include "server/server.h"
@@ -65,10 +66,48 @@ class IntegratorEstimator final : public Estimator {
   int applied_ = 0;
 };
 
+// "test_runaway": an integrator whose RFID update runs away (charges more work than any event
+// may use), as a filter bug or a pathological input would: the per-event WorkBudget must abort
+// it and the server quarantine the device.
+class RunawayEstimator final : public Estimator {
+ public:
+  Estimate estimate() const override {
+    Estimate e;
+    e.t = last_time();
+    e.pose = pose_;
+    e.cov = Mat3::Identity() * 0.01;
+    e.status = TrackStatus::kTracking;
+    return e;
+  }
+  std::string_view kind() const override { return "test_runaway"; }
+  std::unique_ptr<Estimator> Clone() const override { return std::make_unique<RunawayEstimator>(*this); }
+  size_t MemoryBytes() const override { return sizeof(*this); }
+
+ protected:
+  Status Predict(double, const OdometryIncrement& u) override {
+    pose_.x() += u.dx;
+    return Status::Ok();
+  }
+  Status Predict(double, double, const ImuIncrement&) override { return Status::Ok(); }
+  Status Correct(double, const RfidScan&) override {
+    for (;;) WorkBudget::Charge(1'000'000);  // never returns on its own
+  }
+  Status Correct(double, const WifiScan&) override { return Status::Ok(); }
+  Status DoSetPose(double, const Vec3& pose, const Mat3&) override {
+    pose_ = pose;
+    return Status::Ok();
+  }
+  void DoReset() override { pose_ = Vec3::Zero(); }
+
+ private:
+  Vec3 pose_ = Vec3::Zero();
+};
+
 inline server::EstimatorFactory TestEstimatorFactory() {
   auto fallback = server::DefaultEstimatorFactory();
   return [fallback](const DeviceConfig& cfg, std::shared_ptr<const SiteMap> map) -> StatusOr<std::unique_ptr<Estimator>> {
     if (cfg.filter.kind == "test_integrator") return std::unique_ptr<Estimator>(std::make_unique<IntegratorEstimator>());
+    if (cfg.filter.kind == "test_runaway") return std::unique_ptr<Estimator>(std::make_unique<RunawayEstimator>());
     return fallback(cfg, std::move(map));
   };
 }

@@ -1,0 +1,78 @@
+// Per-tenant quotas and the usage counters they are checked against (docs/api.md "Quotas").
+//
+// Every tenant has limits on what it may create and on the load it may put on the daemon, so
+// that nothing one tenant does changes what another tenant sees, waits for or pays. The
+// defaults below apply to every tenant; the global admin changes a tenant's with
+// Admin.SetTenantQuota (persisted in the catalog). A refusal is RESOURCE_EXHAUSTED naming the
+// tenant, the quota and its value.
+//
+// Thread safety: TenantUsage is thread-safe (atomics and a mutex for the token bucket).
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <mutex>
+#include <string>
+
+#include "core/common/status.h"
+
+namespace locd::server {
+
+struct TenantQuota {
+  int64_t max_sites = 100;
+  int64_t max_devices = 10'000;            // over all the tenant's sites
+  int64_t max_map_tags = 2'000'000;        // per site map (grids expanded)
+  int64_t max_particles = 10'000;          // per particle-filter device
+  int64_t max_api_keys = 100;
+  int64_t max_watchers = 100;              // concurrent Watch streams
+  int64_t max_ingest_events_per_s = 100'000;  // sustained; bursts of one second's worth
+  int64_t max_queued_events = 200'000;     // queued for the workers and held for reordering
+};
+
+// The quota's field names, as in the API and error messages.
+Status QuotaExceeded(const std::string& tenant, const char* quota, int64_t limit, const std::string& detail = "");
+
+class TenantUsage {
+ public:
+  explicit TenantUsage(std::string tenant, TenantQuota q = {}) : tenant_(std::move(tenant)), quota_(q) {}
+
+  const std::string& tenant() const { return tenant_; }
+  TenantQuota quota() const {
+    std::lock_guard<std::mutex> l(mu_);
+    return quota_;
+  }
+  void set_quota(const TenantQuota& q) {
+    std::lock_guard<std::mutex> l(mu_);
+    quota_ = q;
+  }
+
+  // Ingest rate: takes `events` tokens from a bucket refilled at max_ingest_events_per_s
+  // (capacity one second's worth). RESOURCE_EXHAUSTED if not enough are there.
+  Status TakeIngestTokens(int64_t events);
+
+  // Events of this tenant queued or buffered: admission against max_queued_events.
+  std::atomic<int64_t> queued_events{0};
+  std::atomic<int64_t> watchers{0};
+
+ private:
+  const std::string tenant_;
+  mutable std::mutex mu_;
+  TenantQuota quota_;  // protected by mu_
+  double tokens_ = -1;  // protected by mu_; < 0: full (first use)
+  std::chrono::steady_clock::time_point refill_;  // protected by mu_
+};
+
+}  // namespace locd::server
+
+namespace locd::v1 {
+class TenantQuota;
+}
+
+namespace locd::server {
+
+void QuotaToProto(const TenantQuota& q, v1::TenantQuota* out);
+// Applies the fields set in `in` to `q`; INVALID_ARGUMENT naming a negative field.
+Status MergeQuota(const v1::TenantQuota& in, TenantQuota* q);
+
+}  // namespace locd::server

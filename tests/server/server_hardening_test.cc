@@ -1,0 +1,513 @@
+// Hardening (issue 7): each test is one attack found against an earlier main, named after it,
+// run against a real LocdServer over gRPC. Each asserts the clear refusal (code + a message
+// naming what was wrong) and that the daemon keeps serving every other device and tenant.
+#include <cmath>
+#include <limits>
+
+#include "server/config.h"
+#include "tests/server/test_server.h"
+
+namespace locd::testing {
+namespace {
+
+using std::chrono::milliseconds;
+using std::chrono::seconds;
+
+class HardeningTest : public ServerTest {
+ protected:
+  void Configure(server::ServerOptions* o) override {
+    o->engine.workers = 1;  // every device on one worker: a wedge would hit them all
+    o->engine.pipeline.max_buffered = 64;
+    o->max_batch_events = 5000;
+  }
+
+  // Creates device `id` in acme's hall with filter `kind` (and `particles` if > 0).
+  grpc::Status CreateDevice(const std::string& id, const std::string& kind, int particles = 0,
+                            const std::function<void(v1::Device*)>& tweak = {}) {
+    grpc::ClientContext c;
+    Auth(&c, acme_.admin);
+    v1::CreateDeviceRequest cd;
+    cd.set_parent(Site());
+    cd.set_device_id(id);
+    cd.mutable_device()->set_kind(v1::DEVICE_KIND_VEHICLE);
+    cd.mutable_device()->mutable_filter()->set_kind(kind);
+    if (particles > 0) cd.mutable_device()->mutable_filter()->set_particles(particles);
+    if (tweak) tweak(cd.mutable_device());
+    v1::Device d;
+    return admin_->CreateDevice(&c, cd, &d);
+  }
+
+  grpc::Status SetPose(const std::string& device, double var, std::optional<double> t = std::nullopt) {
+    grpc::ClientContext c;
+    Auth(&c, acme_.admin);
+    v1::SetPoseRequest r;
+    r.set_device(Dev(device));
+    r.set_x(5);
+    r.set_y(5);
+    for (int i = 0; i < 9; ++i) r.add_covariance(i % 4 == 0 ? var : 0.0);
+    if (t) SetTime(*t, r.mutable_time());
+    v1::Pose p;
+    return admin_->SetPose(&c, r, &p);
+  }
+
+  grpc::Status Reset(const std::string& device, const std::function<void(v1::ResetDeviceRequest*)>& fill = {}) {
+    grpc::ClientContext c;
+    Auth(&c, acme_.admin);
+    v1::ResetDeviceRequest r;
+    r.set_name(Dev(device));
+    if (fill) fill(&r);
+    v1::Pose p;
+    return admin_->ResetDevice(&c, r, &p);
+  }
+
+  // One odometry batch for agv-2 (another device on the same single worker) must be applied
+  // within a few seconds: the worker is not wedged.
+  void ExpectOthersServed(uint64_t seq, double t) {
+    v1::EventBatch b;
+    b.set_site(Site());
+    *b.add_events() = Odo("agv-2", seq, t, 0.1);
+    b.set_flush(true);
+    v1::IngestAck ack;
+    grpc::ClientContext c;
+    Auth(&c, acme_.ingest);
+    c.set_deadline(std::chrono::system_clock::now() + seconds(10));
+    grpc::Status st = ingest_->WriteEvents(&c, b, &ack);
+    ASSERT_TRUE(st.ok()) << st.error_message();
+    EXPECT_EQ(ack.accepted(), 1u);
+    EXPECT_EQ(Stats(Dev("agv-2")).applied_seq(), seq);
+  }
+
+  static double Now() {
+    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+  }
+};
+
+// ---- 1. a worker cannot be wedged ------------------------------------------------------------
+
+TEST_F(HardeningTest, ParticleFilterWithHugePriorAndEmptyScanDoesNotWedgeTheWorker) {
+  // The attack: PF + SetPose with covariance 1e12 + one empty RFID scan spun the worker.
+  ASSERT_TRUE(CreateDevice("pf-1", "pf", 1000).ok());
+  grpc::Status st = SetPose("pf-1", 1e12);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("covariance[0]"), std::string::npos) << st.error_message();
+  // The largest prior allowed (1 km standard deviation) and empty scans: bounded work.
+  ASSERT_TRUE(SetPose("pf-1", 1e6).ok());
+  v1::EventBatch b;
+  b.set_site(Site());
+  for (int i = 1; i <= 20; ++i) *b.add_events() = Rfid("pf-1", i, 0.05 * i, {});
+  b.set_flush(true);
+  v1::IngestAck ack;
+  grpc::ClientContext c;
+  Auth(&c, acme_.ingest);
+  c.set_deadline(std::chrono::system_clock::now() + seconds(20));
+  const auto t0 = std::chrono::steady_clock::now();
+  ASSERT_TRUE(ingest_->WriteEvents(&c, b, &ack).ok());
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, seconds(10));
+  ExpectOthersServed(1, 1.0);
+}
+
+TEST_F(HardeningTest, HugeReaderRadiusAndParticleCountAreRefused) {
+  grpc::Status st = CreateDevice("pf-2", "pf", 1000, [](v1::Device* d) { d->mutable_rfid_reader()->set_radius(1e5); });
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("rfid_reader.radius: must be <= 10"), std::string::npos) << st.error_message();
+  st = CreateDevice("pf-3", "pf", 1'000'000);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("filter.particles"), std::string::npos) << st.error_message();
+  st = CreateDevice("c-1", "cekf", 0, [](v1::Device* d) {
+    d->mutable_rfid_reader()->set_shape(static_cast<v1::DetectionShape>(99));
+  });
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("rfid_reader.shape: unknown value 99"), std::string::npos) << st.error_message();
+}
+
+TEST_F(HardeningTest, RunawayFilterUpdateIsAbortedAndTheDeviceQuarantined) {
+  ASSERT_TRUE(CreateDevice("bad-1", "test_runaway").ok());
+  v1::EventBatch b;
+  b.set_site(Site());
+  *b.add_events() = Odo("bad-1", 1, 0.1, 0.1);
+  *b.add_events() = Rfid("bad-1", 2, 0.2, {"T0-0"});
+  *b.add_events() = Odo("bad-1", 3, 0.3, 0.1);
+  b.set_flush(true);
+  v1::IngestAck ack;
+  ASSERT_TRUE(Write(b, &ack).ok());
+  EXPECT_EQ(ack.rejected_count(), 2u);  // the runaway update, then the event after it
+  ASSERT_GE(ack.rejected_size(), 1);
+  EXPECT_EQ(ack.rejected(0).code(), static_cast<int>(grpc::StatusCode::RESOURCE_EXHAUSTED));
+  EXPECT_NE(ack.rejected(0).message().find("work"), std::string::npos) << ack.rejected(0).message();
+  ExpectOthersServed(1, 1.0);
+  // Quarantined: shown in the pose, later batches refused at the edge with the reason.
+  v1::Pose p = GetPose(Dev("bad-1"));
+  EXPECT_EQ(p.status(), v1::TRACK_STATUS_DIVERGED);
+  EXPECT_NE(p.reason().find("quarantined"), std::string::npos) << p.reason();
+  v1::EventBatch b2;
+  b2.set_site(Site());
+  *b2.add_events() = Odo("bad-1", 4, 0.4, 0.1);
+  grpc::Status st = Write(b2, &ack);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_NE(st.error_message().find("quarantined"), std::string::npos) << st.error_message();
+  // ResetDevice releases it.
+  ASSERT_TRUE(Reset("bad-1").ok());
+  ASSERT_TRUE(Write(b2, &ack).ok());
+  EXPECT_EQ(ack.accepted(), 1u);
+}
+
+// ---- 2. one event cannot poison a device -----------------------------------------------------
+
+TEST_F(HardeningTest, EventDatedFarInTheFutureIsRefused) {
+  v1::EventBatch b;
+  b.set_site(Site());
+  *b.add_events() = Odo("agv-1", 1, 7258118400.0 /* 2200-01-01 */, 0.1);
+  v1::IngestAck ack;
+  grpc::Status st = Write(b, &ack);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("--max-clock-skew"), std::string::npos) << st.error_message();
+  EXPECT_NE(st.error_message().find("2200-01-01T00:00:00.000Z"), std::string::npos) << st.error_message();
+  // Nothing was consumed: the same seq with a sane time is applied.
+  b.mutable_events(0)->CopyFrom(Odo("agv-1", 1, Now(), 0.1));
+  b.set_flush(true);
+  ASSERT_TRUE(Write(b, &ack).ok());
+  EXPECT_EQ(ack.accepted(), 1u);
+  // SetPose dated 2200 is refused the same way.
+  st = SetPose("agv-1", 0.01, 7258118400.0);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("--max-clock-skew"), std::string::npos) << st.error_message();
+}
+
+TEST_F(HardeningTest, DeviceWhoseClockJumpedIsRecoveredKeepingItsPose) {
+  // A clock 4 minutes ahead (inside the skew): later events with the right time are late.
+  const double now = Now();
+  v1::EventBatch b;
+  b.set_site(Site());
+  for (int i = 1; i <= 5; ++i) *b.add_events() = Odo("agv-1", i, now + 240 + 0.1 * i, 0.2);
+  b.set_flush(true);
+  v1::IngestAck ack;
+  ASSERT_TRUE(Write(b, &ack).ok());
+  const v1::Pose before = GetPose(Dev("agv-1"));
+  EXPECT_NEAR(before.x(), 1.0, 1e-9);
+  v1::EventBatch late;
+  late.set_site(Site());
+  *late.add_events() = Odo("agv-1", 6, now + 1, 0.2);
+  EXPECT_EQ(Write(late, &ack).error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  // ResetDevice keep_pose at the right time: the pose stays, events from now on are applied.
+  ASSERT_TRUE(Reset("agv-1", [&](v1::ResetDeviceRequest* r) {
+                r->set_keep_pose(true);
+                SetTime(now, r->mutable_pose_time());
+              }).ok());
+  const v1::Pose kept = GetPose(Dev("agv-1"));
+  EXPECT_EQ(kept.status(), v1::TRACK_STATUS_TRACKING);
+  EXPECT_NEAR(kept.x(), 1.0, 1e-9);
+  late.mutable_events(0)->set_seq(7);
+  late.set_flush(true);
+  ASSERT_TRUE(Write(late, &ack).ok());
+  EXPECT_EQ(ack.accepted(), 1u);
+  EXPECT_NEAR(GetPose(Dev("agv-1")).x(), 1.2, 1e-9);
+}
+
+TEST_F(HardeningTest, SeqJumpToTheMaximumIsRefusedAndResetDeviceResetsTheSequence) {
+  v1::EventBatch b;
+  b.set_site(Site());
+  *b.add_events() = Odo("agv-1", std::numeric_limits<uint64_t>::max(), 0.1, 0.1);
+  v1::IngestAck ack;
+  grpc::Status st = Write(b, &ack);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("--max-seq-gap"), std::string::npos) << st.error_message();
+  // Normal numbering continues to work.
+  for (uint64_t s = 1; s <= 3; ++s) {
+    v1::EventBatch ok;
+    ok.set_site(Site());
+    *ok.add_events() = Odo("agv-1", s, 0.1 * static_cast<double>(s), 0.1);
+    ok.set_flush(true);
+    ASSERT_TRUE(Write(ok, &ack).ok());
+    EXPECT_EQ(ack.accepted(), 1u);
+  }
+  // A device restart: seq 1 again is a duplicate (visible in the ack) until ResetDevice
+  // reset_sequence starts a new sequence epoch.
+  v1::EventBatch again;
+  again.set_site(Site());
+  *again.add_events() = Odo("agv-1", 1, 1.0, 0.1);
+  again.set_flush(true);
+  ASSERT_TRUE(Write(again, &ack).ok());
+  EXPECT_EQ(ack.accepted(), 0u);
+  EXPECT_EQ(ack.duplicates(), 1u);
+  ASSERT_TRUE(Reset("agv-1", [](v1::ResetDeviceRequest* r) { r->set_reset_sequence(true); }).ok());
+  ASSERT_TRUE(Write(again, &ack).ok());
+  EXPECT_EQ(ack.accepted(), 1u);
+  EXPECT_EQ(ack.devices(0).accepted_seq(), 1u);
+}
+
+// ---- 3. bounded memory and linear work from an ingest key --------------------------------------
+
+TEST_F(HardeningTest, EventsOfOneTimestampDoNotGrowTheReorderBuffer) {
+  // Same timestamp forever: the watermark never passes them. The buffer stays at its cap.
+  for (int round = 0; round < 4; ++round) {
+    v1::EventBatch b;
+    b.set_site(Site());
+    for (int i = 1; i <= 1000; ++i) *b.add_events() = Rfid("agv-1", static_cast<uint64_t>(round * 1000 + i), 5.0, {"T0-0"});
+    v1::IngestAck ack;
+    ASSERT_TRUE(Write(b, &ack).ok());
+    EXPECT_EQ(ack.accepted(), 1000u);
+    ASSERT_EQ(ack.devices_size(), 1);
+    EXPECT_LE(ack.devices(0).buffered(), 64u);
+  }
+  const v1::DeviceStats s = Stats(Dev("agv-1"));
+  EXPECT_LE(s.buffered(), 64u);
+  EXPECT_GT(s.buffer_overflows(), 0u);
+  EXPECT_EQ(s.events_applied() + s.buffered(), 4000u);
+}
+
+TEST_F(HardeningTest, HugeRfidScanIsRefusedQuickly) {
+  v1::EventBatch b;
+  b.set_site(Site());
+  std::vector<std::string> tags;
+  for (int i = 0; i < 160000; ++i) tags.push_back("T" + std::to_string(i % 11) + "-" + std::to_string(i % 7));
+  *b.add_events() = Rfid("agv-1", 1, 0.1, tags);
+  v1::IngestAck ack;
+  const auto t0 = std::chrono::steady_clock::now();
+  grpc::Status st = Write(b, &ack);
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, seconds(5));
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("rfid.tag_ids: 160000 tags, at most 1024"), std::string::npos)
+      << st.error_message();
+  // Duplicates within an allowed scan are still found (now linear).
+  v1::EventBatch d;
+  d.set_site(Site());
+  *d.add_events() = Rfid("agv-1", 1, 0.1, {"T0-0", "T0-1", "T0-0"});
+  st = Write(d, &ack);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("rfid.tag_ids[2]: duplicate tag id 'T0-0'"), std::string::npos)
+      << st.error_message();
+}
+
+// ---- 5. safe defaults and clear answers ------------------------------------------------------
+
+TEST_F(HardeningTest, MapWithHugeCoordinatesOrBadZonesIsRefused) {
+  auto replace = [&](const std::function<void(v1::SiteMap*)>& tweak) {
+    grpc::ClientContext c;
+    Auth(&c, acme_.admin);
+    v1::ReplaceSiteMapRequest r;
+    *r.mutable_map() = TestMap(Site() + "/map");
+    tweak(r.mutable_map());
+    v1::SiteMap out;
+    return admin_->ReplaceSiteMap(&c, r, &out);
+  };
+  grpc::Status st = replace([](v1::SiteMap* m) { m->mutable_tag_grids(0)->set_origin_x(1e300); });
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("tag_grids[0]"), std::string::npos) << st.error_message();
+  st = replace([](v1::SiteMap* m) {  // a bow tie
+    auto* z = m->mutable_zones(0);
+    z->mutable_polygon(2)->set_x(4);
+    z->mutable_polygon(2)->set_y(1);
+    z->mutable_polygon(3)->set_x(6);
+    z->mutable_polygon(3)->set_y(1);
+  });
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("self-intersecting"), std::string::npos) << st.error_message();
+  st = replace([](v1::SiteMap* m) {  // three points on one line
+    auto* z = m->mutable_zones(0);
+    z->clear_polygon();
+    for (double x : {4.0, 5.0, 6.0}) {
+      auto* v = z->add_polygon();
+      v->set_x(x);
+      v->set_y(0);
+    }
+  });
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("no area"), std::string::npos) << st.error_message();
+  st = replace([](v1::SiteMap* m) {  // two grids of 5.5 M: over the tenant's 2 M tags (and the map's 10 M)
+    for (int k = 0; k < 2; ++k) {
+      auto* g = m->add_tag_grids();
+      g->set_id_prefix("G" + std::to_string(k) + "-");
+      g->set_pitch(0.1);
+      g->set_rows(2345);
+      g->set_cols(2345);
+    }
+  });
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_NE(st.error_message().find("quota max_map_tags (2000000) exceeded: the map has 10998171 tags"),
+            std::string::npos)
+      << st.error_message();
+  ExpectOthersServed(1, 1.0);
+}
+
+TEST_F(HardeningTest, EchoedInputIsTruncatedAndEscaped) {
+  v1::EventBatch b;
+  b.set_site(Site());
+  *b.add_events() = Odo(std::string(100000, 'x') + "\n", 1, 0.1, 0.1);
+  v1::IngestAck ack;
+  grpc::Status st = Write(b, &ack);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_LT(st.error_message().size(), 1000u) << st.error_message().size();
+  EXPECT_EQ(st.error_message().find('\n'), std::string::npos);
+  v1::EventBatch n;
+  n.set_site(Site());
+  *n.add_events() = Odo("agv-1", 1, 0.1, 1e300);
+  st = Write(n, &ack);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("odometry.dx: |value| 1e+300 exceeds 10"), std::string::npos)
+      << st.error_message();
+}
+
+TEST_F(HardeningTest, WatchRateOutsideItsRangeIsRefused) {
+  for (double hz : {1e-9, 1e-12, 1e9, -1.0}) {
+    grpc::ClientContext c;
+    Auth(&c, acme_.read);
+    v1::WatchRequest r;
+    r.set_site(Site());
+    r.set_max_rate_hz(hz);
+    auto reader = watch_->Watch(&c, r);
+    v1::WatchResponse resp;
+    EXPECT_FALSE(reader->Read(&resp));
+    grpc::Status st = reader->Finish();
+    EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << hz;
+    EXPECT_NE(st.error_message().find("max_rate_hz"), std::string::npos) << st.error_message();
+  }
+}
+
+// ---- 4. quotas and fairness -------------------------------------------------------------------
+
+TEST_F(HardeningTest, TenantQuotasAreEnforcedNamedAndSettableByTheGlobalAdmin) {
+  auto set_quota = [&](const std::function<void(v1::TenantQuota*)>& f, const std::string& key = kGlobalKey) {
+    grpc::ClientContext c;
+    Auth(&c, key);
+    v1::SetTenantQuotaRequest r;
+    r.set_name("tenants/acme");
+    f(r.mutable_quota());
+    v1::Tenant t;
+    grpc::Status st = admin_->SetTenantQuota(&c, r, &t);
+    return std::make_pair(st, t);
+  };
+  // Only the global admin may change quotas.
+  EXPECT_EQ(set_quota([](v1::TenantQuota* q) { q->set_max_devices(3); }, acme_.admin).first.error_code(),
+            grpc::StatusCode::PERMISSION_DENIED);
+  auto [st, t] = set_quota([](v1::TenantQuota* q) { q->set_max_devices(4); });
+  ASSERT_TRUE(st.ok()) << st.error_message();
+  EXPECT_EQ(t.quota().max_devices(), 4);
+  EXPECT_EQ(t.quota().max_sites(), 100);  // the others keep their defaults
+  EXPECT_EQ(set_quota([](v1::TenantQuota* q) { q->set_max_sites(-1); }).first.error_code(),
+            grpc::StatusCode::INVALID_ARGUMENT);
+  // acme has 3 devices: one more fits, the fifth does not.
+  ASSERT_TRUE(CreateDevice("d-4", "test_integrator").ok());
+  grpc::Status st5 = CreateDevice("d-5", "test_integrator");
+  EXPECT_EQ(st5.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_NE(st5.error_message().find("tenant 'acme': quota max_devices (4) exceeded"), std::string::npos)
+      << st5.error_message();
+  // Particles and map size are checked before anything is built.
+  ASSERT_TRUE(set_quota([](v1::TenantQuota* q) {
+                q->set_max_devices(100);
+                q->set_max_particles(500);
+                q->set_max_map_tags(100);
+              }).first.ok());
+  grpc::Status pf = CreateDevice("pf-9", "pf", 1000);
+  EXPECT_EQ(pf.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_NE(pf.error_message().find("max_particles (500)"), std::string::npos) << pf.error_message();
+  grpc::ClientContext c;
+  Auth(&c, acme_.admin);
+  v1::ReplaceSiteMapRequest r;
+  *r.mutable_map() = TestMap(Site() + "/map");  // 121 tags
+  v1::SiteMap out;
+  grpc::Status map = admin_->ReplaceSiteMap(&c, r, &out);
+  EXPECT_EQ(map.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_NE(map.error_message().find("max_map_tags (100)"), std::string::npos) << map.error_message();
+  // Ingest rate: 50 events per second, a batch of 60 is refused; another tenant is not affected.
+  TenantKeys other;
+  ProvisionTenant("other", &other);
+  ASSERT_TRUE(set_quota([](v1::TenantQuota* q) { q->set_max_ingest_events_per_s(50); }).first.ok());
+  v1::EventBatch b;
+  b.set_site(Site());
+  for (int i = 1; i <= 60; ++i) *b.add_events() = Odo("agv-1", i, 0.01 * i, 0.01);
+  v1::IngestAck ack;
+  grpc::Status rate = Write(b, &ack);
+  EXPECT_EQ(rate.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_NE(rate.error_message().find("max_ingest_events_per_s (50)"), std::string::npos) << rate.error_message();
+  v1::EventBatch ob = b;
+  ob.set_site(Site("other"));
+  EXPECT_TRUE(Write(ob, &ack, other.ingest).ok());
+  // Quotas survive in the catalog: GetTenant shows them.
+  grpc::ClientContext g;
+  Auth(&g, kGlobalKey);
+  v1::GetTenantRequest gr;
+  gr.set_name("tenants/acme");
+  v1::Tenant got;
+  ASSERT_TRUE(admin_->GetTenant(&g, gr, &got).ok());
+  EXPECT_EQ(got.quota().max_ingest_events_per_s(), 50);
+}
+
+TEST_F(HardeningTest, WatchersAreCountedPerTenant) {
+  grpc::ClientContext q;
+  Auth(&q, kGlobalKey);
+  v1::SetTenantQuotaRequest r;
+  r.set_name("tenants/acme");
+  r.mutable_quota()->set_max_watchers(1);
+  v1::Tenant t;
+  ASSERT_TRUE(admin_->SetTenantQuota(&q, r, &t).ok());
+  grpc::ClientContext c1;
+  Auth(&c1, acme_.read);
+  v1::WatchRequest w;
+  w.set_site(Site());
+  w.set_send_initial(true);
+  auto first = watch_->Watch(&c1, w);
+  v1::WatchResponse resp;
+  ASSERT_TRUE(first->Read(&resp));  // the first stream is open
+  grpc::ClientContext c2;
+  Auth(&c2, acme_.read);
+  auto second = watch_->Watch(&c2, w);
+  EXPECT_FALSE(second->Read(&resp));
+  grpc::Status st = second->Finish();
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_NE(st.error_message().find("max_watchers (1)"), std::string::npos) << st.error_message();
+  c1.TryCancel();
+  (void)first->Finish();
+  // The slot is free again once the first stream ended.
+  EXPECT_TRUE(WaitFor([&] {
+    grpc::ClientContext c3;
+    Auth(&c3, acme_.read);
+    auto third = watch_->Watch(&c3, w);
+    v1::WatchResponse x;
+    const bool ok = third->Read(&x);
+    c3.TryCancel();
+    (void)third->Finish();
+    return ok;
+  }));
+}
+
+class InsecureDevTest : public ServerTest {
+ protected:
+  void Configure(server::ServerOptions* o) override { o->insecure_dev = true; }
+};
+
+TEST_F(InsecureDevTest, EmptyAuthorizationValueIsABadKeyNotTheGlobalAdmin) {
+  grpc::ClientContext c;
+  c.AddMetadata("authorization", "");
+  v1::ListTenantsRequest r;
+  v1::ListTenantsResponse resp;
+  grpc::Status st = admin_->ListTenants(&c, r, &resp);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::UNAUTHENTICATED);
+  EXPECT_NE(st.error_message().find("empty"), std::string::npos) << st.error_message();
+  grpc::ClientContext none;  // no header at all: the documented insecure-dev global admin
+  EXPECT_TRUE(admin_->ListTenants(&none, r, &resp).ok());
+}
+
+int Parse(std::vector<std::string> args, std::string* message) {
+  std::vector<char*> argv;
+  static std::string prog = "locd";
+  argv.push_back(prog.data());
+  for (auto& a : args) argv.push_back(a.data());
+  server::LocdConfig cfg;
+  return server::ParseConfig(static_cast<int>(argv.size()), argv.data(), {}, &cfg, message);
+}
+
+TEST(HardeningConfigTest, InsecureDevAndPlaintextOnlyOnLoopbackUnlessAllowed) {
+  std::string m;
+  EXPECT_EQ(Parse({"--insecure-dev", "--listen", "0.0.0.0:50051"}, &m), 2);
+  EXPECT_NE(m.find("--insecure-dev"), std::string::npos) << m;
+  EXPECT_EQ(Parse({"--insecure-dev", "--listen", "[::]:50051"}, &m), 2);
+  EXPECT_EQ(Parse({"--insecure-dev", "--listen", "[::1]:50051"}, &m), -1) << m;
+  EXPECT_EQ(Parse({"--insecure-dev"}, &m), -1) << m;  // the default listen is loopback
+  EXPECT_EQ(Parse({"--admin-key", "0123456789abcdef0123", "--listen", "0.0.0.0:50051"}, &m), 2);
+  EXPECT_NE(m.find("--allow-plaintext"), std::string::npos) << m;
+  EXPECT_EQ(Parse({"--admin-key", "0123456789abcdef0123", "--listen", "0.0.0.0:50051", "--allow-plaintext"}, &m), -1)
+      << m;
+}
+
+}  // namespace
+}  // namespace locd::testing
