@@ -21,7 +21,7 @@ Status CheckBatchSize(size_t events, size_t max) {
 StatusOr<std::shared_ptr<ValidatedBatch>> ValidateBatch(IngestBatch&& b, const Site& site,
                                                         const IngestLimits& limits) {
   LOCD_RETURN_IF_ERROR(CheckBatchSize(b.events.size(), limits.max_batch_events));
-  const int64_t newest_allowed = limits.now_ns > INT64_MAX - limits.max_clock_skew_ns
+  const int64_t newest_allowed = limits.now_ns == 0 || limits.now_ns > INT64_MAX - limits.max_clock_skew_ns
                                      ? INT64_MAX
                                      : limits.now_ns + limits.max_clock_skew_ns;
   auto out = std::make_shared<ValidatedBatch>();

@@ -73,7 +73,8 @@ struct IngestLimits {
   size_t max_batch_events = 10000;
   int64_t reorder_window_ns = 50'000'000;
   // Device times further ahead of now_ns (the server's wall clock at receipt) are refused:
-  // one event dated 2200 would make every later event late (--max-clock-skew).
+  // one event dated 2200 would make every later event late (--max-clock-skew). 0 = no clock
+  // check (offline tools and benchmarks that replay recorded times).
   int64_t now_ns = 0;
   int64_t max_clock_skew_ns = 300'000'000'000;
   // A seq more than this ahead of the device's accepted seq is refused: one event with seq

@@ -122,7 +122,7 @@ StatusOr<SiteMapSpec> SiteMapFromProto(const v1::SiteMap& m) {
   for (int i = 0; i < m.tag_grids_size(); ++i) {
     const auto& g = m.tag_grids(i);
     if (static_cast<int64_t>(g.rows()) * g.cols() > 10'000'000)
-      return Status::InvalidArgument("map.tag_grids[" + std::to_string(i) + "]: more than 10 million tags");
+      return Status::ResourceExhausted("map.tag_grids[" + std::to_string(i) + "]: more than 10 million tags");
     TagGrid tg;
     tg.id_prefix = g.id_prefix().empty() ? "T" : g.id_prefix();
     tg.origin = Vec2(g.origin_x(), g.origin_y());
