@@ -4,6 +4,7 @@ project(locd VERSION 0.1.0 LANGUAGES CXX)
 option(LOCD_BUILD_TESTS "Build the tests" ON)
 option(LOCD_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
 option(LOCD_BUILD_SERVER "Build proto/, server/ and clients/ (needs gRPC)" ON)
+option(LOCD_FUZZ "Build the libFuzzer targets of tests/fuzz (needs clang; instruments every target)" OFF)
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -18,6 +19,12 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(spdlog REQUIRED)
+
+# LOCD_FUZZ: every target is compiled with coverage instrumentation and ASan/UBSan, so the
+# fuzzers see and check the libraries they call (tests/fuzz/CMakeLists.txt, tests/fuzz/run.sh).
+if(LOCD_FUZZ)
+  include(${PROJECT_SOURCE_DIR}/tests/fuzz/instrument.cmake)
+endif()
 
 # Common warnings for our own targets.
 add_library(locd_warnings INTERFACE)
@@ -36,4 +43,7 @@ if(LOCD_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
   add_subdirectory(tests)
+endif()
+if(LOCD_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()

@@ -152,6 +152,22 @@ StatusOr<nlohmann::json> Parse(std::string_view text, std::string_view name, int
     if (colon != std::string::npos && what.rfind("[json.exception", 0) == 0) what = what.substr(colon + 2);
     return Status::InvalidArgument(std::string(name) + ":" + std::to_string(p.line) + ":" +
                                    std::to_string(p.column) + ": " + what);
+  } catch (const nlohmann::json::exception& e) {
+    // Not a syntax error but a value nlohmann cannot hold, e.g. out_of_range.406 "number
+    // overflow parsing '1e999'" (found by tests/fuzz/event_log_fuzzer). Positioned at the
+    // quoted token when the text has it; the echoed token is cut short.
+    std::string what = e.what();
+    const size_t colon = what.find("] ");
+    if (colon != std::string::npos && what.rfind("[json.exception", 0) == 0) what = what.substr(colon + 2);
+    std::string where(name);
+    const size_t q0 = what.find('\''), q1 = what.rfind('\'');
+    const size_t at = q0 < q1 ? text.find(std::string_view(what).substr(q0 + 1, q1 - q0 - 1)) : std::string_view::npos;
+    if (at != std::string_view::npos) {
+      TextPosition p = PositionAt(text, at);
+      where += ":" + std::to_string(p.line + line_base) + ":" + std::to_string(p.column);
+    }
+    if (what.size() > 120) what = what.substr(0, 120) + "...";
+    return Status::InvalidArgument(where + ": " + what);
   }
 }
 

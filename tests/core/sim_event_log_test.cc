@@ -151,6 +151,22 @@ TEST(EventLog, MalformedLinesNameLineAndField) {
   EXPECT_EQ(r.ReadHeader(&log.header).message(), "x.jsonl:1: format: expected \"locd-events\"");
 }
 
+// Found by tests/fuzz/event_log_fuzzer (corpus/event_log/regress_number_overflow.jsonl): a
+// number beyond a double's range made nlohmann throw out_of_range.406 out of the reader, so
+// `locsim replay` and `locctl replay` died in std::terminate instead of naming the line.
+TEST(EventLog, NumberOverflowIsAnErrorNotACrash) {
+  const std::string ok = "{\"t\":0.1,\"device\":\"agv-1\",\"seq\":1,\"odometry\":{\"dx\":0,\"dy\":0,\"dtheta\":0,\"dphi_e\":0}}\n";
+  EXPECT_EQ(ErrorOf(ok + "{\"t\":0.2,\"device\":\"agv-1\",\"seq\":2,\"odometry\":{\"dx\":4.5e21558792243,\"dy\":0,\"dtheta\":0}}\n"),
+            "log.jsonl:3:52: number overflow parsing '4.5e21558792243'");
+  auto j = ParseJsonText("{\n  \"speed\": 1e999\n}\n", "s.json");
+  ASSERT_FALSE(j.ok());
+  EXPECT_EQ(j.status().message(), "s.json:2:12: number overflow parsing '1e999'");
+  // The echoed token is cut short.
+  auto k = ParseJsonText("[1" + std::string(500, '0') + "e999]", "long.json");
+  ASSERT_FALSE(k.ok());
+  EXPECT_LT(k.status().message().size(), 160u) << k.status().message();
+}
+
 TEST(Scenario, ParseErrorGivesLineAndColumn) {
   const std::string text = "{\n  \"name\": \"x\",\n  \"map\": {\n    \"tag_grids\": [,]\n  }\n}\n";
   auto j = ParseJsonText(text, "bad.json");
