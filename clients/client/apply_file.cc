@@ -422,7 +422,18 @@ StatusOr<ApplySpec> ParseApplyFile(const std::string& path) {
 
 Status Apply(const Connection* connp, const ApplySpec& spec, bool dry_run,
              std::vector<ApplyAction>* actions) {
-  if (!connp && !dry_run) return Status::InvalidArgument("apply: no connection");
+  if (dry_run) {
+    for (const ApplyTenant& t : spec.tenants) actions->push_back({"tenant", "tenants/" + t.id, "would apply", ""});
+    for (const ApplySite& site : spec.sites) {
+      actions->push_back({"site", site.name(), "would apply", site.has_map ? "with map" : ""});
+      for (const ApplyDevice& d : site.devices)
+        actions->push_back({"device", DeviceName(site.name(), d.id), "would apply", KindName(d.device.kind())});
+    }
+    return Status::Ok();
+  }
+  // Not bound before this check: `locctl apply --dry-run` passes no connection (a null
+  // reference is undefined behaviour; found by tests/fuzz/apply_file_fuzzer under UBSan).
+  if (!connp) return Status::InvalidArgument("apply: no connection");
   const Connection& conn = *connp;
   auto fail = [](const std::string& what, const grpc::Status& s) {
     Status st = FromGrpc(s);
@@ -430,10 +441,6 @@ Status Apply(const Connection* connp, const ApplySpec& spec, bool dry_run,
   };
   for (const ApplyTenant& t : spec.tenants) {
     const std::string name = "tenants/" + t.id;
-    if (dry_run) {
-      actions->push_back({"tenant", name, "would apply", ""});
-      continue;
-    }
     v1::GetTenantRequest get;
     get.set_name(name);
     v1::Tenant out;
@@ -455,13 +462,6 @@ Status Apply(const Connection* connp, const ApplySpec& spec, bool dry_run,
   }
   for (const ApplySite& site : spec.sites) {
     const std::string name = site.name();
-    if (dry_run) {
-      actions->push_back({"site", name, "would apply",
-                          site.has_map ? "with map" : ""});
-      for (const ApplyDevice& d : site.devices)
-        actions->push_back({"device", DeviceName(name, d.id), "would apply", KindName(d.device.kind())});
-      continue;
-    }
     v1::CreateSiteRequest req;
     req.set_parent("tenants/" + site.tenant);
     req.set_site_id(site.id);

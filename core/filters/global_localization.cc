@@ -180,7 +180,7 @@ bool GlobalLocalization::LoadState(ByteReader& r, size_t num_tags) {
   bool has_first = false;
   r.Bool(&has_first);
   next.first_.reset();
-  if (has_first) LoadDetection(r, num_tags, &next.first_.emplace());
+  if (has_first) LoadDetection(r, num_tags, &next.first_.emplace(Detection{}));  // not emplace(): clang-14 + libstdc++ 12 reject it
   if (!r.ok()) return false;
   *this = std::move(next);
   return true;

@@ -42,6 +42,23 @@ TEST(ApplyFileTest, ParsesTheShippedExample) {
   EXPECT_EQ(site.devices[2].device.imu_noise().p_diag_size(), 3);
 }
 
+// `locctl apply --dry-run` passes no connection. Apply used to bind a reference to it anyway,
+// undefined behaviour that tests/sanitize.sh (UBSan) and tests/fuzz/apply_file_fuzzer report.
+TEST(ApplyFileTest, DryRunNeedsNoConnection) {
+  auto s = ParseApplyFile(std::string(LOCD_SOURCE_DIR) + "/deploy/examples/warehouse.yaml");
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  std::vector<ApplyAction> actions;
+  ASSERT_TRUE(Apply(nullptr, *s, /*dry_run=*/true, &actions).ok());
+  ASSERT_EQ(actions.size(), 5u);  // the tenant, the site, its three devices, in file order
+  EXPECT_EQ(actions[0].kind + " " + actions[0].name, "tenant tenants/acme");
+  EXPECT_EQ(actions[1].kind + " " + actions[1].name + " " + actions[1].detail, "site tenants/acme/sites/dortmund with map");
+  EXPECT_EQ(actions[4].name, "tenants/acme/sites/dortmund/devices/hh-1");
+  for (const auto& a : actions) EXPECT_EQ(a.action, "would apply");
+  actions.clear();
+  EXPECT_EQ(Apply(nullptr, *s, /*dry_run=*/false, &actions).code(), StatusCode::kInvalidArgument);
+  EXPECT_TRUE(actions.empty());
+}
+
 TEST(ApplyFileTest, JsonWorksToo) {
   auto s = Parse(R"({"sites": [{"tenant": "acme", "id": "s1",
                      "devices": [{"id": "agv-1", "kind": "vehicle", "filter": "pf:200"}]}]})");
