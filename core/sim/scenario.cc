@@ -1,6 +1,7 @@
 #include "core/sim/scenario.h"
 
 #include <Eigen/LU>
+#include <climits>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -33,7 +34,18 @@ double Probability(const JsonNode& n) {
 int64_t Nanos(const JsonNode& n, bool positive) {
   const double s = positive ? Positive(n) : NonNegative(n);
   if (s > 1e6) n.Fail("must be <= 1e6 s");
-  return NanosFromSeconds(s);
+  const int64_t ns = NanosFromSeconds(s);
+  // A positive period below half a nanosecond rounds to 0: the simulator then produced no
+  // events at all, silently (found by tests/fuzz/scenario_fuzzer).
+  if (positive && ns <= 0) n.Fail("must be >= 1e-9 s");
+  return ns;
+}
+// An integer that must lie in [lo, hi], checked before it is narrowed to an int (4294967297
+// rows used to be read as 1).
+int IntIn(const JsonNode& n, int lo, int hi) {
+  const int64_t v = n.Int();
+  if (v < lo || v > hi) n.Fail("must be in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return static_cast<int>(v);
 }
 
 template <int N>
@@ -107,9 +119,10 @@ void ParseMap(const JsonNode& m, SiteMapSpec* spec) {
       t.id_prefix = n.StringOr("id_prefix", "T");
       t.origin = n.Get("origin").Point();
       t.pitch = Positive(n.Get("pitch"));
-      t.rows = static_cast<int>(n.Get("rows").Int());
-      t.cols = static_cast<int>(n.Get("cols").Int());
-      if (t.rows <= 0 || t.cols <= 0) n.Fail("rows and cols must be > 0");
+      const int64_t rows = n.Get("rows").Int(), cols = n.Get("cols").Int();
+      if (rows <= 0 || cols <= 0) n.Fail("rows and cols must be > 0");
+      t.rows = IntIn(n.Get("rows"), 1, INT_MAX);
+      t.cols = IntIn(n.Get("cols"), 1, INT_MAX);
       t.sigma = n.Has("sigma") ? NonNegative(n.Get("sigma")) : 0;
       spec->tag_grids.push_back(t);
     }
@@ -200,8 +213,7 @@ void ParseTrajectory(const JsonNode& t, TrajectorySpec* tr) {
   JsonNode w = t.Get("waypoints");
   if (w.size() == 0) w.Fail("needs at least one waypoint");
   for (size_t i = 0; i < w.size(); ++i) tr->waypoints.push_back(w.At(i).Point());
-  tr->laps = static_cast<int>(t.IntOr("laps", 1));
-  if (tr->laps < 1 || tr->laps > 10000) t.Get("laps").Fail("must be in [1, 10000]");
+  tr->laps = t.Has("laps") ? IntIn(t.Get("laps"), 1, 10000) : 1;
   tr->speed = Positive(t.Get("speed"));
   if (auto a = t.Find("accel")) tr->accel = Positive(*a);
   if (auto a = t.Find("yaw_rate_deg_s")) tr->yaw_rate = Positive(*a) * kDeg;
@@ -315,9 +327,7 @@ Scenario ParseOrThrow(const nlohmann::json& j, const std::string& base_dir) {
     s.labyrinth.yaw_sign = l.NumberOr("yaw_sign", -1);
     if (s.labyrinth.yaw_sign != 1 && s.labyrinth.yaw_sign != -1) l.Get("yaw_sign").Fail("must be 1 or -1");
     if (l.Has("wheel_base_factor")) s.labyrinth.wheel_base_factor = Positive(l.Get("wheel_base_factor"));
-    s.labyrinth.heading_window = static_cast<int>(l.IntOr("heading_window", 2));
-    if (s.labyrinth.heading_window < 1 || s.labyrinth.heading_window > 100)
-      l.Get("heading_window").Fail("must be in [1, 100]");
+    s.labyrinth.heading_window = l.Has("heading_window") ? IntIn(l.Get("heading_window"), 1, 100) : 2;
     if (l.Has("min_speed")) s.labyrinth.min_speed = NonNegative(l.Get("min_speed"));
   }
   ParseSensors(root.Get("sensors"), &s);

@@ -223,6 +223,29 @@ TEST(Scenario, SchemaErrorsNameTheJsonPath) {
   EXPECT_EQ(s.status().message().rfind("map: tags[1] (id 'T0-0')", 0), 0u) << s.status().message();
 }
 
+// Found by tests/fuzz/scenario_fuzzer (corpus/scenario/regress_period_rounds_to_zero.json): a
+// period of 1e-12 s became 0 ns and `locsim record` wrote a log without events, silently; an
+// integer beyond an int was narrowed (4294967297 laps or rows read as 1).
+TEST(Scenario, NumbersAreNotSilentlyNarrowed) {
+  auto expect = [](nlohmann::json j, const std::string& msg) {
+    auto s = ParseScenario(j, "");
+    ASSERT_FALSE(s.ok());
+    EXPECT_EQ(s.status().message(), msg);
+  };
+  auto j = MinimalScenario();
+  j["sensors"]["odometry"]["period_s"] = 1e-12;
+  expect(j, "sensors.odometry.period_s: must be >= 1e-9 s");
+  j = MinimalScenario();
+  j["trajectory"]["laps"] = 4294967297LL;
+  expect(j, "trajectory.laps: must be in [1, 10000]");
+  j = MinimalScenario();
+  j["map"]["tag_grids"][0]["rows"] = 4294967297LL;
+  expect(j, "map.tag_grids[0].rows: must be in [1, 2147483647]");
+  j = MinimalScenario();
+  j["sensors"]["odometry"]["period_s"] = 1e-9;  // the smallest period still works
+  EXPECT_TRUE(ParseScenario(j, "").ok());
+}
+
 TEST(Scenario, FileErrorsNameTheFile) {
   auto s = LoadScenarioFile("/nonexistent/x.json");
   EXPECT_EQ(s.status().code(), StatusCode::kNotFound);
