@@ -137,7 +137,7 @@ void LogRecords(const fs::path& dir, const std::vector<std::pair<std::string, v1
   sp->set_has_time(true);
   sp->set_t_ns(kT0);
   for (double v : {1.5, 2.5, 0.3}) sp->add_pose(v);
-  for (double v : {0.01, 0, 0, 0, 0.01, 0, 0, 0, 0.001}) sp->add_cov(v);
+  for (double v : {0.01, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 0.001}) sp->add_cov(v);
   Command(&cmds, agv)->mutable_reset();
   Command(&cmds, hh)->mutable_flush();
   Command(&cmds, hh)->mutable_remove();
