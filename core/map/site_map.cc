@@ -15,6 +15,16 @@ std::string Where(std::string_view what, size_t i, std::string_view id) {
   return s;
 }
 
+// The spatial-hash cell of coordinate v: floor(v / cell), saturated to the int32 range (and
+// NaN to its low end). Converting a double beyond int64 unchecked is undefined behaviour: a tag
+// at x = 1e300 or a search around a diverged estimate did that (found by tests/fuzz/site_map_fuzzer).
+int64_t CellIndex(double v, double cell) {
+  constexpr double kLo = -2147483648.0, kHi = 2147483647.0;
+  const double c = std::floor(v / cell);
+  if (!(c > kLo)) return static_cast<int64_t>(kLo);
+  return static_cast<int64_t>(c < kHi ? c : kHi);
+}
+
 }  // namespace
 
 std::string TagGrid::IdFor(std::string_view prefix, int row, int col) {
@@ -55,6 +65,8 @@ StatusOr<std::shared_ptr<const SiteMap>> SiteMap::Create(SiteMapSpec spec) {
       return Status::ResourceExhausted(w + ": more than 10,000,000 tags");
     if (!(grid.sigma >= 0) || !std::isfinite(grid.sigma))
       return Status::InvalidArgument(w + ": sigma must be >= 0");
+    if (!Finite(grid.origin + Vec2((grid.cols - 1) * grid.pitch, (grid.rows - 1) * grid.pitch)))
+      return Status::InvalidArgument(w + ": extent must be finite (origin + (cols, rows) * pitch)");
     for (int r = 0; r < grid.rows; ++r) {
       for (int c = 0; c < grid.cols; ++c) {
         Tag t{TagGrid::IdFor(grid.id_prefix, r, c),
@@ -94,9 +106,7 @@ StatusOr<std::shared_ptr<const SiteMap>> SiteMap::Create(SiteMapSpec spec) {
   for (TagIndex i = 0; i < m->tags_.size(); ++i) {
     m->tag_by_id_.emplace(m->tags_[i].id, i);
     const Vec2& p = m->tags_[i].pos;
-    const auto cx = static_cast<int64_t>(std::floor(p.x() / m->cell_));
-    const auto cy = static_cast<int64_t>(std::floor(p.y() / m->cell_));
-    m->cells_[CellKey(cx, cy)].push_back(i);
+    m->cells_[CellKey(CellIndex(p.x(), m->cell_), CellIndex(p.y(), m->cell_))].push_back(i);
   }
 
   for (size_t i = 0; i < spec.access_points.size(); ++i) {
@@ -152,10 +162,8 @@ StatusOr<TagIndex> SiteMap::ResolveTag(std::string_view id) const {
 }
 
 void SiteMap::TagsNear(const Vec2& p, double radius, std::vector<TagIndex>* out) const {
-  const auto x0 = static_cast<int64_t>(std::floor((p.x() - radius) / cell_));
-  const auto x1 = static_cast<int64_t>(std::floor((p.x() + radius) / cell_));
-  const auto y0 = static_cast<int64_t>(std::floor((p.y() - radius) / cell_));
-  const auto y1 = static_cast<int64_t>(std::floor((p.y() + radius) / cell_));
+  const int64_t x0 = CellIndex(p.x() - radius, cell_), x1 = CellIndex(p.x() + radius, cell_);
+  const int64_t y0 = CellIndex(p.y() - radius, cell_), y1 = CellIndex(p.y() + radius, cell_);
   const double r2 = radius * radius;
   for (int64_t cx = x0; cx <= x1; ++cx) {
     for (int64_t cy = y0; cy <= y1; ++cy) {

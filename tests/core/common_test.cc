@@ -65,6 +65,29 @@ TEST(SiteMap, RejectsBadSpecNamingTheElement) {
   EXPECT_EQ(SiteMap::Create(dup).status().code(), StatusCode::kInvalidArgument);
 }
 
+// Found by tests/fuzz/site_map_fuzzer (corpus/site_map/regress_huge_coordinate.pb): a finite
+// but huge coordinate was converted to its spatial-hash cell unchecked (undefined behaviour,
+// reported by UBSan in tests/sanitize.sh), in Create and in TagsNear around a diverged
+// estimate; a grid whose far corner overflows to infinity was accepted.
+TEST(SiteMap, HugeCoordinatesAreNotUndefined) {
+  SiteMapSpec far;
+  far.tags.push_back({"far", {1e300, -1e300}, 0});
+  auto m = SiteMap::Create(far);
+  if (m.ok()) {  // refusing such a map is fine too
+    std::vector<TagIndex> near;
+    (*m)->TagsNear((*m)->tag(0).pos, 0.01, &near);
+    EXPECT_EQ(near, std::vector<TagIndex>{0});
+  } else {
+    EXPECT_EQ(m.status().code(), StatusCode::kInvalidArgument);
+  }
+  std::vector<TagIndex> near;
+  SmallMap()->TagsNear({1e300, -1e300}, 1.0, &near);
+  EXPECT_TRUE(near.empty());
+  SiteMapSpec overflow;
+  overflow.tag_grids.push_back(TagGrid{.origin = {1.7e308, 0}, .pitch = 1e308, .rows = 1, .cols = 3});
+  EXPECT_EQ(SiteMap::Create(overflow).status().code(), StatusCode::kInvalidArgument);
+}
+
 TEST(SiteMap, ZoneContains) {
   auto m = SmallMap();
   std::vector<size_t> z;
