@@ -36,7 +36,7 @@ int64_t Nanos(const JsonNode& n, bool positive) {
   if (s > 1e6) n.Fail("must be <= 1e6 s");
   const int64_t ns = NanosFromSeconds(s);
   // A positive period below half a nanosecond rounds to 0: the simulator then produced no
-  // events at all, silently (found by tests/fuzz/scenario_fuzzer).
+  // events at all, silently (a property tests/fuzz/scenario_fuzzer checks).
   if (positive && ns <= 0) n.Fail("must be >= 1e-9 s");
   return ns;
 }

@@ -223,7 +223,7 @@ TEST(Scenario, SchemaErrorsNameTheJsonPath) {
   EXPECT_EQ(s.status().message().rfind("map: tags[1] (id 'T0-0')", 0), 0u) << s.status().message();
 }
 
-// Found by tests/fuzz/scenario_fuzzer (corpus/scenario/regress_period_rounds_to_zero.json): a
+// Caught by a property of tests/fuzz/scenario_fuzzer (corpus/scenario/regress_period_rounds_to_zero.json): a
 // period of 1e-12 s became 0 ns and `locsim record` wrote a log without events, silently; an
 // integer beyond an int was narrowed (4294967297 laps or rows read as 1).
 TEST(Scenario, NumbersAreNotSilentlyNarrowed) {

@@ -29,31 +29,44 @@ void Require(const Status& s, const char* what) {
 
 }  // namespace
 
+// Everything the site needs, kept reachable from a global (so LeakSanitizer does not report
+// it) and never destroyed: the engine's threads must outlive every input.
+struct Fixture {
+  server::WatchHub hub{server::WatchHub::Options{}};
+  server::CommitLog log{nullptr, server::SyncMode{}, std::chrono::milliseconds(10), 0};
+  server::Engine engine{[] {
+                          server::EngineOptions eo;
+                          eo.workers = 1;
+                          return eo;
+                        }(),
+                        &hub, &log, nullptr};
+  server::KeyStore keys;
+  server::Catalog catalog{&engine, &hub, &keys, nullptr};
+  FuzzSite site;
+};
+Fixture* fixture = nullptr;
+
 const FuzzSite& TheSite() {
-  static const FuzzSite* site = [] {
-    // Leaked on purpose: the engine's threads must outlive every input.
-    auto* hub = new server::WatchHub(server::WatchHub::Options{});
-    auto* log = new server::CommitLog(nullptr, server::SyncMode{}, std::chrono::milliseconds(10), 0);
-    server::EngineOptions eo;
-    eo.workers = 1;
-    auto* engine = new server::Engine(eo, hub, log, nullptr);
-    auto* keys = new server::KeyStore();
-    auto* catalog = new server::Catalog(engine, hub, keys, nullptr);
+  static const bool built = [] {
+    fixture = new Fixture();
+    server::Catalog& catalog = fixture->catalog;
     auto map = SiteMap::Create(TestMapSpec());
     Require(map.status(), "map");
-    catalog->RestoreTenant({"acme", "ACME", 0});
-    Require(catalog->RestoreSite("acme", "dc", "DC", 0, server::MapInfo{*map, 1, 0}), "site");
+    catalog.RestoreTenant({"acme", "ACME", 0});
+    Require(catalog.RestoreSite("acme", "dc", "DC", 0, server::MapInfo{*map, 1, 0}), "site");
     DeviceSpec vehicle;
     vehicle.kind = DeviceKind::kVehicle;
     DeviceSpec handheld;
     handheld.kind = DeviceKind::kHandheld;
-    Require(catalog->RestoreDevice("acme", "dc", "agv-1", vehicle, 0, 0, 1).status(), "agv-1");
-    Require(catalog->RestoreDevice("acme", "dc", "hh-1", handheld, 0, 0, 2).status(), "hh-1");
-    auto s = catalog->FindSite("acme", "dc");
+    Require(catalog.RestoreDevice("acme", "dc", "agv-1", vehicle, 0, 0, 1).status(), "agv-1");
+    Require(catalog.RestoreDevice("acme", "dc", "hh-1", handheld, 0, 0, 2).status(), "hh-1");
+    auto s = catalog.FindSite("acme", "dc");
     Require(s.status(), "find site");
-    return new FuzzSite{*map, *s};
+    fixture->site = FuzzSite{*map, *s};
+    return true;
   }();
-  return *site;
+  (void)built;
+  return fixture->site;
 }
 
 }  // namespace locd::fuzz

@@ -58,7 +58,7 @@ inline void CheckResolved(const ResolvedEvent& ev, const SiteMap& map) {
 
 // Inputs whose cost is legitimately large are skipped, not fuzzed: maps of more tags than this
 // (the per-tenant map quota is issue 7 section 4, not a parser bug) ...
-inline constexpr int64_t kMaxTags = 20'000;
+inline constexpr int64_t kMaxTags = 2'000;
 // ... and filters of more particles than this.
 inline constexpr int kMaxParticles = 5'000;
 

@@ -1,0 +1,2 @@
+
+tenants/acme/sites/dc 
