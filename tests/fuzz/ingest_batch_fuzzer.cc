@@ -15,6 +15,7 @@
 #include "proto/convert/convert.h"
 #include "server/catalog.h"
 #include "server/ingest.h"
+#include "tests/fuzz/fuzz_proto.h"
 #include "tests/fuzz/fuzz_util.h"
 
 namespace locd::fuzz {
@@ -27,7 +28,7 @@ std::string WireBytes(const Event& e, int64_t t_ns, const std::string& device, u
 
 void TestOne(const uint8_t* data, size_t size) {
   v1::EventBatch pb;
-  if (!pb.ParseFromArray(data, static_cast<int>(size))) return;
+  if (!ParseInput(data, size, &pb)) return;
   const FuzzSite& fx = TheSite();
 
   // The edge half (server/ingest_service.cc ValidateProtoBatch, minus names and keys).

@@ -15,6 +15,7 @@
 #include "locd/store/v1/store.pb.h"
 #include "proto/convert/convert.h"
 #include "server/catalog.h"
+#include "tests/fuzz/fuzz_proto.h"
 #include "tests/fuzz/fuzz_util.h"
 
 namespace locd::fuzz {
@@ -40,7 +41,7 @@ void DecodeSpec(const v1::Device& proto, const std::shared_ptr<const SiteMap>& m
 
 void TestOne(const uint8_t* data, size_t size) {
   store::v1::LogRecord rec;
-  if (!rec.ParseFromArray(data, static_cast<int>(size))) return;
+  if (!ParseInput(data, size, &rec)) return;
   const FuzzSite& fx = TheSite();
   const SiteMap& map = *fx.map;
   if (rec.has_batch()) {

@@ -11,6 +11,7 @@
 #include "core/map/site_map.h"
 #include "locd/v1/resources.pb.h"
 #include "proto/convert/convert.h"
+#include "tests/fuzz/fuzz_proto.h"
 #include "tests/fuzz/fuzz_util.h"
 
 namespace locd::fuzz {
@@ -22,7 +23,7 @@ std::string SpecBytes(const SiteMapSpec& s) {
 
 void TestOne(const uint8_t* data, size_t size) {
   v1::SiteMap pb;
-  if (!pb.ParseFromArray(data, static_cast<int>(size))) return;
+  if (!ParseInput(data, size, &pb)) return;
   auto spec = convert::SiteMapFromProto(pb);
   if (!spec.ok()) return;
   if (TagsAskedFor(*spec) > kMaxTags) return;
