@@ -223,9 +223,10 @@ TEST(Scenario, SchemaErrorsNameTheJsonPath) {
   EXPECT_EQ(s.status().message().rfind("map: tags[1] (id 'T0-0')", 0), 0u) << s.status().message();
 }
 
-// Caught by a property of tests/fuzz/scenario_fuzzer (corpus/scenario/regress_period_rounds_to_zero.json): a
-// period of 1e-12 s became 0 ns and `locsim record` wrote a log without events, silently; an
-// integer beyond an int was narrowed (4294967297 laps or rows read as 1).
+// Caught by a property of tests/fuzz/scenario_fuzzer (corpus/scenario/
+// regress_period_rounds_to_zero.json): a period of 1e-12 s became 0 ns and `locsim record`
+// wrote a log without events, silently; an integer beyond an int was narrowed (4294967297
+// laps or rows read as 1).
 TEST(Scenario, NumbersAreNotSilentlyNarrowed) {
   auto expect = [](nlohmann::json j, const std::string& msg) {
     auto s = ParseScenario(j, "");
