@@ -30,9 +30,8 @@ if [ -n "${LOCD_ASAN_TARGETS:-}" ]; then
   "${nice_cmd[@]}" cmake --build "$dir" -j"$jobs" --target "${targets[@]}"
   status=0
   for t in "${targets[@]}"; do
-    bin=$(find "$dir/tests" -maxdepth 1 -type f -name "$t" -perm -u+x | head -1)
-    [ -n "$bin" ] || { echo "sanitize: no test binary '$t'" >&2; exit 2; }
-    (cd "$dir/tests" && "${nice_cmd[@]}" "$bin" "$@") || { echo "sanitize: $t FAILED" >&2; status=1; }
+    [ -x "$dir/tests/$t" ] || { echo "sanitize: no test binary '$t'" >&2; exit 2; }
+    (cd "$dir/tests" && "${nice_cmd[@]}" "./$t" "$@") || { echo "sanitize: $t FAILED" >&2; status=1; }
   done
   exit $status
 fi
