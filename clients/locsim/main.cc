@@ -27,8 +27,14 @@ namespace {
 using namespace locd;
 using namespace locd::sim;
 
+// Exit status 2 for an error, 3 for a file that cannot be opened (docs/formats.md).
 int Fail(const Status& s) {
   std::cerr << "locsim: " << s.message() << "\n";
+  return 2;
+}
+// For the status of opening and reading an input file: NOT_FOUND there means a missing file.
+int FailFile(const Status& s) {
+  Fail(s);
   return s.code() == StatusCode::kNotFound ? 3 : 2;
 }
 
@@ -44,7 +50,7 @@ std::vector<std::string> SplitList(const std::string& s) {
 int Run(const std::string& scenario_path, const std::string& filters, int runs, uint64_t seed, int threads,
         bool json) {
   auto sc = LoadScenarioFile(scenario_path);
-  if (!sc.ok()) return Fail(sc.status());
+  if (!sc.ok()) return FailFile(sc.status());
   std::vector<std::string> specs = filters.empty() ? sc->filters : SplitList(filters);
   if (specs.empty()) return Fail(Status::InvalidArgument("no filters: give --filters or list them in the scenario"));
   auto ev = Evaluate(*sc, specs, runs, seed, threads);
@@ -56,7 +62,7 @@ int Run(const std::string& scenario_path, const std::string& filters, int runs, 
 
 int Record(const std::string& scenario_path, uint64_t seed, const std::string& out) {
   auto sc = LoadScenarioFile(scenario_path);
-  if (!sc.ok()) return Fail(sc.status());
+  if (!sc.ok()) return FailFile(sc.status());
   auto log = Simulate(*sc, seed);
   if (!log.ok()) return Fail(log.status());
   const Status st = WriteEventLogFile(out, *log);
@@ -71,15 +77,20 @@ int Record(const std::string& scenario_path, uint64_t seed, const std::string& o
 int Replay(const std::string& log_path, const std::string& scenario_path, const std::string& filter, bool json,
            const std::string& poses_path) {
   auto sc = LoadScenarioFile(scenario_path);
-  if (!sc.ok()) return Fail(sc.status());
+  if (!sc.ok()) return FailFile(sc.status());
   auto log = ReadEventLogFile(log_path);
-  if (!log.ok()) return Fail(log.status());
+  if (!log.ok()) return FailFile(log.status());
   auto map = SiteMap::Create(sc->map);
   if (!map.ok()) return Fail(map.status().WithPrefix("map"));
   std::string device = sc->device_id;
   if (!log->header.devices.empty() && log->header.devices.size() == 1) device = log->header.devices[0];
   auto steps = PrepareReplay(*log, **map, device, log_path);
   if (!steps.ok()) return Fail(steps.status());
+  size_t ignored = 0;
+  for (const ReplayStep& s : *steps)
+    if (const auto* w = std::get_if<WifiScan>(&s.event.payload)) ignored += w->ignored_readings;
+  if (ignored > 0)
+    std::cerr << "locsim: ignored " << ignored << " Wi-Fi reading(s) of access points not in the map\n";
   std::ofstream poses;
   PoseCallback cb;
   if (!poses_path.empty()) {
@@ -122,11 +133,11 @@ int Replay(const std::string& log_path, const std::string& scenario_path, const 
 
 int Calibrate(const std::string& samples_path, const std::string& scenario_path, bool per_ap_n) {
   auto sc = LoadScenarioFile(scenario_path);
-  if (!sc.ok()) return Fail(sc.status());
+  if (!sc.ok()) return FailFile(sc.status());
   auto map = SiteMap::Create(sc->map);
   if (!map.ok()) return Fail(map.status().WithPrefix("map"));
   auto samples = ReadRssiSamplesFile(samples_path);
-  if (!samples.ok()) return Fail(samples.status().WithPrefix(samples_path));
+  if (!samples.ok()) return FailFile(samples.status().WithPrefix(samples_path));
   auto res = CalibrateRssi(**map, *samples, per_ap_n ? PathLossMode::kPerApN : PathLossMode::kSharedN);
   if (!res.ok()) return Fail(res.status().WithPrefix(samples_path));
   std::cout << CalibrationToJson(*res) << "\n";

@@ -89,7 +89,10 @@ StatusOr<ResolvedEvent> Resolve(const Event& e, const SiteMap& map) {
     for (size_t i = 0; i < w.readings.size(); ++i) {
       const std::string field = "wifi.readings[" + std::to_string(i) + "]";
       auto idx = map.ResolveAp(w.readings[i].ap_id);
-      if (!idx.ok()) return idx.status().WithPrefix(field + ".ap_id");
+      if (!idx.ok()) {  // a foreign access point: in every real scan, not an error
+        ++s.ignored_readings;
+        continue;
+      }
       for (const WifiReading& prev : s.readings)
         if (prev.ap == *idx)
           return Status::InvalidArgument(field + ": duplicate access point '" +

@@ -62,6 +62,9 @@ struct WifiReading {
 };
 struct WifiScan {
   std::vector<WifiReading> readings;
+  // Readings of access points that are not in the map (foreign networks, an AP not yet
+  // surveyed): dropped by Resolve() and counted here. Not seen by the filters.
+  uint32_t ignored_readings = 0;
 };
 
 using ResolvedPayload = std::variant<OdometryIncrement, ImuIncrement, RfidScan, WifiScan>;
@@ -75,8 +78,10 @@ struct ResolvedEvent {
 // "odometry.dx: not finite". Every wire conversion (proto/convert EventFromProto) applies it.
 Status ValidateEvent(const Event& e);
 
-// ValidateEvent, then resolves ids against `map` (known ids, no duplicate ids within a scan).
-// Errors name the field, e.g. "rfid.tag_ids[1]: unknown RFID tag id 'T9-9'".
+// ValidateEvent, then resolves ids against `map`. RFID: every tag id must be known and appear
+// once; errors name the field, e.g. "rfid.tag_ids[1]: unknown RFID tag id 'T9-9'". Wi-Fi:
+// readings of unknown access points are dropped and counted in WifiScan::ignored_readings (a
+// scan may end up empty); a known access point must appear once.
 StatusOr<ResolvedEvent> Resolve(const Event& e, const SiteMap& map);
 
 // Device time is carried as integer nanoseconds on the wire (google.protobuf.Timestamp) and

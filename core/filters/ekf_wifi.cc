@@ -535,6 +535,15 @@ StatusOr<EkfWifi::Fix> EkfWifi::SolveFix(const std::vector<WifiReading>& rs) con
     }
   }
 
+  // Levenberg-Marquardt (Nielsen's damping update) from each start. With the cost
+  // c = sum e^2 / R, gradient term g = J^T R^-1 e and N = J^T R^-1 J, the step
+  // delta = (N + mu I)^-1 g predicts the decrease delta^T (g + mu delta). Plain Gauss-Newton
+  // with backtracking converged only linearly on large-residual scans and its stop rule (step
+  // < 1e-9 m) then hit the iteration cap on 7 of 400 noisy 5-AP scans (test
+  // FixConvergesOnNoisyFiveApScans; the issue saw ~1 in 20 in the simulator). Stop rules here:
+  // the Gauss-Newton decrement g^T N^-1 g (the cost the quadratic model can still remove) is
+  // below 1e-10 (a fix has metres of std, the cost is O(readings)), or an accepted step is
+  // below 1e-7 m.
   bool found = false;
   Fix best;
   double best_cost = std::numeric_limits<double>::infinity();
@@ -543,31 +552,42 @@ StatusOr<EkfWifi::Fix> EkfWifi::SolveFix(const std::vector<WifiReading>& rs) con
     double c = cost(p);
     bool converged = false;
     int it = 0;
-    for (; it < 100; ++it) {
+    double mu = -1, nu = 2;
+    for (; it < kFixMaxIterations && !converged; ++it) {
       Mat2 N;
       Vec2 g;
       normal(p, &N, &g);
-      Eigen::LDLT<Mat2> ldlt(N);
-      if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().array() > 1e-12 * (1.0 + N.trace())).all())
-        break;
-      const Vec2 delta = ldlt.solve(g);  // Gauss-Newton step
-      double lambda = 1.0;
-      Vec2 q = p + delta;
-      double cq = cost(q);
-      while (cq > c && lambda > 1e-6) {  // backtracking: never increase the cost
-        lambda *= 0.5;
-        q = p + lambda * delta;
-        cq = cost(q);
-      }
-      if (cq > c) {  // no descent along the step: at a minimum up to rounding
-        converged = delta.norm() < 1e-3;
-        break;
-      }
-      const double step = (q - p).norm();
-      p = q;
-      c = cq;
-      if (step < 1e-9 * (1.0 + p.norm())) {
+      if (!N.allFinite() || !g.allFinite()) break;
+      Eigen::LDLT<Mat2> gn(N);
+      if (gn.info() == Eigen::Success && (gn.vectorD().array() > 1e-12 * (1.0 + N.trace())).all() &&
+          g.dot(gn.solve(g)) < 1e-10) {
         converged = true;
+        break;
+      }
+      if (mu < 0) mu = 1e-3 * N.diagonal().maxCoeff();
+      bool accepted = false;
+      while (!accepted && mu < 1e12 * (1.0 + N.trace())) {
+        Mat2 A = N;
+        A.diagonal().array() += mu;
+        const Vec2 delta = Eigen::LDLT<Mat2>(A).solve(g);
+        const double predicted = delta.dot(g + mu * delta);
+        const Vec2 q = p + delta;
+        const double cq = cost(q);
+        const double rho = predicted > 0 ? (c - cq) / predicted : -1;
+        if (std::isfinite(cq) && rho > 0) {
+          accepted = true;
+          converged = delta.norm() < 1e-7;
+          p = q;
+          c = cq;
+          mu *= std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3));
+          nu = 2;
+        } else {
+          mu *= nu;
+          nu *= 2;
+        }
+      }
+      if (!accepted) {  // no step of any length decreases the cost: a minimum up to rounding
+        converged = gn.info() == Eigen::Success;
         break;
       }
     }
@@ -578,7 +598,7 @@ StatusOr<EkfWifi::Fix> EkfWifi::SolveFix(const std::vector<WifiReading>& rs) con
       found = true;
     }
   }
-  if (!found) return Status::FailedPrecondition("Gauss-Newton fix did not converge");
+  if (!found) return Status::FailedPrecondition("Levenberg-Marquardt fix did not converge in " + std::to_string(kFixMaxIterations) + " iterations");
 
   // Covariance of the fix: (J^T R^-1 J)^-1 at the solution, via LDLT.
   Mat2 N;

@@ -40,7 +40,7 @@
 //     velocity 0 with Σ0's velocity variance, no cross covariance pose-velocity.
 //   - From scans (while initializing or diverged): readings are kept for
 //     Options::init_window (seconds); once >= Options::init_min_aps distinct APs were
-//     heard within the window, a Gauss-Newton weighted least-squares fix on eq. 4
+//     heard within the window, a Levenberg-Marquardt weighted least-squares fix on eq. 4
 //     (weights 1/R_i, started from the best of an RSSI-weighted centroid and a linear
 //     trilateration) gives the position, with covariance (J^T R^-1 J)^-1 (via LDLT). The
 //     heading is unknown: θ = 0 with Σ0's heading variance (25 rad² in eq. 25); velocity 0
@@ -156,7 +156,10 @@ class EkfWifi : public Estimator {
   // *loglik if given.
   int ApplyConstraints(State* x, StateCov* Sigma, double* loglik = nullptr) const;
 
-  // Gauss-Newton WLS fix on eq. 4 from readings (site-map AP indices). Exposed for tests.
+  // Weighted least-squares fix on eq. 4 from readings (site-map AP indices), by
+  // Levenberg-Marquardt from two starting points (weighted AP centroid, linear
+  // trilateration). Exposed for tests.
+  static constexpr int kFixMaxIterations = 100;
   struct Fix {
     Vec2 p = Vec2::Zero();
     Mat2 cov = Mat2::Zero();

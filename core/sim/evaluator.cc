@@ -216,7 +216,10 @@ StatusOr<Evaluation> Evaluate(const Scenario& sc, const std::vector<std::string>
 
 namespace {
 
+// null for a spread over no values (e.g. the RMSE of a filter that never initialized): 0.0
+// would read as a perfect score.
 nlohmann::ordered_json SpreadJson(const Spread& s) {
+  if (s.n == 0) return nullptr;
   nlohmann::ordered_json j;
   j["mean"] = s.mean;
   j["std"] = s.std;
@@ -244,7 +247,7 @@ nlohmann::ordered_json EvaluationToJson(const Evaluation& e) {
     f["position_rmse_m"] = SpreadJson(s.position_rmse);
     f["position_median_m"] = SpreadJson(s.position_median);
     f["position_p95_m"] = SpreadJson(s.position_p95);
-    if (e.score_heading) f["heading_rmse_rad"] = SpreadJson(s.heading_rmse);
+    if (e.score_heading) f["heading_rmse_rad"] = SpreadJson(s.heading_rmse);  // null if no run initialized
     else f["heading_rmse_rad"] = nullptr;
     f["mean_nees"] = SpreadJson(s.mean_nees);
     f["nees_in_bound"] = SpreadJson(s.nees_in_bound);
@@ -272,15 +275,21 @@ std::string EvaluationTable(const Evaluation& e) {
   const double deg = 180.0 / std::numbers::pi;
   for (const FilterSummary& s : e.summary) {
     char rmse[64], init[16], head[16];
-    std::snprintf(rmse, sizeof rmse, "%.1f +- %.1f [%.1f, %.1f]", s.position_rmse.mean * 1e3,
-                  s.position_rmse.std * 1e3, s.position_rmse.min * 1e3, s.position_rmse.max * 1e3);
-    std::snprintf(init, sizeof init, "%d/%d", s.initialized_runs, s.runs);
-    if (e.score_heading) std::snprintf(head, sizeof head, "%.2f", s.heading_rmse.mean * deg);
-    else std::snprintf(head, sizeof head, "-");
-    std::snprintf(buf, sizeof buf, "%-24s %7s %7.2f  %-30s %9.1f %8.1f %9s %9.2f %7.1f %9.2f\n", s.spec.c_str(), init,
-                  s.init_time.mean, rmse, s.position_median.mean * 1e3, s.position_p95.mean * 1e3, head,
-                  s.mean_nees.mean, s.nees_in_bound.mean * 100, s.step_us.mean);
-    out += buf;
+    if (s.initialized_runs == 0) {
+      std::snprintf(buf, sizeof buf, "%-24s %3d/%-3d %7s  %-30s\n", s.spec.c_str(), 0, s.runs, "-",
+                    "- (no run initialized)");
+      out += buf;
+    } else {
+      std::snprintf(rmse, sizeof rmse, "%.1f +- %.1f [%.1f, %.1f]", s.position_rmse.mean * 1e3,
+                    s.position_rmse.std * 1e3, s.position_rmse.min * 1e3, s.position_rmse.max * 1e3);
+      std::snprintf(init, sizeof init, "%d/%d", s.initialized_runs, s.runs);
+      if (e.score_heading) std::snprintf(head, sizeof head, "%.2f", s.heading_rmse.mean * deg);
+      else std::snprintf(head, sizeof head, "-");
+      std::snprintf(buf, sizeof buf, "%-24s %7s %7.2f  %-30s %9.1f %8.1f %9s %9.2f %7.1f %9.2f\n", s.spec.c_str(),
+                    init, s.init_time.mean, rmse, s.position_median.mean * 1e3, s.position_p95.mean * 1e3, head,
+                    s.mean_nees.mean, s.nees_in_bound.mean * 100, s.step_us.mean);
+      out += buf;
+    }
     if (s.apply_errors) {
       std::snprintf(buf, sizeof buf, "  %zu apply error(s); first: %s\n", s.apply_errors, s.first_error.c_str());
       out += buf;

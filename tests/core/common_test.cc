@@ -92,5 +92,26 @@ TEST(Events, ResolveNamesTheBadField) {
   EXPECT_TRUE(Resolve(ok, *m).ok());
 }
 
+// Regression: a reading of an access point that is not in the map (a foreign network, in every
+// real scan) refused the whole event; it is dropped and counted.
+TEST(Events, UnknownAccessPointsAreIgnoredAndCounted) {
+  auto m = SmallMap();
+  Event e{1.0, WifiScanEvent{{{"foreign-1", -70}, {"ap1", -60}, {"foreign-2", -80}}}};
+  auto r = Resolve(e, *m);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  const auto& w = std::get<WifiScan>(r->payload);
+  ASSERT_EQ(w.readings.size(), 1u);
+  EXPECT_EQ(w.readings[0].ap, *m->ResolveAp("ap1"));
+  EXPECT_EQ(w.readings[0].rssi_dbm, -60);
+  EXPECT_EQ(w.ignored_readings, 2u);
+  // Only foreign access points: an empty scan, still valid (gamma_k = 0 for the filter).
+  auto only = Resolve(Event{1.0, WifiScanEvent{{{"foreign-1", -70}}}}, *m);
+  ASSERT_TRUE(only.ok());
+  EXPECT_TRUE(std::get<WifiScan>(only->payload).readings.empty());
+  EXPECT_EQ(std::get<WifiScan>(only->payload).ignored_readings, 1u);
+  // A foreign reading with a bad value is still refused (ValidateEvent runs first).
+  EXPECT_FALSE(Resolve(Event{1.0, WifiScanEvent{{{"foreign-1", 99}}}}, *m).ok());
+}
+
 }  // namespace
 }  // namespace locd

@@ -184,3 +184,35 @@ TEST(RfidSimulator, DetectionAreaAgreesWithTheFiltersModel) {
 
 }  // namespace
 }  // namespace locd::sim
+
+namespace locd::sim {
+namespace {
+
+// Regression: `locsim replay --json` printed an RMSE of 0.0 (a perfect score) for a filter that
+// never initialized; the figures of such a filter are null.
+TEST(EvaluationJson, RunThatNeverInitializedHasNullFigures) {
+  Evaluation ev;
+  ev.scenario = "s";
+  ev.runs = 1;
+  ev.score_heading = true;
+  ev.specs = {"cekf", "qekf"};
+  FilterRunResult never;  // initialized = false
+  FilterRunResult ok;
+  ok.initialized = true;
+  ok.metrics.steps = 3;
+  ok.metrics.position_rmse = 0.02;
+  ev.per_run = {{never, ok}};
+  ev.summary = Summarize(ev.specs, ev.per_run);
+  const nlohmann::ordered_json j = EvaluationToJson(ev);
+  const auto& f = j["filters"]["cekf"];
+  EXPECT_EQ(f["initialized_runs"], 0);
+  EXPECT_TRUE(f["position_rmse_m"].is_null()) << f.dump();
+  EXPECT_TRUE(f["heading_rmse_rad"].is_null());
+  EXPECT_TRUE(f["nees_in_bound"].is_null());
+  EXPECT_FALSE(f["step_us"].is_null());  // measured whether or not the filter initialized
+  EXPECT_DOUBLE_EQ(j["filters"]["qekf"]["position_rmse_m"]["mean"].get<double>(), 0.02);
+  EXPECT_NE(EvaluationTable(ev).find("no run initialized"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace locd::sim

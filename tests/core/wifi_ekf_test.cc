@@ -626,3 +626,50 @@ TEST(EkfWifi, FirstImuSampleUsesTheNominalTimeStep) {
 
 }  // namespace
 }  // namespace locd
+
+namespace locd {
+namespace {
+
+// Regression: Gauss-Newton with backtracking hit its 100-iteration cap ("did not converge") on
+// about 1 in 20 ordinary 5-AP scans whose residuals are large (shadowing of a few dB): near
+// the minimum it converges only linearly and the stop rule asked for a step below 1e-9 m.
+// Every such scan must give a fix that is a stationary point of the weighted cost.
+TEST(EkfWifi, FixConvergesOnNoisyFiveApScans) {
+  auto map = WarehouseMap();
+  auto f = Make(map);
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> ux(2, 58), uy(2, 98);
+  std::normal_distribution<double> shadow(0, 4.0);  // dB
+  int fixes = 0, not_converged = 0, max_iterations = 0;
+  for (int k = 0; k < 400; ++k) {
+    const Vec2 truth(ux(rng), uy(rng));
+    std::vector<ApIndex> aps = {0, 1, 2, 3, 4, 5};
+    aps.erase(aps.begin() + k % 6);  // 5 of the 6 APs
+    std::vector<WifiReading> rs = Readings(*map, truth, aps);
+    for (WifiReading& r : rs) r.rssi_dbm += shadow(rng);
+    auto fix = f->SolveFix(rs);
+    if (!fix.ok()) {
+      if (fix.status().message().find("converge") != std::string::npos) ++not_converged;
+      continue;
+    }
+    ++fixes;
+    max_iterations = std::max(max_iterations, fix->iterations);
+    // Stationary: the weighted gradient J^T R^-1 e vanishes relative to its terms.
+    Vec2 g = Vec2::Zero();
+    double scale = 0;
+    for (const WifiReading& r : rs) {
+      const AccessPoint& ap = map->access_point(r.ap);
+      const Vec2 J = RssiModel::H(ap, fix->p);
+      const double e = r.rssi_dbm - RssiModel::h(ap, fix->p);
+      g += J * e / ap.r_db2;
+      scale += J.norm() * std::fabs(e) / ap.r_db2;
+    }
+    EXPECT_LT(g.norm(), 1e-4 * (1.0 + scale)) << "scan " << k << " fix " << fix->p.transpose();
+  }
+  EXPECT_EQ(not_converged, 0) << fixes << " fixes";
+  EXPECT_GT(fixes, 360);  // the rest: too uncertain (std above kMaxInitStd), not a solver failure
+  EXPECT_LT(max_iterations, 100);
+}
+
+}  // namespace
+}  // namespace locd

@@ -167,18 +167,7 @@ TEST_F(IngestTest, BadRequestsGetClearStatusesAndLeavePoseUnchanged) {
        grpc::StatusCode::INVALID_ARGUMENT, {"events[1]", "odometry.dx"}},
       {"unknown tag", [&] { return Batch(Site(), {Rfid("agv-1", 11, 0.11, {"T1-1", "T99-99"})}); },
        grpc::StatusCode::NOT_FOUND, {"rfid.tag_ids[1]", "T99-99", "agv-1"}},
-      {"unknown access point",
-       [&] {
-         v1::Event e;
-         e.set_device("agv-1");
-         e.set_seq(11);
-         SetTime(0.11, e.mutable_time());
-         auto* r = e.mutable_wifi()->add_readings();
-         r->set_ap_id("nope");
-         r->set_rssi_dbm(-60);
-         return Batch(Site(), {e});
-       },
-       grpc::StatusCode::NOT_FOUND, {"wifi.readings[0].ap_id", "nope"}},
+      // An unknown access point is no longer a bad request: Resolve() drops and counts it.
       {"time backwards beyond the window", [&] { return Batch(Site(), {Odo("agv-1", 11, 0.01, 0.1)}); },
        grpc::StatusCode::FAILED_PRECONDITION, {"agv-1", "seq 11", "reorder window"}},
       {"time backwards within the batch",
