@@ -6,6 +6,7 @@ target_sources(locd_rfid PRIVATE
   ${CMAKE_CURRENT_LIST_DIR}/models/quantized_fit.cc
   ${CMAKE_CURRENT_LIST_DIR}/filters/rfid_common.cc
   ${CMAKE_CURRENT_LIST_DIR}/filters/global_localization.cc
+  ${CMAKE_CURRENT_LIST_DIR}/filters/innovation_monitor.cc
   ${CMAKE_CURRENT_LIST_DIR}/filters/rfid_kalman_filter.cc
   ${CMAKE_CURRENT_LIST_DIR}/filters/dead_reckoning.cc
   ${CMAKE_CURRENT_LIST_DIR}/filters/cekf.cc

@@ -10,8 +10,18 @@
 
 namespace locd {
 
+StatusOr<Cekf::Options> Cekf::OptionsFrom(const DeviceConfig& cfg) {
+  if (cfg.filter.miss_reads < 1 || cfg.filter.miss_reads > kMaxMissReads)
+    return Status::InvalidArgument("filter.miss_reads: must be in [1, " + std::to_string(kMaxMissReads) + "], got " +
+                                   std::to_string(cfg.filter.miss_reads));
+  Options o;
+  o.miss_reads = cfg.filter.miss_reads;
+  return o;
+}
+
 StatusOr<std::unique_ptr<Estimator>> Cekf::Create(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg) {
-  return Create(std::move(map), cfg, Options());
+  LOCD_ASSIGN_OR_RETURN(const Options options, OptionsFrom(cfg));
+  return Create(std::move(map), cfg, options);
 }
 
 StatusOr<std::unique_ptr<Estimator>> Cekf::Create(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg,

@@ -17,8 +17,10 @@
 //
 // "No longer detected" (case 3): the filter keeps a short list of contact tags, the tags read
 // recently. A contact that is missing from `miss_reads` consecutive read cycles (default 1:
-// HF floor tags inside A are read with probability ~1 at 20 ms, paper 1 eq. 3) is no longer
-// detected; from then on case 3 applies while g(z^) < 0. The contact is dropped as soon as
+// HF floor tags inside A are read with probability ~1 at 20 ms, paper 1 eq. 3; configurable
+// as FilterConfig::miss_reads, spec "cekf:miss_reads=3": with 20% missed reads one miss is
+// common inside A, and case 3 then pulls the estimate out of a region the vehicle is still in)
+// is no longer detected; from then on case 3 applies while g(z^) < 0. The contact is dropped as soon as
 // g(z^) >= 0 (the estimate left R_i), when the tag is read again (back to cases 1/2), or when
 // it has not been read for `case3_horizon` seconds (default 1 s: a vehicle that stops right
 // after leaving A would otherwise re-apply the same constraint forever, shrinking P without
@@ -40,9 +42,12 @@ namespace locd {
 class Cekf : public RfidKalmanFilter {
  public:
   struct Options {
-    int miss_reads = 1;          // >= 1
+    int miss_reads = 1;          // >= 1; FilterConfig::miss_reads
     double case3_horizon = 1.0;  // s, > 0
   };
+  // The options `cfg` sets (miss_reads); INVALID_ARGUMENT "filter.miss_reads: ..." when out of
+  // range.
+  static StatusOr<Options> OptionsFrom(const DeviceConfig& cfg);
   // Counters for tests and diagnostics (rows = scalar constraints applied).
   struct Stats {
     int64_t updates = 0;     // read cycles in which an update was applied

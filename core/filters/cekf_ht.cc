@@ -1,6 +1,7 @@
 #include "core/filters/cekf_ht.h"
 
 #include <Eigen/Cholesky>
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 
@@ -24,9 +25,10 @@ constexpr double kAmbiguity = 4.0;                             // |d2+ - d2-| be
 }  // namespace
 
 StatusOr<std::unique_ptr<Estimator>> CekfHt::Create(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg) {
+  LOCD_ASSIGN_OR_RETURN(const Options options, OptionsFrom(cfg));
   LOCD_RETURN_IF_ERROR(ValidateRfidSetup(map.get(), cfg));
   LOCD_ASSIGN_OR_RETURN(DetectionRegion region, DetectionRegion::Create(cfg.reader));
-  return std::unique_ptr<Estimator>(new CekfHt(std::move(map), cfg, region));
+  return std::unique_ptr<Estimator>(new CekfHt(std::move(map), cfg, region, options));
 }
 
 std::unique_ptr<Estimator> CekfHt::Clone() const { return std::unique_ptr<Estimator>(new CekfHt(*this)); }
@@ -37,7 +39,6 @@ void CekfHt::DoSaveState(ByteWriter& w) const {
   w.F64(path_);
   w.Bool(have_prev_);
   w.Mat(prev_antenna_);
-  w.F64(prev_path_);
   WriteIndices(w, prev_scan_.tags);
   w.U32(static_cast<uint32_t>(passes_.n));
   for (int k = 0; k < passes_.n; ++k) {
@@ -46,10 +47,13 @@ void CekfHt::DoSaveState(ByteWriter& w) const {
     w.Bool(p.entry_known);
     w.Mat(p.entry);
     w.F64(p.entry_travel);
-    w.F64(p.entry_path);
     w.F64(p.entry_heading);
+    w.F64(p.turn_min);
+    w.F64(p.turn_max);
     w.Mat(p.last);
     w.F64(p.last_path);
+    w.U32(static_cast<uint32_t>(p.missed));
+    w.Mat(p.first_miss);
   }
   w.I64(ht_stats_.chord_updates);
   w.I64(ht_stats_.along_updates);
@@ -63,7 +67,6 @@ Status CekfHt::DoLoadState(ByteReader& r) {
   ReadFinite(r, &path_, "path");
   r.Bool(&have_prev_);
   ReadFinite(r, &prev_antenna_, "previous antenna position");
-  ReadFinite(r, &prev_path_, "previous path");
   ReadIndices(r, num_tags, &prev_scan_.tags, "previous scan");
   ReadSmallInt(r, kMaxContacts, &passes_.n, "passes");
   for (int k = 0; k < passes_.n && r.ok(); ++k) {
@@ -72,10 +75,13 @@ Status CekfHt::DoLoadState(ByteReader& r) {
     r.Bool(&p.entry_known);
     ReadFinite(r, &p.entry, "pass entry");
     ReadFinite(r, &p.entry_travel, "pass entry_travel");
-    ReadFinite(r, &p.entry_path, "pass entry_path");
     ReadFinite(r, &p.entry_heading, "pass entry_heading");
+    ReadFinite(r, &p.turn_min, "pass turn_min");
+    ReadFinite(r, &p.turn_max, "pass turn_max");
     ReadFinite(r, &p.last, "pass last");
     ReadFinite(r, &p.last_path, "pass last_path");
+    ReadSmallInt(r, options_.miss_reads, &p.missed, "pass missed");
+    ReadFinite(r, &p.first_miss, "pass first_miss");
   }
   ReadCounter(r, &ht_stats_.chord_updates, "ht_stats.chord_updates");
   ReadCounter(r, &ht_stats_.along_updates, "ht_stats.along_updates");
@@ -98,6 +104,12 @@ void CekfHt::OnPredicted(const OdometryIncrement& u) {
   const Vec2 before = AntennaLocal(xl_);
   xl_ = OdometryModel::f(xl_, u);
   path_ += (AntennaLocal(xl_) - before).norm();
+  for (int k = 0; k < passes_.n; ++k) {
+    Pass& p = passes_.p[k];
+    const double turn = WrapAngle(xl_.z() - p.entry_heading);
+    p.turn_min = std::min(p.turn_min, turn);
+    p.turn_max = std::max(p.turn_max, turn);
+  }
 }
 
 void CekfHt::OnTrackingStopped() {
@@ -126,7 +138,6 @@ void CekfHt::OnTrackingStarted(double t, const RfidScan& z) {
       p.entry_known = true;
       p.entry = 0.5 * (a_prev + a_now);
       p.entry_travel = (a_now - a_prev).norm();
-      p.entry_path = -0.5 * p.entry_travel;
     }
     p.entry_heading = xl_.z();
     p.last = a_now;
@@ -134,20 +145,19 @@ void CekfHt::OnTrackingStarted(double t, const RfidScan& z) {
   }
   have_prev_ = true;
   prev_antenna_ = a_now;
-  prev_path_ = 0;
   prev_scan_.tags.assign(z.tags.begin(), z.tags.end());
 }
 
 StatusOr<int> CekfHt::ChordUpdate(const Pass& pass, Vec3* x, Mat3* P) const {
   if (!pass.entry_known) return 0;
+  if (pass.turn_max - pass.turn_min > kMaxChordTurn) return 0;  // not a straight pass
   const Vec2 a_now = AntennaLocal(xl_);
-  const Vec2 exit = 0.5 * (pass.last + a_now);  // exit crossing: between the last read and now
-  const double exit_travel = (a_now - pass.last).norm();
+  // Exit crossing: between the last read and the first unread cycle.
+  const Vec2 exit = 0.5 * (pass.last + pass.first_miss);
+  const double exit_travel = (pass.first_miss - pass.last).norm();
   const Vec2 c_local = exit - pass.entry;
   const double L = c_local.norm();
   if (L < 1e-3) return 0;
-  const double path = 0.5 * (pass.last_path + path_) - pass.entry_path;
-  if (path > 1.02 * L + 1e-3 || std::fabs(WrapAngle(xl_.z() - pass.entry_heading)) > kMaxChordTurn) return 0;
   // Chord and the antenna's motion since the exit crossing, in the current antenna frame.
   const Mat2 RaT = Rot(xl_.z() + region_.antenna().theta).transpose();
   const Vec2 c = RaT * c_local;
@@ -212,8 +222,10 @@ Status CekfHt::Update(double t, const RfidScan& z) {
   int n_chorded = 0, n2 = 0, n1 = 0, n0 = 0;
   // Exits: first read cycle without a tag being passed.
   for (int k = passes.n - 1; k >= 0; --k) {
-    const Pass& ps = passes.p[k];
+    Pass& ps = passes.p[k];
     if (ScanHas(z, ps.tag)) continue;
+    if (ps.missed++ == 0) ps.first_miss = a_now;
+    if (ps.missed < options_.miss_reads) continue;  // not yet "no longer detected"
     auto r = ChordUpdate(ps, &x, &P);
     if (!r.ok()) return Diverge("chord update", r.status());
     if (*r == 0) {
@@ -244,11 +256,11 @@ Status CekfHt::Update(double t, const RfidScan& z) {
       p->entry_known = have_prev_ && !ScanHas(prev_scan_, i);
       p->entry = 0.5 * (prev_antenna_ + a_now);
       p->entry_travel = (a_now - prev_antenna_).norm();
-      p->entry_path = 0.5 * (prev_path_ + path_);
       p->entry_heading = xl_.z();
     }
     p->last = a_now;
     p->last_path = path_;
+    p->missed = 0;
   }
   // Cases 1-3 of the paper (case 3 only for tags without a chord update), at the updated x.
   Contacts contacts = contacts_;
@@ -272,7 +284,6 @@ Status CekfHt::Update(double t, const RfidScan& z) {
   passes_ = passes;
   have_prev_ = true;
   prev_antenna_ = a_now;
-  prev_path_ = path_;
   prev_scan_.tags.assign(z.tags.begin(), z.tags.end());
   return Status::Ok();
 }

@@ -19,8 +19,13 @@
 // sides are not clearly distinguishable (|d2+ - d2-| < 4, likelihood ratio < e^2) only the
 // along-the-chord component is used (a 1-D update), which is unambiguous.
 // Preconditions for a chord update: the entry was observed (the tag was not read in the read
-// cycle before its first read), the pass is straight (heading change < 5 deg, odometry path no
-// longer than 1.02 |c| + 1 mm). Otherwise the tag is handled by the faithful case 3.
+// cycle before its first read), the pass is straight (the local heading stayed within a 5 deg
+// range from the first read to the exit). Otherwise the tag is handled by the faithful case 3.
+// (Until the fix of issue 9 the straightness test compared the odometry path length with the
+// chord, 1.02 |c| + 1 mm; noise on every 3 ms increment makes the summed path ~1.18 |c|, so the
+// chord update never fired on noisy odometry and cekf_ht was identical to cekf.)
+// The exit is the first of `miss_reads` consecutive read cycles without the tag (Cekf's
+// option; the exit crossing lies between the last read and that cycle).
 // Cases 1 and 2 are unchanged; case 3 is replaced by the chord update for tags that get one.
 //
 // Measured (locsim, tests/scenarios/paper1_reader2.json, 20 runs, seeds 1-20): position RMSE
@@ -70,34 +75,40 @@ class CekfHt final : public Cekf {
     bool entry_known = false;
     Vec2 entry = Vec2::Zero();  // antenna position at the entry crossing (mid read period)
     double entry_travel = 0;    // antenna travel during the entry read period
-    double entry_path = 0;      // odometry path length at the entry crossing
     double entry_heading = 0;   // local heading at the first read
+    double turn_min = 0;        // range of the local heading since, relative to entry_heading
+    double turn_max = 0;
     Vec2 last = Vec2::Zero();   // antenna position at the last read
     double last_path = 0;
+    int missed = 0;                   // consecutive read cycles without the tag since the last read
+    Vec2 first_miss = Vec2::Zero();   // antenna position at the first of them
   };
   struct Passes {
     std::array<Pass, kMaxContacts> p;
     int n = 0;
   };
 
-  CekfHt(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg, const DetectionRegion& region)
-      : Cekf(std::move(map), cfg, region, Options()) {}
+  CekfHt(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg, const DetectionRegion& region,
+         const Options& options)
+      : Cekf(std::move(map), cfg, region, options) {}
   CekfHt(const CekfHt&) = default;
 
   Status Update(double t, const RfidScan& z) override;
   void OnTrackingStarted(double t, const RfidScan& z) override;
   void OnPredicted(const OdometryIncrement& u) override;
   void OnTrackingStopped() override;
-  // Snapshot: Cekf's, then xl (3 f64), path, have_prev (bool), prev_antenna (2), prev_path,
+  // Snapshot: Cekf's, then xl (3 f64), path, have_prev (bool), prev_antenna (2),
   // prev_scan (u32 count + tags), passes (u32 n, n x {tag u32, entry_known bool, entry 2,
-  // entry_travel, entry_path, entry_heading, last 2, last_path}) and ht_stats (3 i64).
+  // entry_travel, entry_heading, turn_min, turn_max, last 2, last_path, missed u32,
+  // first_miss 2}) and ht_stats (3 i64).
   void DoSaveState(ByteWriter& w) const override;
   Status DoLoadState(ByteReader& r) override;
   Status AdoptState(Estimator& loaded) override;
 
   Vec2 AntennaLocal(const Vec3& xl) const;
-  // Chord update of tag `pass.tag` at the first unread cycle into (x, P). Returns 0 (skipped),
-  // 1 (2-D) or 2 (1-D along the chord); INTERNAL iff S is not positive definite.
+  // Chord update of tag `pass.tag` at its exit (pass.first_miss: the antenna at the first
+  // unread cycle) into (x, P). Returns 0 (skipped), 1 (2-D) or 2 (1-D along the chord);
+  // INTERNAL iff S is not positive definite.
   StatusOr<int> ChordUpdate(const Pass& pass, Vec3* x, Mat3* P) const;
 
   // Filter state (local odometry frame since tracking started).
@@ -105,7 +116,6 @@ class CekfHt final : public Cekf {
   double path_ = 0;
   bool have_prev_ = false;
   Vec2 prev_antenna_ = Vec2::Zero();
-  double prev_path_ = 0;
   RfidScan prev_scan_;
   Passes passes_;
   HtStats ht_stats_;

@@ -29,6 +29,8 @@ class DeadReckoning final : public RfidKalmanFilter {
   DeadReckoning(const DeadReckoning&) = default;
 
   Status Update(double t, const RfidScan& z) override { return Status::Ok(); }
+  // The odometry-only baseline reports a divergence but does not re-localize.
+  bool RecoversFromInnovations() const override { return false; }
   Status AdoptState(Estimator& loaded) override;
 };
 

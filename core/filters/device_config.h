@@ -45,11 +45,16 @@ struct ImuNoiseConfig {
   double nominal_dt = 0.1;  // Ts, used for the first IMU sample
 };
 
+inline constexpr int kMaxMissReads = 50;
+
 struct FilterConfig {
   // "odometry", "cekf", "qekf", "pf", "ekf_wifi" (and improved variants under their own names).
   std::string kind = "cekf";
   int particles = 1000;          // pf
   bool speed_constraint = true;  // ekf_wifi: storage-area speed constraint on/off
+  // cekf, cekf_ht: consecutive read cycles without a tag before it counts as no longer
+  // detected (case 3 / the chord exit); in [1, kMaxMissReads]. 1 is the paper's.
+  int miss_reads = 1;
   uint64_t seed = 1;             // pf: per-device RNG seed (replays are reproducible)
 };
 

@@ -52,7 +52,7 @@ class Estimator {
  public:
   // Snapshot record header: magic "LCDS" (little-endian u32) and format version.
   static constexpr uint32_t kStateMagic = 0x5344434c;
-  static constexpr uint32_t kStateVersion = 1;
+  static constexpr uint32_t kStateVersion = 2;  // 2: innovation monitor, rolling fixes, cekf_ht passes (issue 9)
 
   virtual ~Estimator() = default;
 

@@ -36,12 +36,23 @@ StatusOr<FilterSpec> ParseFilterSpec(std::string_view spec) {
   out.kind = std::string(kind);
   if (colon == std::string_view::npos) return out;
   const std::string_view arg = spec.substr(colon + 1);
-  if (kind == "pf") {
+  // A decimal integer, or 0 (out of every range below) if `a` is not one.
+  auto integer = [](std::string_view a) {
     int64_t n = 0;
-    const auto [p, ec] = std::from_chars(arg.data(), arg.data() + arg.size(), n);
-    if (ec != std::errc() || p != arg.data() + arg.size()) n = 0;  // not an integer: out of range below
+    const auto [p, ec] = std::from_chars(a.data(), a.data() + a.size(), n);
+    return ec != std::errc() || p != a.data() + a.size() ? int64_t{0} : n;
+  };
+  constexpr std::string_view kMissReads = "miss_reads=";
+  if (kind == "pf") {
+    const int64_t n = integer(arg);
     LOCD_RETURN_IF_ERROR(CheckParticleCount(n).WithPrefix(what));
     out.particles = static_cast<int>(n);
+  } else if ((kind == "cekf" || kind == "cekf_ht") && arg.substr(0, kMissReads.size()) == kMissReads) {
+    const int64_t n = integer(arg.substr(kMissReads.size()));
+    if (n < 1 || n > kMaxMissReads)
+      return Status::InvalidArgument(what + ": miss_reads must be an integer in [1, " + std::to_string(kMaxMissReads) +
+                                     "]");
+    out.miss_reads = static_cast<int>(n);
   } else if ((kind == "ekf_wifi" || kind == "ekf_wifi_mh") && (arg == "unconstrained" || arg == "constrained")) {
     out.speed_constraint = arg == "constrained";
   } else {
@@ -55,6 +66,7 @@ Status ParseFilterSpec(std::string_view spec, FilterConfig* out) {
   out->kind = s.kind;
   if (s.particles) out->particles = *s.particles;
   if (s.speed_constraint) out->speed_constraint = *s.speed_constraint;
+  if (s.miss_reads) out->miss_reads = *s.miss_reads;
   return Status::Ok();
 }
 

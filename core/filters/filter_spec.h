@@ -6,6 +6,8 @@
 //   - for "pf": the particle count, a decimal integer in [1, kMaxParticles];
 //   - for "ekf_wifi" and "ekf_wifi_mh": "constrained" or "unconstrained" (the storage-area
 //     speed constraint);
+//   - for "cekf" and "cekf_ht": "miss_reads=N", N a decimal integer in [1, kMaxMissReads]
+//     (FilterConfig::miss_reads);
 // no other kind takes an option. Case-sensitive, no white space.
 //
 // Thread safety: free functions over values.
@@ -42,6 +44,7 @@ struct FilterSpec {
   std::string kind;
   std::optional<int> particles;          // "pf:N"
   std::optional<bool> speed_constraint;  // "ekf_wifi:constrained" / ":unconstrained"
+  std::optional<int> miss_reads;         // "cekf:miss_reads=3"
 };
 
 // Parses a spec. INVALID_ARGUMENT naming the spec, e.g.
@@ -50,7 +53,8 @@ struct FilterSpec {
 //   "filter 'cekf:3': 'cekf' takes no option '3'".
 StatusOr<FilterSpec> ParseFilterSpec(std::string_view spec);
 
-// Parses `spec` and sets kind (and particles / speed_constraint where the spec gives them) of
+// Parses `spec` and sets kind (and particles / speed_constraint / miss_reads where the spec
+// gives them) of
 // `out`; other fields (seed) are kept. On error `out` is unchanged.
 Status ParseFilterSpec(std::string_view spec, FilterConfig* out);
 

@@ -1,5 +1,6 @@
 #include "core/filters/global_localization.h"
 
+#include <Eigen/Cholesky>
 #include <cmath>
 
 #include "core/common/byte_io.h"
@@ -53,6 +54,7 @@ void GlobalLocalization::Reset() {
   xl_prev_scan_.setZero();
   prev_scan_.tags.clear();
   first_.reset();
+  fix_.reset();
 }
 
 void GlobalLocalization::Predict(const OdometryIncrement& u) {
@@ -147,7 +149,16 @@ std::optional<GlobalLocalization::Result> GlobalLocalization::Correct(const Rfid
       Jo.topRows<2>() = lever * th_eo;
       Mat3 P = Ji * di.C * Ji.transpose() + Jj * dj.C * Jj.transpose() + Jo * Pl_ * Jo.transpose();
       r.P = 0.5 * (P + P.transpose());
+      const Eigen::LLT<Mat3> llt(r.P);
+      if (!r.x.allFinite() || !r.P.allFinite() || llt.info() != Eigen::Success) {
+        Reset();  // degenerate geometry: start over rather than give a broken prior
+        return std::nullopt;
+      }
       out = r;
+      // Roll on: the second detection is the first of the next fix.
+      first_ = dj;
+      Pl_.setZero();
+      fix_ = Fix{r.x, r.P, dj.xl};
       break;
     }
   }
@@ -159,7 +170,7 @@ std::optional<GlobalLocalization::Result> GlobalLocalization::Correct(const Rfid
 
 // State record: xl (3 f64), Pl (9), have_prev_scan (bool), xl_prev_scan (3), prev_scan (u32
 // count + tag indices), has_first (bool) [+ first detection: tag u32, xl 3, zhat 2, C 4, entry
-// bool, xl_prev 3].
+// bool, xl_prev 3], has_fix (bool) [+ latest fix: x 3, P 9, local pose 3].
 void GlobalLocalization::SaveState(ByteWriter& w) const {
   w.Mat(xl_);
   w.Mat(Pl_);
@@ -168,6 +179,12 @@ void GlobalLocalization::SaveState(ByteWriter& w) const {
   WriteIndices(w, prev_scan_.tags);
   w.Bool(first_.has_value());
   if (first_) SaveDetection(w, *first_);
+  w.Bool(fix_.has_value());
+  if (fix_) {
+    w.Mat(fix_->x);
+    w.Mat(fix_->P);
+    w.Mat(fix_->xl);
+  }
 }
 
 bool GlobalLocalization::LoadState(ByteReader& r, size_t num_tags) {
@@ -181,6 +198,15 @@ bool GlobalLocalization::LoadState(ByteReader& r, size_t num_tags) {
   r.Bool(&has_first);
   next.first_.reset();
   if (has_first) LoadDetection(r, num_tags, &next.first_.emplace());
+  bool has_fix = false;
+  r.Bool(&has_fix);
+  next.fix_.reset();
+  if (has_fix) {
+    Fix& f = next.fix_.emplace();
+    ReadFinite(r, &f.x, "global localization fix pose");
+    ReadFinite(r, &f.P, "global localization fix covariance");
+    ReadFinite(r, &f.xl, "global localization fix local pose");
+  }
   if (!r.ok()) return false;
   *this = std::move(next);
   return true;
@@ -204,6 +230,27 @@ bool GlobalLocalization::LoadResult(ByteReader& r, size_t num_tags, Result* res)
   if (!r.ok()) return false;
   *res = x;
   return true;
+}
+
+std::optional<GlobalLocalization::Carried> GlobalLocalization::CarriedFix() const {
+  if (!fix_) return std::nullopt;
+  // Motion since the fix in the local frame, rotated into the site frame.
+  const double rot = fix_->x.z() - fix_->xl.z();
+  const Vec2 d = Rot(rot) * (xl_.head<2>() - fix_->xl.head<2>());
+  Carried c;
+  c.x << fix_->x.head<2>() + d, WrapAngle(fix_->x.z() + xl_.z() - fix_->xl.z());
+  Mat3 J = Mat3::Identity();  // d x / d x_f
+  J.block<2, 1>(0, 2) = kS * d;
+  Mat3 G = Mat3::Identity();  // local -> site frame
+  G.topLeftCorner<2, 2>() = Rot(rot);
+  const Mat3 P = J * fix_->P * J.transpose() + G * Pl_ * G.transpose();
+  c.P = 0.5 * (P + P.transpose());
+  return c;
+}
+
+std::string GlobalLocalization::TrackingReason(const Result& r, const SiteMap& map) {
+  return "tracking since global localization from tags '" + map.tag(r.first.tag).id + "' and '" +
+         map.tag(r.second.tag).id + "'";
 }
 
 std::string GlobalLocalization::reason(const SiteMap& map) const {

@@ -44,7 +44,14 @@
 //
 // A second tag read in the same cycle as the first, or whose estimated local baseline is
 // shorter than 1 mm, is not used (the heading would be undefined); localization waits for the
-// next distinct tag.
+// next distinct tag. A result whose pose is not finite or whose covariance is not positive
+// definite (degenerate geometry) is not returned: localization starts over (Reset).
+//
+// Rolling fixes. After a result the second detection becomes the first one (P^l restarts at
+// 0), so every later first read of a distinct tag gives a new two-tag fix. Filters keep
+// feeding it while they track: CarriedFix() is the latest fix carried forward by the odometry
+// since, an estimate independent of the filter's own, used to re-draw the particles of a PF
+// re-initialization and to recover a filter whose innovations say it diverged.
 //
 // Thread safety: not thread-safe; owned by one filter.
 #pragma once
@@ -93,9 +100,21 @@ class GlobalLocalization {
   void Predict(const OdometryIncrement& u);
 
   // Processes one read cycle (tag indices valid for `map`, checked by the caller). Returns the
-  // global pose and covariance iff this cycle completed global localization; the object then
-  // stays as it is until Reset().
+  // global pose and covariance iff this cycle completed a two-tag fix (finite pose, positive
+  // definite covariance); localization then rolls on (see above).
   std::optional<Result> Correct(const RfidScan& z, const SiteMap& map);
+
+  // The latest fix carried forward to the current local pose: pose x_f (+) the local motion
+  // since the fix, covariance J P_f J^T + (the odometry covariance since the fix, rotated into
+  // the site frame). Empty until a first fix (and after Reset).
+  struct Carried {
+    Vec3 x = Vec3::Zero();
+    Mat3 P = Mat3::Identity();
+  };
+  std::optional<Carried> CarriedFix() const;
+
+  // "tracking since global localization from tags 'T1' and 'T2'".
+  static std::string TrackingReason(const Result& r, const SiteMap& map);
 
   // Human-readable state, e.g. "waiting for a second distinct tag (first 'T3-4')".
   std::string reason(const SiteMap& map) const;
@@ -134,6 +153,14 @@ class GlobalLocalization {
   Vec3 xl_prev_scan_ = Vec3::Zero();
   RfidScan prev_scan_;
   std::optional<Detection> first_;
+  // The latest fix: pose, covariance and the local pose it was computed for (the second
+  // detection's). Pl_ holds the odometry covariance since then.
+  struct Fix {
+    Vec3 x = Vec3::Zero();
+    Mat3 P = Mat3::Zero();
+    Vec3 xl = Vec3::Zero();
+  };
+  std::optional<Fix> fix_;
 };
 
 }  // namespace locd

@@ -129,6 +129,10 @@ Estimate ParticleFilter::estimate() const {
   e.pose = m_.mean;
   e.cov = m_.cov;
   e.reason = status_ == TrackStatus::kDiverged ? reason_ + "; " + gl_.reason(*map_) : reason_;
+  if (status_ == TrackStatus::kTracking && monitor_.inconsistent()) {
+    e.status = TrackStatus::kDiverged;
+    e.reason = monitor_.reason();
+  }
   return e;
 }
 
@@ -184,6 +188,7 @@ Status ParticleFilter::Check(const Moments& m, const std::string& what) {
   status_ = TrackStatus::kDiverged;
   reason_ = "diverged: " + what + ": " + st.message() + "; re-running global localization";
   gl_.Reset();
+  monitor_.Reset();
   return Status::Internal("pf: " + what + ": " + st.message());
 }
 
@@ -250,6 +255,7 @@ Status ParticleFilter::Predict(double t, const OdometryIncrement& u) {
   }
   p_.Swap(q_);
   m_ = m;
+  gl_.Predict(u);  // rolling two-tag fixes while tracking
   t_ = t;
   return Status::Ok();
 }
@@ -351,33 +357,38 @@ void ParticleFilter::Resample() {
 void ParticleFilter::ReinitInRegion(TagIndex i) {
   const Vec2 t = map_->tag(i).pos;
   const double w = 1.0 / n_;
+  const std::optional<GlobalLocalization::Carried> fix = gl_.CarriedFix();
+  const double th0 = fix ? fix->x.z() : 0.0;
+  const double sth = fix ? std::sqrt(fix->P(2, 2)) : 0.0;
   for (int j = 0; j < n_; ++j) {
-    const double th = p_.th[j];
+    // Heading: from the latest two-tag fix carried forward (the particles' own headings may be
+    // far off after a divergence); only without any fix the particle keeps its heading.
+    const double th = fix ? WrapAngle(th0 + sth * rng_.Normal()) : p_.th[j];
     const double u1 = rng_.Uniform(), u2 = rng_.Uniform();
     const Vec2 pos = region_.VehiclePositionFor(t, th, region_.SampleArea(u1, u2));
     q_.x[j] = pos.x();
     q_.y[j] = pos.y();
     q_.th[j] = th;
-    q_.c[j] = p_.c[j];
-    q_.s[j] = p_.s[j];
+    q_.c[j] = fix ? std::cos(th) : p_.c[j];
+    q_.s[j] = fix ? std::sin(th) : p_.s[j];
     q_.w[j] = w;
   }
 }
 
 Status ParticleFilter::Correct(double t, const RfidScan& z) {
   LOCD_RETURN_IF_ERROR(ValidateScan(z, map_->tags().size()));
-  if (status_ != TrackStatus::kTracking) {
-    auto r = gl_.Correct(z, *map_);
+  // The two-tag fix of this cycle, if any: starts tracking, re-draws headings at a
+  // re-initialization, re-initializes after a divergence. Nothing below fails before the
+  // fix is used, except the health check, which restarts localization anyway.
+  const std::optional<GlobalLocalization::Result> fix = gl_.Correct(z, *map_);
+  const bool tracking = status_ == TrackStatus::kTracking;
+  if (tracking) monitor_.Observe(z, m_.mean, m_.cov, *map_, region_, R_);  // at the prior
+  if (!tracking || (monitor_.inconsistent() && fix)) {
     t_ = t;
-    if (!r) return Status::Ok();
-    if (!r->x.allFinite() || !CheckCovariance(r->P).ok()) {
-      gl_.Reset();
-      return Status::Ok();
-    }
-    SampleGaussian(r->x, r->P);
+    if (!fix) return Status::Ok();
+    SampleGaussian(fix->x, fix->P);
     status_ = TrackStatus::kTracking;
-    reason_ = "tracking since global localization from tags '" + map_->tag(r->first.tag).id + "' and '" +
-              map_->tag(r->second.tag).id + "'";
+    reason_ = monitor_.StartTracking(*fix, *map_, tracking);
     return Status::Ok();
   }
   std::vector<double>& w = q_.w;
@@ -471,6 +482,7 @@ Status ParticleFilter::DoSetPose(double t, const Vec3& pose, const Mat3& cov) {
   status_ = TrackStatus::kTracking;
   reason_ = "tracking from a manually set pose";
   gl_.Reset();
+  monitor_.Reset();
   return Status::Ok();
 }
 
@@ -483,11 +495,12 @@ void ParticleFilter::DoReset() {
   m_ = Moments();
   rng_ = PfRandom(seed_);
   stats_ = Stats();
+  monitor_ = InnovationMonitor();
 }
 
 // State record: particle count (u32), t, status (u8), reason (str), global localization,
-// stats (3 i64), RNG engine state (4 u64), moments (mean 3 f64, cov 9), then while tracking
-// the particle arrays x, y, th, c, s, w (N f64 each).
+// stats (3 i64), RNG engine state (4 u64), moments (mean 3 f64, cov 9), innovation monitor,
+// then while tracking the particle arrays x, y, th, c, s, w (N f64 each).
 void ParticleFilter::DoSaveState(ByteWriter& w) const {
   w.U32(static_cast<uint32_t>(n_));
   w.F64(t_);
@@ -500,6 +513,7 @@ void ParticleFilter::DoSaveState(ByteWriter& w) const {
   for (uint64_t v : rng_.state()) w.U64(v);
   w.Mat(m_.mean);
   w.Mat(m_.cov);
+  monitor_.SaveState(w);
   if (status_ != TrackStatus::kTracking) return;
   for (const std::vector<double>* v : {&p_.x, &p_.y, &p_.th, &p_.c, &p_.s, &p_.w}) w.F64Array(v->data(), n_);
 }
@@ -522,6 +536,7 @@ Status ParticleFilter::DoLoadState(ByteReader& r) {
   if (r.ok() && !rng_.SetState(rng)) r.Fail("rng: all-zero engine state");
   ReadFinite(r, &m_.mean, "moments mean");
   ReadFinite(r, &m_.cov, "moments covariance");
+  monitor_.LoadState(r, map_->tags().size());
   if (!r.ok() || status_ != TrackStatus::kTracking) return r.status();
   for (std::vector<double>* v : {&p_.x, &p_.y, &p_.th, &p_.c, &p_.s, &p_.w}) {
     if (!r.F64Array(v->data(), n_)) return r.status();

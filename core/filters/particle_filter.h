@@ -19,9 +19,12 @@
 //   - "seen nothing": every tag near the particle cloud that was NOT read in this cycle
 //     gives w_j *= (1 - p_ij), so particles that would have seen a tag lose weight;
 //   - if the read tags leave no weight (sum w < 1e-12), the set is re-initialized: each
-//     particle keeps its heading and is placed uniformly in the slice of the detection region
-//     R_i of the first read tag at that heading (DetectionRegion::SampleArea /
-//     VehiclePositionFor);
+//     particle draws its heading from the latest two-tag fix carried forward by the odometry
+//     (GlobalLocalization::CarriedFix, fed while tracking; only without any fix, e.g. after
+//     SetPose, it keeps its own heading) and is placed uniformly in the slice of the detection
+//     region R_i of the first read tag at that heading (DetectionRegion::SampleArea /
+//     VehiclePositionFor). Keeping the particles' headings let the set sit > 90 deg off on
+//     real odometry for minutes;
 //   - if only the "seen nothing" factors remove all weight (e.g. a missing tag), they are
 //     ignored for this cycle;
 //   - weights are normalized; resampling (systematic / low-variance) follows every cycle with
@@ -35,6 +38,10 @@
 // Estimate: weighted mean of x, y; circular weighted mean of theta; weighted covariance with
 // heading differences wrapped around that mean, plus 1e-12 on the diagonal (a collapsed
 // particle set is not a numerical failure).
+//
+// Divergence from the innovations: as in RfidKalmanFilter (InnovationMonitor on the moments
+// before each read cycle; status `diverged` while inconsistent; re-drawn from N(x0, P0) of the
+// next two-tag fix).
 //
 // Health check and input handling as in RfidKalmanFilter: updates are computed into second
 // buffers and swapped in only if the particle cloud's moments are finite and the covariance
@@ -63,6 +70,7 @@
 #include "core/filters/device_config.h"
 #include "core/filters/estimator.h"
 #include "core/filters/global_localization.h"
+#include "core/filters/innovation_monitor.h"
 #include "core/filters/pf_random.h"
 #include "core/map/site_map.h"
 #include "core/models/detection_region.h"
@@ -90,7 +98,8 @@ class ParticleFilter final : public Estimator {
   std::unique_ptr<Estimator> Clone() const override;
   size_t MemoryBytes() const override;
 
-  TrackStatus status() const { return status_; }
+  TrackStatus status() const { return estimate().status; }
+  const InnovationMonitor& monitor() const { return monitor_; }
   int particles() const { return n_; }
   const Stats& stats() const { return stats_; }
   // Test hook: the next update fails the health check as if a particle were non-finite.
@@ -153,7 +162,8 @@ class ParticleFilter final : public Estimator {
   double t_ = 0;
   TrackStatus status_ = TrackStatus::kInitializing;
   std::string reason_;
-  GlobalLocalization gl_;
+  GlobalLocalization gl_;  // initial localization, then rolling fixes
+  InnovationMonitor monitor_;
   Stats stats_;
   bool inject_failure_ = false;
 

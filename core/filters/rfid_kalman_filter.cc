@@ -33,6 +33,10 @@ Estimate RfidKalmanFilter::estimate() const {
   e.pose = x_;
   e.cov = P_;
   e.reason = status_ == TrackStatus::kDiverged ? reason_ + "; " + gl_.reason(*map_) : reason_;
+  if (status_ == TrackStatus::kTracking && monitor_.inconsistent()) {
+    e.status = TrackStatus::kDiverged;
+    e.reason = monitor_.reason();
+  }
   return e;
 }
 
@@ -57,6 +61,7 @@ Status RfidKalmanFilter::Diverge(const std::string& what, const Status& why) {
   status_ = TrackStatus::kDiverged;
   reason_ = "diverged: " + what + ": " + why.message() + "; re-running global localization";
   gl_.Reset();
+  monitor_.Reset();
   OnTrackingStopped();
   return Status::Internal(std::string(kind()) + ": " + what + ": " + why.message());
 }
@@ -74,6 +79,7 @@ Status RfidKalmanFilter::Predict(double t, const OdometryIncrement& u) {
   const Vec3 x = OdometryModel::f(x_, u);
   const Mat3 P = Phi * P_ * Phi.transpose() + W * odometry_.Q(u) * W.transpose();
   LOCD_RETURN_IF_ERROR(CommitState(x, P, "motion update"));
+  gl_.Predict(u);  // rolling fixes (after the commit: a failed update changes nothing)
   t_ = t;
   OnPredicted(u);
   return Status::Ok();
@@ -81,26 +87,28 @@ Status RfidKalmanFilter::Predict(double t, const OdometryIncrement& u) {
 
 Status RfidKalmanFilter::Correct(double t, const RfidScan& z) {
   LOCD_RETURN_IF_ERROR(ValidateScan(z, map_->tags().size()));
-  if (status_ != TrackStatus::kTracking) {
-    auto r = gl_.Correct(z, *map_);
-    t_ = t;
-    if (!r) return Status::Ok();
-    if (!r->x.allFinite() || !CheckCovariance(r->P).ok()) {
-      // Degenerate geometry; start over rather than track from a broken prior.
-      gl_.Reset();
-      return Status::Ok();
-    }
-    x_ = r->x;
-    P_ = r->P;
-    gl_result_ = r;
-    status_ = TrackStatus::kTracking;
-    reason_ = "tracking since global localization from tags '" + map_->tag(r->first.tag).id + "' and '" +
-              map_->tag(r->second.tag).id + "'";
-    OnTrackingStarted(t, z);
+  const bool tracking = status_ == TrackStatus::kTracking;
+  InnovationMonitor monitor = monitor_;
+  if (tracking) {
+    monitor.Observe(z, x_, P_, *map_, region_, R_);  // at the prior, before this cycle's update
+    LOCD_RETURN_IF_ERROR(Update(t, z));               // on error nothing was committed
+  }
+  std::optional<GlobalLocalization::Result> fix = gl_.Correct(z, *map_);
+  t_ = t;
+  const bool recover = tracking && monitor.inconsistent() && fix && RecoversFromInnovations();
+  if (tracking && !recover) {
+    monitor_ = monitor;
     return Status::Ok();
   }
-  LOCD_RETURN_IF_ERROR(Update(t, z));
-  t_ = t;
+  if (!fix) return Status::Ok();
+  // Start tracking (initial localization), or re-initialize after a divergence.
+  x_ = fix->x;
+  P_ = fix->P;
+  gl_result_ = fix;
+  status_ = TrackStatus::kTracking;
+  reason_ = monitor.StartTracking(*fix, *map_, recover);
+  monitor_ = monitor;
+  OnTrackingStarted(t, z);
   return Status::Ok();
 }
 
@@ -112,6 +120,7 @@ Status RfidKalmanFilter::DoSetPose(double t, const Vec3& pose, const Mat3& cov) 
   reason_ = "tracking from a manually set pose";
   gl_.Reset();
   gl_result_.reset();
+  monitor_.Reset();
   OnTrackingStarted(t, RfidScan{});
   return Status::Ok();
 }
@@ -123,13 +132,15 @@ void RfidKalmanFilter::DoReset() {
   status_ = TrackStatus::kInitializing;
   gl_.Reset();
   gl_result_.reset();
+  monitor_ = InnovationMonitor();
   reason_ = gl_.reason(*map_);
   inject_failure_ = false;
   OnTrackingStopped();
 }
 
 // State record: x (3 f64), P (9), t, status (u8), reason (str), global localization
-// (GlobalLocalization::SaveState), has_result (bool) [+ GlobalLocalization::SaveResult].
+// (GlobalLocalization::SaveState), has_result (bool) [+ GlobalLocalization::SaveResult],
+// innovation monitor (InnovationMonitor::SaveState).
 void RfidKalmanFilter::DoSaveState(ByteWriter& w) const {
   w.Mat(x_);
   w.Mat(P_);
@@ -139,6 +150,7 @@ void RfidKalmanFilter::DoSaveState(ByteWriter& w) const {
   gl_.SaveState(w);
   w.Bool(gl_result_.has_value());
   if (gl_result_) GlobalLocalization::SaveResult(w, *gl_result_);
+  monitor_.SaveState(w);
 }
 
 Status RfidKalmanFilter::DoLoadState(ByteReader& r) {
@@ -153,6 +165,7 @@ Status RfidKalmanFilter::DoLoadState(ByteReader& r) {
   r.Bool(&has_result);
   gl_result_.reset();
   if (has_result) GlobalLocalization::LoadResult(r, num_tags, &gl_result_.emplace());
+  monitor_.LoadState(r, num_tags);
   return r.status();
 }
 

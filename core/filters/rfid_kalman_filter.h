@@ -8,11 +8,16 @@
 // Status and reset policy:
 //   initializing  until global localization has seen two distinct tags (or SetPose);
 //   tracking      afterwards;
-//   diverged      after a motion or measurement update produced a non-finite state or a
+//   diverged      (a) after a motion or measurement update produced a non-finite state or a
 //                 covariance that fails Estimator::CheckCovariance: that update is dropped
 //                 (x, P stay at the last good values and are still reported), INTERNAL is
 //                 returned, and global localization restarts from scratch; the filter is
-//                 tracking again once it yields a pose (or on SetPose).
+//                 tracking again once it yields a pose (or on SetPose);
+//                 (b) while the read tags are inconsistent with the estimate
+//                 (InnovationMonitor, windowed NIS): the filter keeps running and is
+//                 re-initialized from the next rolling two-tag fix (GlobalLocalization, fed
+//                 while tracking), then tracking again. DeadReckoning reports (b) but does
+//                 not re-initialize (it is the odometry-only baseline).
 // Bad input (non-finite odometry, tag index out of range or duplicated) returns
 // INVALID_ARGUMENT and changes nothing.
 //
@@ -27,6 +32,7 @@
 #include "core/filters/device_config.h"
 #include "core/filters/estimator.h"
 #include "core/filters/global_localization.h"
+#include "core/filters/innovation_monitor.h"
 #include "core/map/site_map.h"
 #include "core/models/detection_region.h"
 #include "core/models/odometry_model.h"
@@ -38,7 +44,9 @@ class RfidKalmanFilter : public Estimator {
  public:
   Estimate estimate() const override;
 
-  TrackStatus status() const { return status_; }
+  // kDiverged also while the innovation monitor says inconsistent (see above).
+  TrackStatus status() const { return estimate().status; }
+  const InnovationMonitor& monitor() const { return monitor_; }
 
   // Test hook: the next state commit (motion or measurement update) fails the health check
   // as if P had a non-finite entry. Not part of state snapshots (LoadState keeps it).
@@ -52,7 +60,7 @@ class RfidKalmanFilter : public Estimator {
   RfidKalmanFilter& operator=(const RfidKalmanFilter&) = default;
 
   // Snapshot of the state below (x, P, t, status, reason, global localization and its
-  // result). Subclasses with state of their own override all three hooks; their DoSaveState
+  // result, the innovation monitor). Subclasses with state of their own override all three hooks; their DoSaveState
   // and DoLoadState call these first.
   void DoSaveState(ByteWriter& w) const override;
   Status DoLoadState(ByteReader& r) override;
@@ -68,6 +76,9 @@ class RfidKalmanFilter : public Estimator {
   virtual void OnPredicted(const OdometryIncrement& u) {}
   // Called when tracking stops (Reset, divergence).
   virtual void OnTrackingStopped() {}
+  // True iff the filter re-initializes from a two-tag fix after the innovation monitor found
+  // it inconsistent.
+  virtual bool RecoversFromInnovations() const { return true; }
 
   // Health check, then commit: returns OK and sets x_ (heading wrapped), P_ (symmetrized)
   // iff x is finite and P passes CheckCovariance; otherwise marks the filter diverged
@@ -93,9 +104,10 @@ class RfidKalmanFilter : public Estimator {
   double t_ = 0;
   TrackStatus status_ = TrackStatus::kInitializing;
   std::string reason_;
-  GlobalLocalization gl_;
+  GlobalLocalization gl_;  // fed in every state: initial localization, then rolling fixes
   // The global localization that started the current tracking period (empty after SetPose).
   std::optional<GlobalLocalization::Result> gl_result_;
+  InnovationMonitor monitor_;
 
  private:
   Status Predict(double t, const OdometryIncrement& u) final;

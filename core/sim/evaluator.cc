@@ -77,6 +77,7 @@ StatusOr<FilterRunResult> RunFilter(const std::vector<ReplayStep>& steps, const 
   Scorer scorer(setup.score_heading);
   double motion_ns = 0, meas_ns = 0;
   double first_t = -1;
+  double silent_since = -1;  // start of the current stretch > kSilentError while tracking
   for (const ReplayStep& s : steps) {
     if (s.is_truth) {
       const Estimate e = est->estimate();
@@ -87,6 +88,13 @@ StatusOr<FilterRunResult> RunFilter(const std::vector<ReplayStep>& steps, const 
       if (res.initialized) {
         scorer.Add(e, s.truth);
         if (e.status != TrackStatus::kTracking) ++res.not_tracking_steps;
+        const double err = std::hypot(e.pose.x() - s.truth.x, e.pose.y() - s.truth.y);
+        if (e.status == TrackStatus::kTracking && err > kSilentError) {
+          if (silent_since < 0) silent_since = s.t;
+          res.longest_silent_error_s = std::max(res.longest_silent_error_s, s.t - silent_since);
+        } else {
+          silent_since = -1;
+        }
       }
       continue;
     }
@@ -122,7 +130,7 @@ std::vector<FilterSummary> Summarize(const std::vector<std::string>& specs,
   for (size_t f = 0; f < specs.size(); ++f) {
     FilterSummary s;
     s.spec = specs[f];
-    std::vector<double> init, steps, rmse, med, p95, head, nees, inb, mot, meas, step;
+    std::vector<double> init, steps, rmse, med, p95, head, nees, inb, mot, meas, step, div, silent;
     for (const auto& run : per_run) {
       const FilterRunResult& r = run[f];
       ++s.runs;
@@ -141,6 +149,8 @@ std::vector<FilterSummary> Summarize(const std::vector<std::string>& specs,
       head.push_back(r.metrics.heading_rmse);
       nees.push_back(r.metrics.mean_nees);
       inb.push_back(r.metrics.nees_in_bound);
+      div.push_back(static_cast<double>(r.not_tracking_steps) / static_cast<double>(r.metrics.steps));
+      silent.push_back(r.longest_silent_error_s);
     }
     s.init_time = sim::Summarize(init);
     s.steps = sim::Summarize(steps);
@@ -153,6 +163,8 @@ std::vector<FilterSummary> Summarize(const std::vector<std::string>& specs,
     s.motion_us = sim::Summarize(mot);
     s.measurement_us = sim::Summarize(meas);
     s.step_us = sim::Summarize(step);
+    s.diverged_fraction = sim::Summarize(div);
+    s.longest_silent_error_s = sim::Summarize(silent);
     out.push_back(std::move(s));
   }
   return out;
@@ -254,6 +266,8 @@ nlohmann::ordered_json EvaluationToJson(const Evaluation& e) {
     f["motion_update_us"] = SpreadJson(s.motion_us);
     f["measurement_update_us"] = SpreadJson(s.measurement_us);
     f["step_us"] = SpreadJson(s.step_us);
+    f["diverged_steps_fraction"] = SpreadJson(s.diverged_fraction);
+    f["longest_silent_error_s"] = SpreadJson(s.longest_silent_error_s);  // error > 0.5 m while `tracking`
     f["apply_errors"] = s.apply_errors;
     if (!s.first_error.empty()) f["first_error"] = s.first_error;
     filters[s.spec] = std::move(f);
@@ -269,8 +283,8 @@ std::string EvaluationTable(const Evaluation& e) {
                 e.scenario.c_str(), e.runs, static_cast<unsigned long long>(e.seed),
                 static_cast<unsigned long long>(e.seed + e.runs - 1));
   out += buf;
-  std::snprintf(buf, sizeof buf, "%-24s %7s %7s  %-30s %9s %8s %9s %9s %7s %9s\n", "filter", "init", "init_s",
-                "position RMSE mm", "median_mm", "p95_mm", "head_deg", "NEES", "in95%", "step_us");
+  std::snprintf(buf, sizeof buf, "%-24s %7s %7s  %-30s %9s %8s %9s %9s %7s %9s %6s %9s\n", "filter", "init", "init_s",
+                "position RMSE mm", "median_mm", "p95_mm", "head_deg", "NEES", "in95%", "step_us", "div%", "silent_s");
   out += buf;
   const double deg = 180.0 / std::numbers::pi;
   for (const FilterSummary& s : e.summary) {
@@ -285,9 +299,10 @@ std::string EvaluationTable(const Evaluation& e) {
       std::snprintf(init, sizeof init, "%d/%d", s.initialized_runs, s.runs);
       if (e.score_heading) std::snprintf(head, sizeof head, "%.2f", s.heading_rmse.mean * deg);
       else std::snprintf(head, sizeof head, "-");
-      std::snprintf(buf, sizeof buf, "%-24s %7s %7.2f  %-30s %9.1f %8.1f %9s %9.2f %7.1f %9.2f\n", s.spec.c_str(),
-                    init, s.init_time.mean, rmse, s.position_median.mean * 1e3, s.position_p95.mean * 1e3, head,
-                    s.mean_nees.mean, s.nees_in_bound.mean * 100, s.step_us.mean);
+      std::snprintf(buf, sizeof buf, "%-24s %7s %7.2f  %-30s %9.1f %8.1f %9s %9.2f %7.1f %9.2f %6.2f %9.1f\n",
+                    s.spec.c_str(), init, s.init_time.mean, rmse, s.position_median.mean * 1e3,
+                    s.position_p95.mean * 1e3, head, s.mean_nees.mean, s.nees_in_bound.mean * 100, s.step_us.mean,
+                    s.diverged_fraction.mean * 100, s.longest_silent_error_s.max);
       out += buf;
     }
     if (s.apply_errors) {
@@ -298,6 +313,8 @@ std::string EvaluationTable(const Evaluation& e) {
   out += e.score_heading ? "NEES: 3-DOF pose (x, y, wrapped heading), mean over scored steps; in95%: steps with NEES <= chi2_3(0.95) = 7.815\n"
                          : "NEES: 2-DOF position (truth heading not scored); in95%: steps with NEES <= chi2_2(0.95) = 5.991\n";
   out += "step_us: mean cost of one motion update + one measurement update (Estimator::Apply), microseconds\n";
+  out += "div%: scored steps whose status was not `tracking` (diverged), mean over runs; silent_s: longest stretch\n"
+         "  with a position error > 0.5 m while reporting `tracking`, max over runs (RFID scale)\n";
   return out;
 }
 

@@ -58,7 +58,14 @@ struct FilterRunResult {
   size_t apply_errors = 0;
   std::string first_error;
   size_t not_tracking_steps = 0;  // scored steps whose status was not `tracking`
+  // Longest stretch (s) of scored steps with a position error above kSilentError while the
+  // filter reported `tracking`: a silent divergence (issue 9: 39 s more than 0.5 m off).
+  double longest_silent_error_s = 0;
 };
+
+// Position error above which a step that reports `tracking` counts as silently diverged (RFID
+// scale; the Wi-Fi filters' errors are metres by design, their figure is not meaningful).
+inline constexpr double kSilentError = 0.5;  // m
 
 // Called after every event with the step and the estimate after it (locsim replay --poses).
 using PoseCallback = std::function<void(const ReplayStep&, const Estimate&)>;
@@ -81,6 +88,8 @@ struct FilterSummary {
   int initialized_runs = 0;
   Spread init_time, steps, position_rmse, position_median, position_p95, heading_rmse, mean_nees,
       nees_in_bound, motion_us, measurement_us, step_us;
+  Spread diverged_fraction;       // of scored steps reporting `diverged` (or initializing again)
+  Spread longest_silent_error_s;  // FilterRunResult::longest_silent_error_s
   size_t apply_errors = 0;
   std::string first_error;
 };

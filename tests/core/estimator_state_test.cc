@@ -392,10 +392,10 @@ TEST(EstimatorStateHeader, AnotherVersionIsRefusedWithBothVersions) {
   std::unique_ptr<Estimator> e = Make(ConfigFor("pf", RfidRun(), 100), RfidRun());
   const std::string before = Snapshot(*e);
   std::string bad = snap;
-  bad[4] = 2;  // version (u32 at byte 4, little-endian)
+  bad[4] = 3;  // version (u32 at byte 4, little-endian)
   const Status st = e->LoadState(bad);
   EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
-  EXPECT_EQ(st.message(), "estimator state version 2, this build reads 1");
+  EXPECT_EQ(st.message(), "estimator state version 3, this build reads 2");
   bad = snap;
   bad[0] = 'X';
   EXPECT_NE(e->LoadState(bad).message().find("not an estimator state"), std::string::npos);

@@ -41,6 +41,24 @@ TEST(FilterSpecTest, Options) {
   EXPECT_FALSE(*mh->speed_constraint);
 }
 
+// miss_reads of the CEKF (issue 9: with 20% missed reads case 3 fired after one miss and it
+// could not be configured).
+TEST(FilterSpecTest, MissReads) {
+  EXPECT_EQ(*ParseFilterSpec("cekf:miss_reads=3")->miss_reads, 3);
+  EXPECT_EQ(*ParseFilterSpec("cekf_ht:miss_reads=1")->miss_reads, 1);
+  EXPECT_FALSE(ParseFilterSpec("cekf")->miss_reads);
+  EXPECT_NE(Error("cekf:miss_reads=0").find("miss_reads must be an integer in [1, 50]"), std::string::npos);
+  EXPECT_NE(Error("cekf:miss_reads=51").find("miss_reads"), std::string::npos);
+  EXPECT_NE(Error("cekf:miss_reads=x").find("miss_reads"), std::string::npos);
+  EXPECT_NE(Error("qekf:miss_reads=3").find("takes no option"), std::string::npos);
+  FilterConfig c;
+  c.particles = 77;
+  ASSERT_TRUE(ParseFilterSpec("cekf:miss_reads=4", &c).ok());
+  EXPECT_EQ(c.kind, "cekf");
+  EXPECT_EQ(c.miss_reads, 4);
+  EXPECT_EQ(c.particles, 77);
+}
+
 TEST(FilterSpecTest, InvalidSpecsNameTheSpecAndWhy) {
   const std::string known = "(known: odometry, cekf, cekf_ht, qekf, pf, ekf_wifi, ekf_wifi_mh)";
   EXPECT_EQ(Error("kalman"), "filter 'kalman': unknown kind 'kalman' " + known);

@@ -61,3 +61,79 @@ TEST(CekfHt, CloneAndBadInputFollowTheBaseContract) {
 
 }  // namespace
 }  // namespace locd
+
+namespace locd {
+namespace {
+
+// Regression (issue 9): with noise on every 3 ms odometry increment the summed odometry path
+// over a pass is ~1.18 x the chord, and the old straightness gate (path <= 1.02 chord + 1 mm)
+// skipped every chord update: cekf_ht was identical to cekf on noisy odometry.
+TEST(CekfHt, ChordUpdateFiresWithNoisyOdometryIncrements) {
+  Pass p;
+  const Mat3 P0 = Eigen::Vector3d(0.03 * 0.03, 0.01 * 0.01, 1e-6).asDiagonal();
+  ASSERT_TRUE(p.est->SetPose(0, Vec3(0.03, 0, std::numbers::pi / 2), P0).ok());
+  testing::DriveSim sim(p.map, p.cfg.reader, Vec3(0.06, 0, std::numbers::pi / 2));
+  sim.model = OdometryModel(p.cfg.odometry);  // the noise the filter models
+  sim.noise_scale = 1.0;
+  sim.Run(p.est.get(), 4.5, [](const ResolvedEvent&, Status st) { ASSERT_TRUE(st.ok()) << st.ToString(); });
+  EXPECT_EQ(p.ht->ht_stats().chord_updates + p.ht->ht_stats().along_updates, 1);
+  EXPECT_EQ(p.ht->ht_stats().chord_skipped, 0);
+  EXPECT_LT(std::fabs(p.est->estimate().pose.x() - sim.truth.x()), 0.015);
+}
+
+// A curved pass (the heading turns by more than 5 deg over the tag) gets no chord update.
+TEST(CekfHt, CurvedPassIsLeftToCase3) {
+  Pass p;
+  const Mat3 P0 = Eigen::Vector3d(0.03 * 0.03, 0.01 * 0.01, 1e-6).asDiagonal();
+  ASSERT_TRUE(p.est->SetPose(0, Vec3(0.03, 0, std::numbers::pi / 2), P0).ok());
+  testing::DriveSim sim(p.map, p.cfg.reader, Vec3(0.06, 0, std::numbers::pi / 2));
+  sim.omega = 0.1;  // rad/s: ~11 deg over the 2 s pass
+  sim.Run(p.est.get(), 4.5);
+  EXPECT_EQ(p.ht->ht_stats().chord_updates + p.ht->ht_stats().along_updates, 0);
+  EXPECT_EQ(p.ht->ht_stats().chord_skipped, 1);
+}
+
+// miss_reads: a pass interrupted by one missed read cycle is one pass when miss_reads = 2 (one
+// chord update at the real exit), two passes when miss_reads = 1.
+TEST(CekfHt, MissReadsKeepsAPassAcrossAMissedRead) {
+  for (int miss_reads : {1, 2}) {
+    Pass p;
+    p.cfg.filter.miss_reads = miss_reads;
+    p.est = CekfHt::Create(p.map, p.cfg).value();
+    p.ht = dynamic_cast<CekfHt*>(p.est.get());
+    const Mat3 P0 = Eigen::Vector3d(0.03 * 0.03, 0.01 * 0.01, 1e-6).asDiagonal();
+    ASSERT_TRUE(p.est->SetPose(0, Vec3(0.03, 0, std::numbers::pi / 2), P0).ok());
+    testing::DriveSim sim(p.map, p.cfg.reader, Vec3(0.06, 0, std::numbers::pi / 2));
+    int reads = 0;
+    bool dropped = false;
+    // Drive by hand: the read cycle after the 40th read of the tag is lost.
+    const double dt = sim.dt_odo;
+    for (double t = dt; t < 4.5; t += dt) {
+      const OdometryIncrement u{sim.vx * dt, 0, 0, 0};
+      sim.truth = OdometryModel::f(sim.truth, u);
+      ASSERT_TRUE(p.est->Apply(ResolvedEvent{QuantizeTime(t), u}).ok());
+      if (std::fmod(t + 1e-9, sim.dt_rfid) < dt) {
+        std::vector<TagIndex> seen = sim.TrueScan();
+        if (!seen.empty() && ++reads == 41 && !dropped) {
+          dropped = true;
+          seen.clear();
+        }
+        ASSERT_TRUE(p.est->Apply(ResolvedEvent{QuantizeTime(t), RfidScan{seen}}).ok());
+      }
+    }
+    ASSERT_TRUE(dropped);
+    const auto& s = p.ht->ht_stats();
+    if (miss_reads == 2) {
+      EXPECT_EQ(s.chord_updates + s.along_updates, 1);
+      EXPECT_EQ(p.ht->stats().case3_rows, 0);
+      EXPECT_LT(std::fabs(p.est->estimate().pose.x() - sim.truth.x()), 0.015);
+    } else {
+      // The miss ends the first pass (a chord from a short chord, or skipped), and the rest is a
+      // pass without an observed entry.
+      EXPECT_GE(s.chord_updates + s.along_updates + s.chord_skipped, 2);
+    }
+  }
+}
+
+}  // namespace
+}  // namespace locd

@@ -15,6 +15,7 @@
 #include "core/filters/dead_reckoning.h"
 #include "core/filters/particle_filter.h"
 #include "core/filters/qekf.h"
+#include "core/filters/rfid_kalman_filter.h"
 #include "tests/core/rfid_test_util.h"
 
 namespace locd {
@@ -249,6 +250,44 @@ TEST_P(RfidFilters, RunsThePaperStart) {
   EXPECT_LT(rmse, 0.5);
 }
 
+// Regression (issue 9): a filter 0.5 m and 60 deg off with a tight covariance kept reporting
+// `tracking`. The windowed NIS of the read tags must report `diverged`, and the filter must
+// re-localize from the rolling two-tag fix and track again.
+TEST_P(RfidFilters, DivergenceIsDetectedFromTheInnovationsAndRecovered) {
+  const Kind& k = GetParam();
+  auto e = Tracking(k, map_, &sim_);
+  const Vec3 truth = sim_.truth;
+  ASSERT_TRUE(e->SetPose(e->last_time(), truth + Vec3(0.3, -0.4, 60 * kDeg), Mat3::Identity() * 1e-6).ok());
+  bool reported = false;
+  sim_.Run(e.get(), 16.0, [&](const ResolvedEvent&, Status st) {
+    ASSERT_TRUE(st.ok()) << st.ToString();
+    const Estimate est = e->estimate();
+    if (est.status == TrackStatus::kDiverged && est.reason.find("windowed NIS") != std::string::npos) reported = true;
+  });
+  const Estimate end = e->estimate();
+  const double err = (end.pose.head<2>() - sim_.truth.head<2>()).norm();
+  const double head_err = std::fabs(WrapAngle(end.pose.z() - sim_.truth.z()));
+  const InnovationMonitor& mon = k.name == std::string("pf") ? dynamic_cast<ParticleFilter*>(e.get())->monitor()
+                                                              : dynamic_cast<RfidKalmanFilter*>(e.get())->monitor();
+  const int64_t recoveries = mon.recoveries();
+  if (k.name == std::string("odometry")) {  // reports, never re-localizes
+    EXPECT_TRUE(reported);
+    EXPECT_EQ(end.status, TrackStatus::kDiverged);
+    EXPECT_EQ(recoveries, 0);
+    return;
+  }
+  if (k.name != std::string("pf")) {  // the PF may get there by re-initializing in a region first
+    // Detected at the first read of a second tag, which also completes the two-tag fix: the
+    // filter re-localizes in the same read cycle, so `diverged` is reported only between a
+    // detection and a fix (the odometry kind above shows it).
+    EXPECT_GE(mon.detections(), 1) << k.name;
+    EXPECT_GE(recoveries, 1) << k.name;
+  }
+  EXPECT_EQ(end.status, TrackStatus::kTracking) << k.name << ": " << end.reason;
+  EXPECT_LT(err, 0.08) << k.name << " at " << end.pose.transpose() << ", truth " << sim_.truth.transpose();
+  EXPECT_LT(head_err, 10 * kDeg) << k.name;
+}
+
 INSTANTIATE_TEST_SUITE_P(Kinds, RfidFilters, ::testing::ValuesIn(Kinds()),
                          [](const auto& info) { return std::string(info.param.name); });
 
@@ -290,8 +329,26 @@ TEST(RfidFiltersPf, ReinitializesInTheDetectionRegionWhenNoParticleSurvives) {
   EXPECT_EQ(pf->stats().reinits, 1);
   const Estimate est = e->estimate();
   EXPECT_LT((est.pose.head<2>() - map->tag(t55).pos).norm(), 0.02);
-  EXPECT_NEAR(est.pose.z(), 0.2, 0.01);  // headings kept
+  EXPECT_NEAR(est.pose.z(), 0.2, 0.01);  // headings kept: no two-tag fix since SetPose
   EXPECT_NEAR(est.cov(0, 0), 0.1 * 0.1 / 4, 0.1 * 0.1 / 4 * 0.25);  // uniform over the disk
+}
+
+// Regression (issue 9): a re-initialization kept each particle's heading, so a set that was
+// 100 deg off stayed 100 deg off, held by the tags. Once two distinct tags gave a two-tag fix,
+// re-initializations draw the headings from it.
+TEST(RfidFiltersPf, ReinitializationDrawsHeadingsFromTheTwoTagFix) {
+  auto map = testing::GridMap(30, 20);
+  DeviceConfig c = Cfg("pf");
+  auto e = ParticleFilter::Create(map, c).value();
+  testing::DriveSim sim(map, c.reader, Vec3(1.75, 4.3, 100 * kDeg));
+  ASSERT_TRUE(e->SetPose(0, Vec3(1.75, 4.3, 0.0), Mat3::Identity() * 1e-6).ok());  // heading 100 deg off
+  sim.Run(e.get(), 16.0);
+  auto* pf = dynamic_cast<ParticleFilter*>(e.get());
+  EXPECT_GE(pf->stats().reinits, 2);
+  const Estimate est = e->estimate();
+  EXPECT_LT(std::fabs(WrapAngle(est.pose.z() - sim.truth.z())), 10 * kDeg)
+      << est.pose.z() / kDeg << " deg, truth " << sim.truth.z() / kDeg;
+  EXPECT_LT((est.pose.head<2>() - sim.truth.head<2>()).norm(), 0.08);
 }
 
 TEST(RfidFiltersPf, SeenNothingRemovesParticlesThatWouldReadATag) {
