@@ -31,15 +31,20 @@ def spread(s, scale=1000.0, nd=1):
 
 
 def rfid_table(res, paper=True):
-    head = "| filter | RMSE mm, mean ± std [min, max] | paper | median mm | p95 mm | heading RMSE ° | mean NEES | in 95% bound | µs/step | paper ms/step |"
+    head = ("| filter | RMSE mm, mean ± std [min, max] | paper | median mm | p95 mm | heading RMSE ° | mean NEES |"
+            " in 95% bound | diverged steps | longest > 0.5 m silent, s | µs/step | paper ms/step |")
     rows = [head, "|---" * (head.count("|") - 1) + "|"]
     for name, f in res["filters"].items():
+        if f["position_rmse_m"] is None:
+            rows.append(f"| {name} | no run initialized |" + " - |" * (head.count("|") - 3))
+            continue
         h = f.get("heading_rmse_rad")
         hs = f"{h['mean'] * 57.29577951:.2f}" if h else "-"
-        rows.append("| {} | {} | {} | {} | {} | {} | {:.2f} | {:.1f}% | {:.2f} | {} |".format(
+        rows.append("| {} | {} | {} | {} | {} | {} | {:.2f} | {:.1f}% | {:.2f}% | {:.1f} | {:.2f} | {} |".format(
             name, spread(f["position_rmse_m"]), PAPER1_RMSE_MM.get(name, "-") if paper else "-",
             ms(f["position_median_m"]["mean"]), ms(f["position_p95_m"]["mean"]), hs,
-            f["mean_nees"]["mean"], 100 * f["nees_in_bound"]["mean"], f["step_us"]["mean"],
+            f["mean_nees"]["mean"], 100 * f["nees_in_bound"]["mean"], 100 * f["diverged_steps_fraction"]["mean"],
+            f["longest_silent_error_s"]["max"], f["step_us"]["mean"],
             PAPER1_RUNTIME_MS.get(name, "-") if paper else "-"))
     return "\n".join(rows)
 
@@ -66,12 +71,17 @@ def main():
     ap.add_argument("--rfid-filters", default="odometry,qekf,cekf,cekf_ht,pf:100,pf:1000")
     ap.add_argument("--wifi-filters", default="ekf_wifi:unconstrained,ekf_wifi,ekf_wifi_mh:unconstrained,ekf_wifi_mh")
     ap.add_argument("--wifi-only", action="store_true", help="only the paper2_warehouse table")
+    ap.add_argument("--rfid-only", action="store_true", help="only the RFID tables")
+    ap.add_argument("--rfid-scenarios", default="paper1_reader2,paper1_reader1,labyrinth_rfid")
     a = ap.parse_args()
     rf = a.rfid_filters.split(",")
-    for scen, paper in (() if a.wifi_only else (("paper1_reader2", True), ("paper1_reader1", False), ("labyrinth_rfid", False))):
+    scens = [(s, s == "paper1_reader2") for s in a.rfid_scenarios.split(",")]
+    for scen, paper in (() if a.wifi_only else scens):
         res, cmd = run(a.locsim, scen, rf, a.runs, a.seed, a.threads)
         print(f"### {scen}\n\n`{cmd}`\n\n{rfid_table(res, paper)}\n")
         sys.stdout.flush()
+    if a.rfid_only:
+        return
     res, cmd = run(a.locsim, "paper2_warehouse", a.wifi_filters.split(","), a.runs, a.seed, a.threads)
     print(f"### paper2_warehouse\n\n`{cmd}`\n\n{wifi_table(res)}\n")
     f = res["filters"]

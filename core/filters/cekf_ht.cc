@@ -25,10 +25,20 @@ constexpr double kAmbiguity = 4.0;                             // |d2+ - d2-| be
 }  // namespace
 
 StatusOr<std::unique_ptr<Estimator>> CekfHt::Create(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg) {
+  return Create(std::move(map), cfg, false);
+}
+
+StatusOr<std::unique_ptr<Estimator>> CekfHt::CreateOncePerPass(std::shared_ptr<const SiteMap> map,
+                                                               const DeviceConfig& cfg) {
+  return Create(std::move(map), cfg, true);
+}
+
+StatusOr<std::unique_ptr<Estimator>> CekfHt::Create(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg,
+                                                    bool once_per_pass) {
   LOCD_ASSIGN_OR_RETURN(const Options options, OptionsFrom(cfg));
   LOCD_RETURN_IF_ERROR(ValidateRfidSetup(map.get(), cfg));
   LOCD_ASSIGN_OR_RETURN(DetectionRegion region, DetectionRegion::Create(cfg.reader));
-  return std::unique_ptr<Estimator>(new CekfHt(std::move(map), cfg, region, options));
+  return std::unique_ptr<Estimator>(new CekfHt(std::move(map), cfg, region, options, once_per_pass));
 }
 
 std::unique_ptr<Estimator> CekfHt::Clone() const { return std::unique_ptr<Estimator>(new CekfHt(*this)); }
@@ -220,6 +230,10 @@ Status CekfHt::Update(double t, const RfidScan& z) {
   Mat3 P = P_;
   TagIndex chorded[kMaxContacts];
   int n_chorded = 0, n2 = 0, n1 = 0, n0 = 0;
+  // Once-per-pass mode: the entry and exit equalities of this cycle; the paper's cases 2-3
+  // otherwise.
+  Constraint pass_rows[kMaxRows];
+  int m_pass = 0, case2 = 0, case3 = 0;
   // Exits: first read cycle without a tag being passed.
   for (int k = passes.n - 1; k >= 0; --k) {
     Pass& ps = passes.p[k];
@@ -230,6 +244,14 @@ Status CekfHt::Update(double t, const RfidScan& z) {
     if (!r.ok()) return Diverge("chord update", r.status());
     if (*r == 0) {
       ++n0;
+      // Once per pass: the exit crossing (between the last read and the first miss) as one
+      // equality g = 0, if the estimate is still inside - the faithful case 3, applied once.
+      const Vec2& tp = map_->tag(ps.tag).pos;
+      if (once_per_pass_ && m_pass < kMaxRows && region_.g(region_.h(x, tp)) < 0) {
+        const double travel = (ps.first_miss - ps.last).norm();
+        pass_rows[m_pass++] = Constraint{ps.tag, 0, travel * travel / 12.0};
+        ++case3;
+      }
     } else {
       chorded[n_chorded++] = ps.tag;
       (*r == 1 ? n2 : n1)++;
@@ -257,22 +279,34 @@ Status CekfHt::Update(double t, const RfidScan& z) {
       p->entry = 0.5 * (prev_antenna_ + a_now);
       p->entry_travel = (a_now - prev_antenna_).norm();
       p->entry_heading = xl_.z();
+      // Once per pass: a first read the estimate does not explain pulls it onto the border, once
+      // (the tag crossed the border within the last read period when the entry was seen).
+      if (once_per_pass_ && m_pass < kMaxRows && region_.g(region_.h(x, map_->tag(i).pos)) > 0) {
+        const double var = p->entry_known ? p->entry_travel * p->entry_travel / 12.0 : 0.0;
+        pass_rows[m_pass++] = Constraint{i, 0, var};
+        ++case2;
+      }
     }
     p->last = a_now;
     p->last_path = path_;
     p->missed = 0;
   }
-  // Cases 1-3 of the paper (case 3 only for tags without a chord update), at the updated x.
+  // Cases 1-3 of the paper (case 3 only for tags without a chord update), at the updated x;
+  // in once-per-pass mode the entry and exit rows collected above instead.
   Contacts contacts = contacts_;
   Constraint rows[kMaxRows];
-  int case2 = 0, case3 = 0;
-  const int m = CollectConstraints(t, z, x, chorded, n_chorded, &contacts, rows, &case2, &case3);
+  const Constraint* applied = pass_rows;
+  int m = m_pass;
+  if (!once_per_pass_) {
+    m = CollectConstraints(t, z, x, chorded, n_chorded, &contacts, rows, &case2, &case3);
+    applied = rows;
+  }
   if (m > 0) {
-    Status st = ApplyConstraints(rows, m, &x, &P);
+    Status st = ApplyConstraints(applied, m, &x, &P);
     if (!st.ok()) return Diverge("constraint update", st);
   }
   if (m > 0 || n_chorded > 0) {
-    LOCD_RETURN_IF_ERROR(CommitState(x, P, "cekf_ht update"));
+    LOCD_RETURN_IF_ERROR(CommitState(x, P, std::string(kind()) + " update"));
     ++stats_.updates;
     stats_.case2_rows += case2;
     stats_.case3_rows += case3;

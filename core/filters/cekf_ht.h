@@ -60,8 +60,16 @@ class CekfHt final : public Cekf {
 
   // As Cekf::Create.
   static StatusOr<std::unique_ptr<Estimator>> Create(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg);
+  // Kind "cekf_pass": the same chord update, but every pass over a tag gives at most one
+  // constraint row besides it: at the first read, g = 0 if the estimate does not explain the
+  // read (variance of the entry crossing, travel^2 / 12, when the entry was seen); at the exit
+  // of a pass without a chord update, g = 0 if the estimate is still inside. No repeated case
+  // 2 / case 3 rows (they re-use the same information in every read cycle and make the
+  // covariance over-confident).
+  static StatusOr<std::unique_ptr<Estimator>> CreateOncePerPass(std::shared_ptr<const SiteMap> map,
+                                                                const DeviceConfig& cfg);
 
-  std::string_view kind() const override { return "cekf_ht"; }
+  std::string_view kind() const override { return once_per_pass_ ? "cekf_pass" : "cekf_ht"; }
   std::unique_ptr<Estimator> Clone() const override;
   size_t MemoryBytes() const override {
     return sizeof(*this) + reason_.capacity() + prev_scan_.tags.capacity() * sizeof(TagIndex);
@@ -88,9 +96,11 @@ class CekfHt final : public Cekf {
     int n = 0;
   };
 
+  static StatusOr<std::unique_ptr<Estimator>> Create(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg,
+                                                     bool once_per_pass);
   CekfHt(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg, const DetectionRegion& region,
-         const Options& options)
-      : Cekf(std::move(map), cfg, region, options) {}
+         const Options& options, bool once_per_pass)
+      : Cekf(std::move(map), cfg, region, options), once_per_pass_(once_per_pass) {}
   CekfHt(const CekfHt&) = default;
 
   Status Update(double t, const RfidScan& z) override;
@@ -110,6 +120,9 @@ class CekfHt final : public Cekf {
   // unread cycle) into (x, P). Returns 0 (skipped), 1 (2-D) or 2 (1-D along the chord);
   // INTERNAL iff S is not positive definite.
   StatusOr<int> ChordUpdate(const Pass& pass, Vec3* x, Mat3* P) const;
+
+  // Constant after construction.
+  bool once_per_pass_ = false;  // kind "cekf_pass"
 
   // Filter state (local odometry frame since tracking started).
   Vec3 xl_ = Vec3::Zero();

@@ -16,6 +16,7 @@ StatusOr<std::unique_ptr<Estimator>> MakeEstimator(const DeviceConfig& cfg, std:
   if (k == "odometry") return DeadReckoning::Create(std::move(map), cfg);
   if (k == "cekf") return Cekf::Create(std::move(map), cfg);
   if (k == "cekf_ht") return CekfHt::Create(std::move(map), cfg);
+  if (k == "cekf_pass") return CekfHt::CreateOncePerPass(std::move(map), cfg);
   if (k == "qekf") return Qekf::Create(std::move(map), cfg);
   if (k == "pf") return ParticleFilter::Create(std::move(map), cfg);
   if (k == "ekf_wifi") return EkfWifi::Create(std::move(map), cfg);

@@ -5,7 +5,7 @@
 namespace locd {
 
 std::vector<std::string> KnownFilterKinds() {
-  return {"odometry", "cekf", "cekf_ht", "qekf", "pf", "ekf_wifi", "ekf_wifi_mh"};
+  return {"odometry", "cekf", "cekf_ht", "cekf_pass", "qekf", "pf", "ekf_wifi", "ekf_wifi_mh"};
 }
 
 bool IsKnownFilterKind(std::string_view kind) {
@@ -47,7 +47,7 @@ StatusOr<FilterSpec> ParseFilterSpec(std::string_view spec) {
     const int64_t n = integer(arg);
     LOCD_RETURN_IF_ERROR(CheckParticleCount(n).WithPrefix(what));
     out.particles = static_cast<int>(n);
-  } else if ((kind == "cekf" || kind == "cekf_ht") && arg.substr(0, kMissReads.size()) == kMissReads) {
+  } else if ((kind == "cekf" || kind == "cekf_ht" || kind == "cekf_pass") && arg.substr(0, kMissReads.size()) == kMissReads) {
     const int64_t n = integer(arg.substr(kMissReads.size()));
     if (n < 1 || n > kMaxMissReads)
       return Status::InvalidArgument(what + ": miss_reads must be an integer in [1, " + std::to_string(kMaxMissReads) +

@@ -137,3 +137,36 @@ TEST(CekfHt, MissReadsKeepsAPassAcrossAMissedRead) {
 
 }  // namespace
 }  // namespace locd
+
+namespace locd {
+namespace {
+
+// cekf_pass: one constraint row per pass at most (besides the chord update), where cekf_ht
+// repeats case 2 in every read cycle while the estimate violates it.
+TEST(CekfPass, UsesEachPassOnce) {
+  for (const bool once : {false, true}) {
+    auto map = testing::SingleTagMap(Vec2(0, 0.25));
+    DeviceConfig cfg = testing::Reader2Config(once ? "cekf_pass" : "cekf_ht");
+    auto est = (once ? CekfHt::CreateOncePerPass(map, cfg) : CekfHt::Create(map, cfg)).value();
+    auto* ht = dynamic_cast<CekfHt*>(est.get());
+    EXPECT_EQ(est->kind(), once ? "cekf_pass" : "cekf_ht");
+    // The estimate 7 cm further out than a truth that passes 6 cm beside the tag: the reads
+    // are outside the estimated region (case 2).
+    const Mat3 P0 = Eigen::Vector3d(0.03 * 0.03, 0.01 * 0.01, 1e-6).asDiagonal();
+    ASSERT_TRUE(est->SetPose(0, Vec3(0.13, 0, std::numbers::pi / 2), P0).ok());
+    testing::DriveSim sim(map, cfg.reader, Vec3(0.06, 0, std::numbers::pi / 2));
+    sim.Run(est.get(), 4.5, [](const ResolvedEvent&, Status st) { ASSERT_TRUE(st.ok()) << st.ToString(); });
+    const int64_t rows = ht->stats().case2_rows + ht->stats().case3_rows;
+    if (once) {
+      EXPECT_LE(rows, 2);
+      EXPECT_EQ(ht->stats().case2_rows, 1);
+    } else {
+      EXPECT_GT(rows, 2);
+    }
+    EXPECT_EQ(ht->ht_stats().chord_updates + ht->ht_stats().along_updates, 1);
+    EXPECT_LT(std::fabs(est->estimate().pose.x() - sim.truth.x()), 0.02) << (once ? "cekf_pass" : "cekf_ht");
+  }
+}
+
+}  // namespace
+}  // namespace locd

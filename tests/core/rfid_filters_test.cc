@@ -31,7 +31,8 @@ struct Kind {
 std::vector<Kind> Kinds() {
   return {{"odometry", DeadReckoning::Create},
           {"cekf", [](auto m, const auto& c) { return Cekf::Create(std::move(m), c); }},
-          {"cekf_ht", CekfHt::Create},
+          {"cekf_ht", [](auto m, const auto& c) { return CekfHt::Create(std::move(m), c); }},
+          {"cekf_pass", CekfHt::CreateOncePerPass},
           {"qekf", Qekf::Create},
           {"pf", ParticleFilter::Create}};
 }
