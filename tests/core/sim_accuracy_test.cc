@@ -127,3 +127,30 @@ TEST(LabyrinthRfid, TagsBeatRealOdometry) {
 
 }  // namespace
 }  // namespace locd::sim
+
+namespace locd::sim {
+namespace {
+
+// Issue 9 regressions on the robustness variants of reader 2 (10 runs, seeds 1-10; 100-run
+// figures in docs/accuracy.md "Issue 9").
+//
+// With 20% missed reads, case 3 after one miss made the CEKF 3.1x worse (144 vs 46 mm over 100
+// runs); miss_reads = 3 brings it to 58 mm. The QEKF ignores read cycles without tags.
+TEST(Paper1Reader2Miss20, MissReadsKeepsTheCekfOnTheTags) {
+  const auto r = RunScenario("paper1_reader2_miss20", {"qekf", "cekf", "cekf:miss_reads=3"}, 10);
+  EXPECT_LT(Rmse(r, "cekf:miss_reads=3"), 0.5 * Rmse(r, "cekf"));
+  EXPECT_LT(Rmse(r, "qekf"), 0.045);
+}
+
+// With truth "planned" the odometry increments are noisy; cekf_ht's chord update used to be
+// skipped on every pass there (cekf_ht identical to cekf). Over 100 runs: cekf 55.7 mm,
+// cekf_ht 37.1, cekf_pass 33.9 (91.0% in the NEES bound).
+TEST(Paper1Reader2Planned, ChordUpdatesImproveOnTheFaithfulCekf) {
+  const auto r = RunScenario("paper1_reader2_planned", {"cekf", "cekf_ht", "cekf_pass"}, 10);
+  EXPECT_LT(Rmse(r, "cekf_ht"), 0.85 * Rmse(r, "cekf"));
+  EXPECT_LT(Rmse(r, "cekf_pass"), 0.85 * Rmse(r, "cekf"));
+  EXPECT_GT(r.at("cekf_pass").nees_in_bound.mean, r.at("cekf_ht").nees_in_bound.mean);
+}
+
+}  // namespace
+}  // namespace locd::sim
