@@ -197,12 +197,12 @@ bool GlobalLocalization::LoadState(ByteReader& r, size_t num_tags) {
   bool has_first = false;
   r.Bool(&has_first);
   next.first_.reset();
-  if (has_first) LoadDetection(r, num_tags, &next.first_.emplace());
+  if (has_first) LoadDetection(r, num_tags, &next.first_.emplace(Detection{}));  // not emplace(): clang-14 + libstdc++ 12 reject it
   bool has_fix = false;
   r.Bool(&has_fix);
   next.fix_.reset();
   if (has_fix) {
-    Fix& f = next.fix_.emplace();
+    Fix& f = next.fix_.emplace(Fix{});  // not emplace(), as above
     ReadFinite(r, &f.x, "global localization fix pose");
     ReadFinite(r, &f.P, "global localization fix covariance");
     ReadFinite(r, &f.xl, "global localization fix local pose");
