@@ -30,6 +30,17 @@ grpc::Status ToGrpc(const Status& s) {
   return grpc::Status(static_cast<grpc::StatusCode>(GrpcCode(s.code())), s.message());
 }
 
+Status ParseRequest(const grpc::ByteBuffer* raw, google::protobuf::Message* out) {
+  if (raw == nullptr) return Status::InvalidArgument("request: missing");
+  grpc::ByteBuffer copy(*raw);  // shares the slices; Deserialize consumes its argument
+  const size_t bytes = copy.Length();
+  grpc::ProtoBufferReader reader(&copy);
+  if (!reader.status().ok() || !out->ParseFromZeroCopyStream(&reader))
+    return Status::InvalidArgument("request: " + std::to_string(bytes) + " bytes are not a valid " +
+                                   out->GetTypeName() + " message");
+  return Status::Ok();
+}
+
 void SiteMapToProto(const std::string& tenant, const std::string& site, const MapInfo& info, v1::SiteMap* out) {
   out->set_name(SiteMapResource(tenant, site));
   convert::SiteMapSpecToProto(info.map->spec(), out);

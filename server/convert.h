@@ -6,6 +6,8 @@
 // Thread safety: free functions over values; thread-safe.
 #pragma once
 
+#include <grpcpp/support/byte_buffer.h>
+#include <grpcpp/support/proto_buffer_reader.h>
 #include <grpcpp/support/status.h>
 
 #include <cstdint>
@@ -30,6 +32,10 @@ namespace locd::server {
 
 grpc::Status ToGrpc(const Status& s);
 int GrpcCode(StatusCode c);
+
+// Parses the request of a method registered raw (ByteBuffer). INVALID_ARGUMENT naming the
+// message type when the bytes are not a valid encoding of it.
+Status ParseRequest(const grpc::ByteBuffer* raw, google::protobuf::Message* out);
 
 // A stored map revision as a SiteMap: convert::SiteMapSpecToProto plus name, revision,
 // update_time and tag_count.

@@ -4,58 +4,143 @@
 
 namespace locd::server {
 
+// --- SiteFeed ---------------------------------------------------------------------------------
+
+void SiteFeed::Publish(std::shared_ptr<const PoseSnapshot> pose, std::vector<std::weak_ptr<WatchSubscriber>>* wake) {
+  auto update = std::make_shared<const PoseUpdate>(std::move(pose));
+  std::lock_guard<std::mutex> l(mu_);
+  auto [it, inserted] = slot_of_.try_emplace(update->pose->device_name, static_cast<uint32_t>(slots_.size()));
+  if (inserted) slots_.emplace_back();
+  Slot& slot = slots_[it->second];
+  slot.latest = std::move(update);
+  slot.version = ++seq_;
+  ++slot.changes;
+  log_[seq_ % kLog] = {seq_, it->second};
+  if (!waiters_.empty()) {
+    wake->insert(wake->end(), waiters_.begin(), waiters_.end());
+    waiters_.clear();
+  }
+}
+
+void SiteFeed::Collect(uint64_t* cursor, std::vector<Change>* out, const std::weak_ptr<WatchSubscriber>* waiter) {
+  std::lock_guard<std::mutex> l(mu_);
+  if (*cursor >= seq_) {
+    if (waiter != nullptr) waiters_.push_back(*waiter);
+    return;
+  }
+  if (seq_ - *cursor <= kLog) {
+    // Only the log entry that is a slot's latest change counts: one update per device.
+    for (uint64_t s = *cursor + 1; s <= seq_; ++s) {
+      const auto& [seq, index] = log_[s % kLog];
+      const Slot& slot = slots_[index];
+      if (slot.version == seq) out->push_back({index, slot.latest, slot.changes});
+    }
+  } else {
+    for (uint32_t i = 0; i < slots_.size(); ++i)
+      if (slots_[i].version > *cursor) out->push_back({i, slots_[i].latest, slots_[i].changes});
+  }
+  *cursor = seq_;
+}
+
+uint64_t SiteFeed::seq() const {
+  std::lock_guard<std::mutex> l(mu_);
+  return seq_;
+}
+
+uint32_t SiteFeed::SlotOf(const std::string& device_name, uint64_t* changes) {
+  std::lock_guard<std::mutex> l(mu_);
+  auto [it, inserted] = slot_of_.try_emplace(device_name, static_cast<uint32_t>(slots_.size()));
+  if (inserted) slots_.emplace_back();
+  *changes = slots_[it->second].changes;
+  return it->second;
+}
+
+// --- WatchSubscriber --------------------------------------------------------------------------
+
 WatchSubscriber::WatchSubscriber(std::string site_name, WatchFilter filter, size_t max_zone_events,
-                                 size_t max_pending_poses, WatchTimer* timer)
+                                 std::shared_ptr<SiteFeed> feed, WatchTimer* timer)
     : site_name_(std::move(site_name)),
       filter_(std::move(filter)),
       max_zone_events_(max_zone_events),
-      max_pending_poses_(max_pending_poses),
       min_interval_(filter_.max_rate_hz > 0
                         ? std::chrono::nanoseconds(static_cast<int64_t>(1e9 / filter_.max_rate_hz))
                         : std::chrono::nanoseconds(0)),
-      timer_(timer) {}
+      feed_(std::move(feed)),
+      timer_(timer),
+      cursor_(feed_->seq()) {}
 
 bool WatchSubscriber::PassesDevice(const std::string& device_id) const {
   return filter_.devices.empty() || filter_.devices.count(device_id) > 0;
 }
 
-void WatchSubscriber::OfferPose(const std::shared_ptr<const PoseSnapshot>& pose) {
-  if (filter_.zone_events_only || !PassesDevice(pose->device_id)) return;
-  if (!filter_.zones.empty()) {
-    bool inside = false;
-    for (const auto& z : pose->zones)
-      if (filter_.zones.count(z)) inside = true;
-    if (!inside) return;
-  }
-  const SteadyTime now = std::chrono::steady_clock::now();
-  {
-    std::lock_guard<std::mutex> l(mu_);
-    if (closing_ || finished_) return;
-    auto it = pending_.find(pose->device_name);
-    if (it != pending_.end()) {
-      // Replaced while it was already due: the subscriber was too slow (conflation). Replaced
-      // while waiting for the rate limit: expected, not flagged.
-      if (now >= it->second.due) {
-        it->second.conflated = true;
-        ++conflated_total_;
-      }
-      it->second.pose = pose;
-    } else {
-      if (pending_.size() >= max_pending_poses_) {
-        ++conflated_total_;  // cannot happen with a bounded device count; counted to be safe
-        return;
-      }
-      Pending p;
-      p.pose = pose;
-      auto ls = last_sent_.find(pose->device_name);
-      p.due = (ls == last_sent_.end() || min_interval_.count() == 0) ? now : ls->second + min_interval_;
-      pending_.emplace(pose->device_name, std::move(p));
-      order_.push_back(pose->device_name);
-    }
-    if (writing_ || writer_ == nullptr) return;
-  }
-  Pump();
+bool WatchSubscriber::PassesPose(const PoseSnapshot& pose) const {
+  if (filter_.zone_events_only || !PassesDevice(pose.device_id)) return false;
+  if (filter_.zones.empty()) return true;
+  for (const auto& z : pose.zones)
+    if (filter_.zones.count(z)) return true;
+  return false;
 }
+
+WatchSubscriber::SlotState& WatchSubscriber::StateLocked(uint32_t slot) {
+  if (slot >= slots_.size()) slots_.resize(slot + 1);
+  return slots_[slot];
+}
+
+void WatchSubscriber::AddPendingLocked(uint32_t slot, std::shared_ptr<const PoseUpdate> update, uint64_t skipped,
+                                       SteadyTime now) {
+  SlotState& st = StateLocked(slot);
+  if (st.pending) {
+    if (st.pending == update) return;
+    // Replaced while it was already due: the subscriber was too slow (conflation). Replaced
+    // while waiting for the rate limit: expected, not flagged.
+    if (now >= st.due) {
+      st.conflated = true;
+      conflated_total_ += 1 + skipped;
+    }
+    st.pending = std::move(update);
+    return;
+  }
+  st.pending = std::move(update);
+  st.due = (!st.sent || min_interval_.count() == 0) ? now : st.last_sent + min_interval_;
+  // Updates published while a write was in flight and never collected: conflated away.
+  st.conflated = skipped > 0 && now >= st.due;
+  if (st.conflated) conflated_total_ += skipped;
+  ++pending_count_;
+  order_.push_back(slot);
+}
+
+void WatchSubscriber::Seed(const std::shared_ptr<const PoseSnapshot>& pose) {
+  if (!pose || !PassesPose(*pose)) return;
+  uint64_t changes = 0;
+  const uint32_t slot = feed_->SlotOf(pose->device_name, &changes);
+  std::lock_guard<std::mutex> l(mu_);
+  SlotState& st = StateLocked(slot);
+  st.changes = std::max(st.changes, changes);
+  AddPendingLocked(slot, std::make_shared<const PoseUpdate>(pose), 0, std::chrono::steady_clock::now());
+}
+
+void WatchSubscriber::CollectLocked(SteadyTime now, bool register_waiter) {
+  if (closing_ || finished_) return;
+  scratch_.clear();
+  const bool want = register_waiter && !waiting_.load(std::memory_order_relaxed);
+  std::weak_ptr<WatchSubscriber> self;
+  if (want) {
+    self = weak_from_this();
+    waiting_.store(true, std::memory_order_relaxed);  // before the feed can wake it
+  }
+  feed_->Collect(&cursor_, &scratch_, want ? &self : nullptr);
+  if (want && !scratch_.empty()) waiting_.store(false, std::memory_order_relaxed);  // not registered
+  for (SiteFeed::Change& c : scratch_) {
+    SlotState& st = StateLocked(c.slot);
+    const uint64_t skipped = c.changes > st.changes + 1 ? c.changes - st.changes - 1 : 0;
+    st.changes = c.changes;
+    if (!PassesPose(*c.update->pose)) continue;
+    AddPendingLocked(c.slot, std::move(c.update), skipped, now);
+  }
+  scratch_.clear();
+}
+
+void WatchSubscriber::Wake() { timer_->Schedule(SteadyTime{}, weak_from_this()); }
 
 void WatchSubscriber::OfferZoneEvent(const ZoneEventRecord& ev) {
   if (!PassesDevice(ev.device_id)) return;
@@ -70,7 +155,7 @@ void WatchSubscriber::OfferZoneEvent(const ZoneEventRecord& ev) {
     zone_events_.push_back(ev);
     if (writing_ || writer_ == nullptr) return;
   }
-  Pump();
+  Wake();
 }
 
 std::optional<WatchItem> WatchSubscriber::TakeLocked(SteadyTime now, std::optional<SteadyTime>* next_due) {
@@ -83,19 +168,22 @@ std::optional<WatchItem> WatchSubscriber::TakeLocked(SteadyTime now, std::option
     return item;
   }
   for (auto it = order_.begin(); it != order_.end(); ++it) {
-    auto p = pending_.find(*it);
-    if (p == pending_.end()) continue;  // not reachable: order_ and pending_ move together
-    if (p->second.due > now) {
-      if (!*next_due || p->second.due < **next_due) *next_due = p->second.due;
+    SlotState& st = slots_[*it];
+    if (st.due > now) {
+      if (!*next_due || st.due < **next_due) *next_due = st.due;
       continue;
     }
     WatchItem item;
-    item.pose = std::move(p->second.pose);
-    item.conflated = p->second.conflated;
+    item.update = std::move(st.pending);
+    item.pose = item.update->pose;
+    item.conflated = st.conflated;
     item.conflated_total = conflated_total_;
     item.zone_events_dropped_total = zone_dropped_total_;
-    if (min_interval_.count() > 0) last_sent_[*it] = now;
-    pending_.erase(p);
+    if (min_interval_.count() > 0) {
+      st.last_sent = now;
+      st.sent = true;
+    }
+    --pending_count_;
     order_.erase(it);
     return item;
   }
@@ -113,8 +201,16 @@ void WatchSubscriber::Pump() {
     w->Finish(st);
     return;
   }
+  const SteadyTime now = std::chrono::steady_clock::now();
+  CollectLocked(now, /*register_waiter=*/false);
   std::optional<SteadyTime> next_due;
-  auto item = TakeLocked(std::chrono::steady_clock::now(), &next_due);
+  auto item = TakeLocked(now, &next_due);
+  if (!item && zone_events_.empty()) {
+    // Nothing due: wait for the feed (registered atomically with an empty collect; anything
+    // that arrived meanwhile is taken now instead).
+    CollectLocked(now, /*register_waiter=*/true);
+    item = TakeLocked(now, &next_due);
+  }
   if (!item) {
     if (next_due && (!timer_due_ || *next_due < *timer_due_)) {
       timer_due_ = next_due;
@@ -144,8 +240,9 @@ void WatchSubscriber::Detach() {
   std::lock_guard<std::mutex> l(mu_);
   writer_ = nullptr;
   finished_ = true;
-  pending_.clear();
+  slots_.clear();
   order_.clear();
+  pending_count_ = 0;
   zone_events_.clear();
 }
 
@@ -180,10 +277,11 @@ void WatchSubscriber::Close(Status status) {
   Pump();
 }
 
-WatchQueueStats WatchSubscriber::stats() const {
+WatchQueueStats WatchSubscriber::stats() {
   std::lock_guard<std::mutex> l(mu_);
+  CollectLocked(std::chrono::steady_clock::now(), /*register_waiter=*/false);
   WatchQueueStats s;
-  s.pending_poses = pending_.size();
+  s.pending_poses = pending_count_;
   s.pending_zone_events = zone_events_.size();
   s.written = written_;
   s.conflated_total = conflated_total_;
@@ -212,6 +310,14 @@ void WatchTimer::Schedule(SteadyTime when, std::weak_ptr<WatchSubscriber> sub) {
   cv_.notify_all();
 }
 
+void WatchTimer::WakeAll(const std::vector<std::weak_ptr<WatchSubscriber>>& subs) {
+  {
+    std::lock_guard<std::mutex> l(mu_);
+    for (const auto& s : subs) q_.push({SteadyTime{}, s});
+  }
+  cv_.notify_all();
+}
+
 void WatchTimer::Run() {
   std::unique_lock<std::mutex> l(mu_);
   while (!stop_) {
@@ -234,16 +340,19 @@ void WatchTimer::Run() {
 
 // ---------------------------------------------------------------------------------------------
 
+// ---------------------------------------------------------------------------------------------
+
 WatchHub::WatchHub(Options options) : options_(options) {}
 
 std::shared_ptr<WatchSubscriber> WatchHub::Subscribe(const std::string& site_name, WatchFilter filter) {
-  auto sub = std::make_shared<WatchSubscriber>(site_name, std::move(filter), options_.max_zone_events,
-                                               options_.max_pending_poses, &timer_);
   std::lock_guard<std::mutex> l(mu_);
-  auto& slot = by_site_[site_name];
-  auto list = slot ? std::make_shared<List>(*slot) : std::make_shared<List>();
+  SiteEntry& entry = by_site_[site_name];
+  if (!entry.feed) entry.feed = std::make_shared<SiteFeed>();
+  auto sub = std::make_shared<WatchSubscriber>(site_name, std::move(filter), options_.max_zone_events, entry.feed,
+                                               &timer_);
+  auto list = entry.subscribers ? std::make_shared<List>(*entry.subscribers) : std::make_shared<List>();
   list->push_back(sub);
-  slot = std::move(list);
+  entry.subscribers = std::move(list);
   return sub;
 }
 
@@ -251,47 +360,60 @@ void WatchHub::Unsubscribe(const std::shared_ptr<WatchSubscriber>& sub) {
   std::lock_guard<std::mutex> l(mu_);
   auto it = by_site_.find(sub->site_name());
   if (it == by_site_.end()) return;
-  auto list = std::make_shared<List>(*it->second);
+  auto list = std::make_shared<List>(*it->second.subscribers);
   list->erase(std::remove(list->begin(), list->end(), sub), list->end());
   if (list->empty())
     by_site_.erase(it);
   else
-    it->second = std::move(list);
+    it->second.subscribers = std::move(list);
 }
 
-std::shared_ptr<const WatchHub::List> WatchHub::Subscribers(const std::string& site_name) const {
+WatchHub::SiteEntry WatchHub::Find(const std::string& site_name) const {
   std::lock_guard<std::mutex> l(mu_);
   auto it = by_site_.find(site_name);
-  return it == by_site_.end() ? nullptr : it->second;
+  return it == by_site_.end() ? SiteEntry{} : it->second;
 }
 
 bool WatchHub::HasSubscribers(const std::string& site_name) const {
-  return Subscribers(site_name) != nullptr;
+  std::lock_guard<std::mutex> l(mu_);
+  return by_site_.count(site_name) > 0;
 }
 
 void WatchHub::PublishPose(const std::string& site_name, const std::shared_ptr<const PoseSnapshot>& pose) {
-  auto list = Subscribers(site_name);
-  if (!list) return;
-  for (const auto& s : *list) s->OfferPose(pose);
+  std::shared_ptr<SiteFeed> feed;
+  {
+    std::lock_guard<std::mutex> l(mu_);
+    auto it = by_site_.find(site_name);
+    if (it == by_site_.end()) return;
+    feed = it->second.feed;
+  }
+  thread_local std::vector<std::weak_ptr<WatchSubscriber>> wake;
+  wake.clear();
+  feed->Publish(pose, &wake);
+  if (wake.empty()) return;
+  for (const auto& w : wake)
+    if (auto s = w.lock()) s->ClearWaiting();
+  timer_.WakeAll(wake);
+  wake.clear();
 }
 
 void WatchHub::PublishZoneEvent(const std::string& site_name, const ZoneEventRecord& ev) {
-  auto list = Subscribers(site_name);
-  if (!list) return;
-  for (const auto& s : *list) s->OfferZoneEvent(ev);
+  auto entry = Find(site_name);
+  if (!entry.subscribers) return;
+  for (const auto& s : *entry.subscribers) s->OfferZoneEvent(ev);
 }
 
 void WatchHub::CloseSite(const std::string& site_name, const Status& status) {
-  auto list = Subscribers(site_name);
-  if (!list) return;
-  for (const auto& s : *list) s->Close(status);
+  auto entry = Find(site_name);
+  if (!entry.subscribers) return;
+  for (const auto& s : *entry.subscribers) s->Close(status);
 }
 
 void WatchHub::CloseAll(const Status& status) {
   std::vector<std::shared_ptr<const List>> lists;
   {
     std::lock_guard<std::mutex> l(mu_);
-    for (const auto& [site, list] : by_site_) lists.push_back(list);
+    for (const auto& [site, entry] : by_site_) lists.push_back(entry.subscribers);
   }
   for (const auto& list : lists)
     for (const auto& s : *list) s->Close(status);
@@ -300,7 +422,7 @@ void WatchHub::CloseAll(const Status& status) {
 size_t WatchHub::subscriber_count() const {
   std::lock_guard<std::mutex> l(mu_);
   size_t n = 0;
-  for (const auto& [site, list] : by_site_) n += list->size();
+  for (const auto& [site, entry] : by_site_) n += entry.subscribers->size();
   return n;
 }
 
@@ -308,7 +430,7 @@ std::vector<WatchQueueStats> WatchHub::AllStats() const {
   std::vector<std::shared_ptr<const List>> lists;
   {
     std::lock_guard<std::mutex> l(mu_);
-    for (const auto& [site, list] : by_site_) lists.push_back(list);
+    for (const auto& [site, entry] : by_site_) lists.push_back(entry.subscribers);
   }
   std::vector<WatchQueueStats> out;
   for (const auto& list : lists)

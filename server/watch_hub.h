@@ -1,18 +1,26 @@
 // Fan-out of pose updates and zone events to Watch subscribers, with per-subscriber
 // backpressure that never reaches the producers.
 //
-// Each subscriber keeps (a) at most one pending pose per device — a newer pose replaces the
-// pending one (conflation) — and (b) a bounded FIFO of zone events (oldest dropped and counted
-// when full). Exactly one write is in flight per subscriber; the next item is taken when the
-// previous write completes. A per-device rate limit defers a pose until it is due; a timer
-// thread wakes the subscriber then. Producers (shard workers) only take the subscriber's mutex
-// for an O(1) insert, so a subscriber that never reads costs a bounded amount of memory and
-// no producer time beyond that insert.
+// Poses are pulled, not pushed. A producer (shard worker) records a device's latest pose in the
+// site's SiteFeed — one slot per device, a version and a bounded log of changes — in O(1),
+// whatever the number of subscribers, and wakes only the subscribers that are idle (waiting for
+// a change). A subscriber with a write in flight (a slow or stalled client) is not touched at
+// all: when its write completes it collects what changed since its cursor, newest pose per
+// device only (conflation before any serializing), counting the updates it skipped. Each
+// published pose is serialized at most once for all subscribers (PoseUpdate::Wire).
 //
-// Thread safety: all classes are thread-safe. Lock order: WatchHub::mu_ is never held while
-// calling into a subscriber; WatchSubscriber::mu_ is never held while calling the writer.
+// Zone events are never conflated: each subscriber keeps a bounded FIFO (oldest dropped and
+// counted when full); producers append in O(1). Exactly one write is in flight per subscriber.
+// A per-device rate limit defers a pose until it is due; the WatchTimer thread wakes the
+// subscriber then, and it also performs the wake-ups the producers ask for, so no producer ever
+// starts a network write.
+//
+// Thread safety: all classes are thread-safe. Lock order: WatchSubscriber::mu_ before
+// SiteFeed::mu_; WatchHub::mu_ is never held while calling into a subscriber or a feed;
+// WatchSubscriber::mu_ is never held while calling the writer.
 #pragma once
 
+#include <atomic>
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
@@ -41,9 +49,26 @@ struct WatchFilter {
   bool zone_events_only = false;
 };
 
+// One published pose, shared by every subscriber of the site.
+struct PoseUpdate {
+  explicit PoseUpdate(std::shared_ptr<const PoseSnapshot> p) : pose(std::move(p)) {}
+  std::shared_ptr<const PoseSnapshot> pose;
+  // The writer's encoding of `pose`, computed once by the first writer that needs it.
+  template <class Encode>
+  const std::string& Wire(Encode&& encode) const {
+    std::call_once(wire_once_, [&] { wire_ = encode(*pose); });
+    return wire_;
+  }
+
+ private:
+  mutable std::once_flag wire_once_;
+  mutable std::string wire_;
+};
+
 // One item to write.
 struct WatchItem {
-  std::shared_ptr<const PoseSnapshot> pose;  // set for a pose update
+  std::shared_ptr<const PoseUpdate> update;  // set for a pose update
+  std::shared_ptr<const PoseSnapshot> pose;  // == update->pose
   std::optional<ZoneEventRecord> zone_event;  // set for a zone event
   bool conflated = false;
   uint64_t conflated_total = 0;
@@ -62,6 +87,49 @@ class WatchWriter {
 };
 
 class WatchTimer;
+class WatchSubscriber;
+
+// The latest pose of every device of one site that published while it had subscribers, and a
+// bounded log of changes. Thread-safe.
+class SiteFeed {
+ public:
+  SiteFeed() = default;
+  SiteFeed(const SiteFeed&) = delete;
+  SiteFeed& operator=(const SiteFeed&) = delete;
+
+  // Producer: `pose` becomes the latest of its device. Appends the subscribers that were
+  // waiting for a change to *wake (and forgets them).
+  void Publish(std::shared_ptr<const PoseSnapshot> pose, std::vector<std::weak_ptr<WatchSubscriber>>* wake);
+
+  struct Change {
+    uint32_t slot;
+    std::shared_ptr<const PoseUpdate> update;
+    uint64_t changes;  // publications of this slot so far
+  };
+  // Consumer: appends to *out the latest update of every slot changed after *cursor and moves
+  // *cursor to now. If nothing changed and `waiter` is set, registers it to be woken by the
+  // next Publish (atomically with the check, so no wake-up is lost).
+  void Collect(uint64_t* cursor, std::vector<Change>* out, const std::weak_ptr<WatchSubscriber>* waiter);
+  // The current position (a new subscriber's cursor).
+  uint64_t seq() const;
+  // The slot of a device (created empty if it never published) and its publications so far.
+  uint32_t SlotOf(const std::string& device_name, uint64_t* changes);
+
+ private:
+  static constexpr size_t kLog = 4096;  // changes kept; a cursor further behind rescans the slots
+  struct Slot {
+    std::shared_ptr<const PoseUpdate> latest;
+    uint64_t version = 0;  // seq of its last change
+    uint64_t changes = 0;
+  };
+  mutable std::mutex mu_;
+  // Protected by mu_.
+  std::unordered_map<std::string, uint32_t> slot_of_;  // device name -> slot
+  std::vector<Slot> slots_;
+  std::vector<std::pair<uint64_t, uint32_t>> log_ = std::vector<std::pair<uint64_t, uint32_t>>(kLog);
+  uint64_t seq_ = 0;
+  std::vector<std::weak_ptr<WatchSubscriber>> waiters_;
+};
 
 struct WatchQueueStats {
   size_t pending_poses = 0;
@@ -74,15 +142,20 @@ struct WatchQueueStats {
 class WatchSubscriber : public std::enable_shared_from_this<WatchSubscriber> {
  public:
   WatchSubscriber(std::string site_name, WatchFilter filter, size_t max_zone_events,
-                  size_t max_pending_poses, WatchTimer* timer);
+                  std::shared_ptr<SiteFeed> feed, WatchTimer* timer);
   WatchSubscriber(const WatchSubscriber&) = delete;
   WatchSubscriber& operator=(const WatchSubscriber&) = delete;
 
   const std::string& site_name() const { return site_name_; }
 
-  // Producers. Filter, enqueue (conflating), then Pump().
-  void OfferPose(const std::shared_ptr<const PoseSnapshot>& pose);
+  // Before Attach: queues `pose` as an initial update (send_initial).
+  void Seed(const std::shared_ptr<const PoseSnapshot>& pose);
+  // Producer: filter and enqueue a zone event; wakes the subscriber if it is idle.
   void OfferZoneEvent(const ZoneEventRecord& ev);
+  // Producer side: schedules a Pump on the timer thread.
+  void Wake();
+  // The feed forgot this subscriber as a waiter (it is being woken).
+  void ClearWaiting() { waiting_.store(false, std::memory_order_relaxed); }
 
   // Reactor side.
   void Attach(WatchWriter* writer);
@@ -95,15 +168,26 @@ class WatchSubscriber : public std::enable_shared_from_this<WatchSubscriber> {
   // Called by the timer when a scheduled wake-up is due.
   void OnTimer();
 
-  WatchQueueStats stats() const;
+  // Collects from the feed first, so pending poses and totals are current.
+  WatchQueueStats stats();
 
  private:
-  struct Pending {
-    std::shared_ptr<const PoseSnapshot> pose;
-    SteadyTime due;
+  // Per feed slot (device): what is pending and what was seen and sent.
+  struct SlotState {
+    std::shared_ptr<const PoseUpdate> pending;  // latest pose not yet written (null = none)
+    SteadyTime due{};
     bool conflated = false;
+    uint64_t changes = 0;  // feed publications of the slot taken so far
+    SteadyTime last_sent{};
+    bool sent = false;
   };
+  SlotState& StateLocked(uint32_t slot);
   bool PassesDevice(const std::string& device_id) const;
+  bool PassesPose(const PoseSnapshot& pose) const;
+  // Moves what changed in the feed into pending_. With register_waiter, an empty collect leaves
+  // the subscriber registered for the next change.
+  void CollectLocked(SteadyTime now, bool register_waiter);
+  void AddPendingLocked(uint32_t slot, std::shared_ptr<const PoseUpdate> update, uint64_t skipped, SteadyTime now);
   // Takes the next due item; sets *next_due if something is pending but not yet due.
   std::optional<WatchItem> TakeLocked(SteadyTime now, std::optional<SteadyTime>* next_due);
 
@@ -111,8 +195,8 @@ class WatchSubscriber : public std::enable_shared_from_this<WatchSubscriber> {
   const std::string site_name_;
   const WatchFilter filter_;
   const size_t max_zone_events_;
-  const size_t max_pending_poses_;
   const std::chrono::nanoseconds min_interval_;
+  const std::shared_ptr<SiteFeed> feed_;
   WatchTimer* const timer_;
 
   mutable std::mutex mu_;
@@ -121,10 +205,14 @@ class WatchSubscriber : public std::enable_shared_from_this<WatchSubscriber> {
   bool writing_ = false;
   bool closing_ = false;
   bool finished_ = false;
+  // Registered in the feed for the next change (idle); set under mu_, cleared by the waker.
+  std::atomic<bool> waiting_{false};
   Status close_status_;
-  std::unordered_map<std::string, Pending> pending_;  // device name -> latest pose
-  std::deque<std::string> order_;                     // device names in arrival order
-  std::unordered_map<std::string, SteadyTime> last_sent_;
+  uint64_t cursor_ = 0;                          // feed position collected so far
+  std::vector<SiteFeed::Change> scratch_;        // one collect's changes
+  std::vector<SlotState> slots_;                 // by feed slot (dense, small integers)
+  std::deque<uint32_t> order_;                   // slots with a pending pose, in arrival order
+  size_t pending_count_ = 0;
   std::deque<ZoneEventRecord> zone_events_;
   uint64_t written_ = 0;
   uint64_t conflated_total_ = 0;
@@ -140,6 +228,8 @@ class WatchTimer {
   WatchTimer(const WatchTimer&) = delete;
   WatchTimer& operator=(const WatchTimer&) = delete;
   void Schedule(SteadyTime when, std::weak_ptr<WatchSubscriber> sub);
+  // Pumps every subscriber in `subs` as soon as possible (one lock, one notify).
+  void WakeAll(const std::vector<std::weak_ptr<WatchSubscriber>>& subs);
 
  private:
   void Run();
@@ -159,8 +249,7 @@ class WatchTimer {
 class WatchHub {
  public:
   struct Options {
-    size_t max_zone_events = 1024;     // per subscriber
-    size_t max_pending_poses = 65536;  // per subscriber (bounded by the site's devices anyway)
+    size_t max_zone_events = 1024;  // per subscriber
   };
   explicit WatchHub(Options options);
   WatchHub(const WatchHub&) = delete;
@@ -185,13 +274,17 @@ class WatchHub {
 
  private:
   using List = std::vector<std::shared_ptr<WatchSubscriber>>;
-  std::shared_ptr<const List> Subscribers(const std::string& site_name) const;
+  struct SiteEntry {
+    std::shared_ptr<const List> subscribers;  // copy-on-write
+    std::shared_ptr<SiteFeed> feed;           // lives while the site has subscribers
+  };
+  SiteEntry Find(const std::string& site_name) const;
 
   const Options options_;
   WatchTimer timer_;
   mutable std::mutex mu_;
-  // Protected by mu_: copy-on-write lists per site.
-  std::unordered_map<std::string, std::shared_ptr<const List>> by_site_;
+  // Protected by mu_.
+  std::unordered_map<std::string, SiteEntry> by_site_;
 };
 
 }  // namespace locd::server

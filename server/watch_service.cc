@@ -19,10 +19,23 @@ namespace {
 constexpr double kMinWatchRateHz = 0.01;  // a pose at least every 100 s
 constexpr double kMaxWatchRateHz = 1000;
 
-class WatchStream final : public grpc::ServerWriteReactor<v1::WatchResponse>, public WatchWriter {
+// The wire bytes of a WatchResponse holding only `pose` (field 1): computed once per published
+// pose and shared by every stream (PoseUpdate::Wire). Protobuf messages may be concatenated, so
+// a stream appends its own fields (conflation counters, server time) after these bytes.
+std::string EncodePoseField(const PoseSnapshot& p) {
+  v1::WatchResponse r;
+  PoseToProto(p, r.mutable_pose());
+  return r.SerializeAsString();
+}
+
+// The method is registered raw (ByteBuffer in and out): the request is parsed here, so that
+// undecodable bytes get INVALID_ARGUMENT, and a pose is serialized once for all subscribers.
+class WatchStream final : public grpc::ServerWriteReactor<grpc::ByteBuffer>, public WatchWriter {
  public:
-  WatchStream(const ServiceEnv& env, grpc::CallbackServerContext* ctx, const v1::WatchRequest& req) : env_(env) {
-    Status st = Start(ctx, req);
+  WatchStream(const ServiceEnv& env, grpc::CallbackServerContext* ctx, const grpc::ByteBuffer* raw) : env_(env) {
+    v1::WatchRequest req;
+    Status st = ParseRequest(raw, &req);
+    if (st.ok()) st = Start(ctx, req);
     if (!st.ok()) {
       Finish(ToGrpc(st));
       return;
@@ -31,20 +44,25 @@ class WatchStream final : public grpc::ServerWriteReactor<v1::WatchResponse>, pu
 
   // WatchWriter. Exactly one call in flight (guaranteed by the subscriber).
   void Write(WatchItem item) override {
-    buf_.Clear();
-    if (item.pose) {
-      PoseToProto(*item.pose, buf_.mutable_pose());
-    } else if (item.zone_event) {
-      ZoneEventToProto(*item.zone_event, buf_.mutable_zone_event());
+    v1::WatchResponse tail;
+    if (item.zone_event) ZoneEventToProto(*item.zone_event, tail.mutable_zone_event());
+    tail.set_conflated(item.conflated);
+    tail.set_conflated_total(item.conflated_total);
+    tail.set_zone_events_dropped_total(item.zone_events_dropped_total);
+    convert::SetTimestampNanos(WallNowNs(), tail.mutable_server_time());
+    tail.SerializeToString(&tail_);
+    grpc::Slice slices[2];
+    size_t n = 0;
+    if (item.update) {
+      const std::string& pose = item.update->Wire(EncodePoseField);
+      slices[n++] = grpc::Slice(pose.data(), pose.size());
     }
-    buf_.set_conflated(item.conflated);
-    buf_.set_conflated_total(item.conflated_total);
-    buf_.set_zone_events_dropped_total(item.zone_events_dropped_total);
-    convert::SetTimestampNanos(WallNowNs(), buf_.mutable_server_time());
+    slices[n++] = grpc::Slice(tail_.data(), tail_.size());
+    buf_ = grpc::ByteBuffer(slices, n);
     StartWrite(&buf_);
   }
-  void Finish(Status status) override { grpc::ServerWriteReactor<v1::WatchResponse>::Finish(ToGrpc(status)); }
-  using grpc::ServerWriteReactor<v1::WatchResponse>::Finish;
+  void Finish(Status status) override { grpc::ServerWriteReactor<grpc::ByteBuffer>::Finish(ToGrpc(status)); }
+  using grpc::ServerWriteReactor<grpc::ByteBuffer>::Finish;
 
   void OnWriteDone(bool ok) override { sub_->OnWriteDone(ok); }
   void OnCancel() override {
@@ -95,7 +113,7 @@ class WatchStream final : public grpc::ServerWriteReactor<v1::WatchResponse>, pu
     f.zone_events_only = req.zone_events_only();
     sub_ = env_.hub->Subscribe(site->name, std::move(f));
     if (req.send_initial())
-      for (const auto& d : site->Devices()) sub_->OfferPose(d->latest());
+      for (const auto& d : site->Devices()) sub_->Seed(d->latest());
     sub_->Attach(this);
     return Status::Ok();
   }
@@ -103,15 +121,16 @@ class WatchStream final : public grpc::ServerWriteReactor<v1::WatchResponse>, pu
   const ServiceEnv env_;
   std::shared_ptr<TenantUsage> usage_;  // counted in its watchers while this stream lives
   std::shared_ptr<WatchSubscriber> sub_;
-  v1::WatchResponse buf_;  // the write buffer (one write in flight)
+  std::string tail_;        // the stream's own fields of the write in flight
+  grpc::ByteBuffer buf_;    // the write buffer (one write in flight)
 };
 
-class WatchService final : public v1::Watch::CallbackService {
+class WatchService final : public v1::Watch::WithRawCallbackMethod_Watch<v1::Watch::Service> {
  public:
   explicit WatchService(const ServiceEnv& env) : env_(env) {}
-  grpc::ServerWriteReactor<v1::WatchResponse>* Watch(grpc::CallbackServerContext* ctx,
-                                                     const v1::WatchRequest* req) override {
-    return new WatchStream(env_, ctx, *req);
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* Watch(grpc::CallbackServerContext* ctx,
+                                                    const grpc::ByteBuffer* req) override {
+    return new WatchStream(env_, ctx, req);
   }
 
  private:

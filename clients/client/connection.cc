@@ -72,6 +72,10 @@ StatusOr<std::unique_ptr<Connection>> Connection::Create(const ConnectionOptions
     args.SetInt("locd.connection_id", options.connection_id);
     args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
   }
+  if (options.receive_lookahead_bytes > 0) {
+    args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
+    args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, options.receive_lookahead_bytes);
+  }
   c->channel_ = grpc::CreateCustomChannel(options.server, creds, args);
   c->admin_ = locd::v1::Admin::NewStub(c->channel_);
   c->query_ = locd::v1::Query::NewStub(c->channel_);

@@ -39,6 +39,9 @@ struct ConnectionOptions {
   std::string server_name_override;
   // Distinct values give distinct TCP connections to the same server (load generators).
   int connection_id = 0;
+  // > 0: HTTP/2 BDP probing off and this stream lookahead, so a stream the application does
+  // not read stops the server's writes after a few KiB (load tests of stalled watchers).
+  int receive_lookahead_bytes = 0;
 };
 
 class Connection {

@@ -106,6 +106,8 @@ struct SimulateFlags {
   std::string vehicle_filter;   // e.g. "cekf", "pf:500"
   std::string handheld_filter;  // e.g. "ekf_wifi"
   bool watch_latency = false;   // also measure ingest -> watcher latency
+  int extra_watchers = 0;       // more Watch streams on the site (a fan-out load)
+  bool extra_watchers_read = false;  // they read (a live client) instead of never reading
   uint64_t seed = 1;
   double noise = 1.0;
 };

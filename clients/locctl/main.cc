@@ -107,6 +107,11 @@ int main(int argc, char** argv) {
   sim->add_option("--vehicle-filter", mf.vehicle_filter, "filter of the vehicles (cekf, qekf, pf:N, odometry)");
   sim->add_option("--handheld-filter", mf.handheld_filter, "filter of the handhelds (ekf_wifi, ekf_wifi:unconstrained)");
   sim->add_flag("--watch-latency", mf.watch_latency, "also measure latency from ingest to a watcher");
+  sim->add_option("--extra-watchers", mf.extra_watchers,
+                  "open N more Watch streams on the site on their own connection; they never read (stalled "
+                  "subscribers) unless --extra-watchers-read")
+      ->capture_default_str();
+  sim->add_flag("--extra-watchers-read", mf.extra_watchers_read, "the extra watchers read every update");
   sim->add_option("--seed", mf.seed, "route and noise seed")->capture_default_str();
   sim->add_option("--noise", mf.noise, "sensor noise scale (0 = noiseless)")->capture_default_str();
 

@@ -270,6 +270,35 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
     });
   }
 
+  // Optional fan-out load: --extra-watchers streams on their own connection (a stalled one must
+  // not block the latency watcher's flow-control window). Stalled ones never call Read.
+  std::unique_ptr<Connection> extra_conn;
+  std::vector<std::unique_ptr<grpc::ClientContext>> extra_ctx;
+  std::vector<std::unique_ptr<grpc::ClientReader<v1::WatchResponse>>> extra_readers;
+  std::vector<std::thread> extra_threads;
+  std::atomic<uint64_t> extra_received{0};
+  if (f.extra_watchers > 0) {
+    client::ConnectionOptions co = g.conn;
+    co.connection_id = nstreams + 1;
+    // Stalled watchers buffer little (like a client that stopped reading long ago), so the
+    // server's writes stop and the hub's conflation is what is measured.
+    if (!f.extra_watchers_read) co.receive_lookahead_bytes = 1024;
+    auto c = Connection::Create(co);
+    if (!c.ok()) return Report(c.status());
+    extra_conn = std::move(*c);
+    v1::WatchRequest wr;
+    wr.set_site(site_name);
+    for (int i = 0; i < f.extra_watchers; ++i) {
+      extra_ctx.push_back(extra_conn->NewContext(site_name));
+      extra_readers.push_back(extra_conn->watch().Watch(extra_ctx.back().get(), wr));
+      if (f.extra_watchers_read)
+        extra_threads.emplace_back([r = extra_readers.back().get(), &extra_received] {
+          v1::WatchResponse resp;
+          while (r->Read(&resp)) extra_received.fetch_add(1, std::memory_order_relaxed);
+        });
+    }
+  }
+
   const double cpu0 = CpuSeconds();
   const auto steady0 = std::chrono::steady_clock::now();
   const auto interval = std::chrono::microseconds(static_cast<int64_t>(f.batch_interval_s * 1e6));
@@ -317,6 +346,15 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
     std::this_thread::sleep_for(std::chrono::milliseconds(300));
     watch_ctx->TryCancel();
     watcher.join();
+  }
+  for (auto& c : extra_ctx) c->TryCancel();
+  for (auto& t : extra_threads) t.join();
+  for (auto& r : extra_readers) {
+    v1::WatchResponse resp;
+    if (!f.extra_watchers_read)
+      while (r->Read(&resp)) {
+      }
+    r->Finish();  // CANCELLED
   }
 
   client::IngestStats tot;
@@ -368,6 +406,11 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
     std::lock_guard<std::mutex> l(watch_mu);
     j["watch_latency_ms"] = LatencyJson(watch_lat);
     j["estimate_latency_ms"] = LatencyJson(estimate_lat);
+  }
+  if (f.extra_watchers > 0) {
+    j["extra_watchers"] = f.extra_watchers;
+    j["extra_watchers_read"] = f.extra_watchers_read;
+    j["extra_watcher_updates"] = extra_received.load();
   }
   if (!first.ok()) j["error"] = first.ToString();
 

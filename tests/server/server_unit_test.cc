@@ -2,8 +2,13 @@
 // and dedupe policy, the watch queue's conflation bound, configuration precedence.
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cstdio>
 #include <fstream>
+#include <functional>
+#include <mutex>
+#include <set>
+#include <thread>
 
 #include "server/auth.h"
 #include "server/config.h"
@@ -150,51 +155,123 @@ TEST_F(PipelineTest, DuplicatesAreDroppedAndHistoryIsBounded) {
 
 // --- WatchSubscriber ----------------------------------------------------------------------
 
+// A writer whose first write never completes until the test says so.
 class StuckWriter : public WatchWriter {
  public:
-  void Write(WatchItem item) override { ++writes; last = std::move(item); }
+  void Write(WatchItem item) override {
+    std::lock_guard<std::mutex> l(mu);
+    ++writes;
+    last = std::move(item);
+  }
   void Finish(Status) override { finished = true; }
+  int Writes() {
+    std::lock_guard<std::mutex> l(mu);
+    return writes;
+  }
+  WatchItem Last() {
+    std::lock_guard<std::mutex> l(mu);
+    return last;
+  }
+  std::mutex mu;
   int writes = 0;
-  bool finished = false;
+  std::atomic<bool> finished{false};
   WatchItem last;
 };
 
+bool Eventually(const std::function<bool()>& f) {
+  for (int i = 0; i < 500; ++i) {
+    if (f()) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  return f();
+}
+
+std::shared_ptr<PoseSnapshot> Pose(int device, uint64_t seq) {
+  auto p = std::make_shared<PoseSnapshot>();
+  p->device_name = "dev" + std::to_string(device);
+  p->device_id = p->device_name;
+  p->seq = seq;
+  return p;
+}
+
 TEST(WatchSubscriberTest, ConflatesToOnePosePerDeviceWhileAWriteIsStuck) {
-  WatchHub hub(WatchHub::Options{4, 1000});
+  WatchHub hub(WatchHub::Options{4});
   auto sub = hub.Subscribe("tenants/t/sites/s", WatchFilter{});
   StuckWriter w;
   sub->Attach(&w);
-  for (int i = 0; i < 1000; ++i) {
-    for (int d = 0; d < 3; ++d) {
-      auto p = std::make_shared<PoseSnapshot>();
-      p->device_name = "dev" + std::to_string(d);
-      p->device_id = p->device_name;
-      p->seq = static_cast<uint64_t>(i + 1);
-      hub.PublishPose("tenants/t/sites/s", p);
-    }
+  hub.PublishPose("tenants/t/sites/s", Pose(0, 1));
+  // The producer only wakes the idle subscriber; the timer thread starts the write.
+  ASSERT_TRUE(Eventually([&] { return w.Writes() == 1; }));
+  for (int i = 1; i < 1000; ++i) {
+    for (int d = 0; d < 3; ++d) hub.PublishPose("tenants/t/sites/s", Pose(d, static_cast<uint64_t>(i + 1)));
     hub.PublishZoneEvent("tenants/t/sites/s", ZoneEventRecord{"dev0", "dev0", "z", i % 2 == 0, i, 0, 0});
   }
-  EXPECT_EQ(w.writes, 1);  // the first write never completes
+  EXPECT_EQ(w.Writes(), 1);  // the first write never completes
   const auto s = sub->stats();
-  EXPECT_LE(s.pending_poses, 3u);
+  EXPECT_EQ(s.pending_poses, 3u);  // one per device: the latest
   EXPECT_EQ(s.pending_zone_events, 4u);
-  EXPECT_EQ(s.zone_events_dropped_total, 996u);
-  EXPECT_GT(s.conflated_total, 2900u);
+  EXPECT_EQ(s.zone_events_dropped_total, 995u);
+  // dev0: 998 of its 999 later poses replaced, dev1/dev2: 998 each.
+  EXPECT_EQ(s.conflated_total, 3u * 998u);
   // Completing the write delivers zone events first, then the latest pose of each device.
   for (int i = 0; i < 4; ++i) {
     sub->OnWriteDone(true);
-    EXPECT_TRUE(w.last.zone_event.has_value());
+    EXPECT_TRUE(w.Last().zone_event.has_value());
   }
+  std::set<std::string> devices;
+  for (int i = 0; i < 3; ++i) {
+    sub->OnWriteDone(true);
+    const WatchItem item = w.Last();
+    ASSERT_TRUE(item.pose != nullptr);
+    EXPECT_EQ(item.pose->seq, 1000u);
+    EXPECT_TRUE(item.conflated);
+    EXPECT_EQ(item.conflated_total, 3u * 998u);
+    devices.insert(item.pose->device_name);
+  }
+  EXPECT_EQ(devices.size(), 3u);
   sub->OnWriteDone(true);
-  ASSERT_TRUE(w.last.pose != nullptr);
-  EXPECT_EQ(w.last.pose->seq, 1000u);
-  EXPECT_TRUE(w.last.conflated);
+  EXPECT_EQ(w.Writes(), 1 + 4 + 3);  // nothing else pending
+  // Idle again: the next publication is delivered, not conflated.
+  hub.PublishPose("tenants/t/sites/s", Pose(1, 1001));
+  ASSERT_TRUE(Eventually([&] { return w.Writes() == 9; }));
+  EXPECT_FALSE(w.Last().conflated);
+  EXPECT_EQ(w.Last().pose->seq, 1001u);
   sub->Close(Status::Unavailable("bye"));
   EXPECT_FALSE(w.finished);  // a write is in flight
   sub->OnWriteDone(true);
   EXPECT_TRUE(w.finished);
   sub->Detach();
   hub.Unsubscribe(sub);
+}
+
+// A stalled subscriber costs the producer nothing per pose: the feed is written once per
+// publication whatever the number of subscribers, and only idle subscribers are woken.
+TEST(WatchSubscriberTest, StalledSubscribersAreNotTouchedByProducers) {
+  WatchHub hub(WatchHub::Options{4});
+  std::vector<std::shared_ptr<WatchSubscriber>> subs;
+  std::vector<std::unique_ptr<StuckWriter>> writers;
+  for (int i = 0; i < 50; ++i) {
+    subs.push_back(hub.Subscribe("tenants/t/sites/s", WatchFilter{}));
+    writers.push_back(std::make_unique<StuckWriter>());
+    subs.back()->Attach(writers.back().get());
+  }
+  hub.PublishPose("tenants/t/sites/s", Pose(0, 1));
+  for (auto& w : writers) ASSERT_TRUE(Eventually([&] { return w->Writes() == 1; }));
+  // Every subscriber is now stalled. 10,000 publications later each has written nothing more
+  // and holds exactly one pending pose per device, the latest.
+  for (int i = 2; i <= 10001; ++i) hub.PublishPose("tenants/t/sites/s", Pose(i % 2, static_cast<uint64_t>(i)));
+  for (size_t i = 0; i < subs.size(); ++i) {
+    EXPECT_EQ(writers[i]->Writes(), 1);
+    const auto st = subs[i]->stats();
+    EXPECT_EQ(st.pending_poses, 2u);
+    subs[i]->OnWriteDone(true);
+    const uint64_t seq = writers[i]->Last().pose->seq;
+    EXPECT_TRUE(seq == 10000u || seq == 10001u) << seq;
+    subs[i]->Close(Status::Unavailable("bye"));
+    subs[i]->OnWriteDone(true);
+    subs[i]->Detach();
+    hub.Unsubscribe(subs[i]);
+  }
 }
 
 // --- configuration precedence -------------------------------------------------------------
