@@ -1,6 +1,7 @@
 #include "server/quota.h"
 
 #include <algorithm>
+#include <cmath>
 
 #include "locd/v1/resources.pb.h"
 
@@ -12,21 +13,42 @@ Status QuotaExceeded(const std::string& tenant, const char* quota, int64_t limit
                                    "; the global admin raises it with SetTenantQuota");
 }
 
+double TenantUsage::Bucket::Refill(double rate) {
+  const auto now = std::chrono::steady_clock::now();
+  if (tokens < 0) {
+    tokens = rate;
+  } else {
+    tokens = std::min(rate, tokens + rate * std::chrono::duration<double>(now - refill).count());
+  }
+  refill = now;
+  return tokens;
+}
+
 Status TenantUsage::TakeIngestTokens(int64_t events) {
   std::lock_guard<std::mutex> l(mu_);
-  const double rate = static_cast<double>(quota_.max_ingest_events_per_s);
-  const auto now = std::chrono::steady_clock::now();
-  if (tokens_ < 0) {
-    tokens_ = rate;
-  } else {
-    tokens_ = std::min(rate, tokens_ + rate * std::chrono::duration<double>(now - refill_).count());
-  }
-  refill_ = now;
-  if (static_cast<double>(events) > tokens_)
+  if (static_cast<double>(events) > ingest_.Refill(static_cast<double>(quota_.max_ingest_events_per_s)))
     return QuotaExceeded(tenant_, "max_ingest_events_per_s", quota_.max_ingest_events_per_s,
                          "a batch of " + std::to_string(events) + " events; retry later");
-  tokens_ -= static_cast<double>(events);
+  ingest_.tokens -= static_cast<double>(events);
   return Status::Ok();
+}
+
+bool TenantUsage::TakeWatchToken(std::chrono::nanoseconds* retry_after) {
+  std::lock_guard<std::mutex> l(mu_);
+  const double rate = static_cast<double>(quota_.max_watch_updates_per_s);
+  if (watch_.Refill(rate) >= 1) {
+    watch_.tokens -= 1;
+    return true;
+  }
+  // A quota of 0 stops pose delivery; check again in a second (SetTenantQuota may raise it).
+  const double wait_s = rate > 0 ? (1 - watch_.tokens) / rate : 1.0;
+  *retry_after = std::chrono::nanoseconds(static_cast<int64_t>(std::ceil(wait_s * 1e9)));
+  return false;
+}
+
+void TenantUsage::RefundWatchToken() {
+  std::lock_guard<std::mutex> l(mu_);
+  watch_.tokens += 1;
 }
 
 // One list of the quota fields for both directions.
@@ -38,7 +60,8 @@ Status TenantUsage::TakeIngestTokens(int64_t events) {
   X(max_api_keys)            \
   X(max_watchers)            \
   X(max_ingest_events_per_s) \
-  X(max_queued_events)
+  X(max_queued_events)       \
+  X(max_watch_updates_per_s)
 
 void QuotaToProto(const TenantQuota& q, v1::TenantQuota* out) {
 #define LOCD_TO(f) out->set_##f(q.f);

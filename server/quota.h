@@ -28,6 +28,7 @@ struct TenantQuota {
   int64_t max_watchers = 100;              // concurrent Watch streams
   int64_t max_ingest_events_per_s = 100'000;  // sustained; bursts of one second's worth
   int64_t max_queued_events = 200'000;     // queued for the workers and held for reordering
+  int64_t max_watch_updates_per_s = 20'000;  // poses written to all its Watch streams
 };
 
 // The quota's field names, as in the API and error messages.
@@ -50,6 +51,10 @@ class TenantUsage {
   // Ingest rate: takes `events` tokens from a bucket refilled at max_ingest_events_per_s
   // (capacity one second's worth). RESOURCE_EXHAUSTED if not enough are there.
   Status TakeIngestTokens(int64_t events);
+  // Watch delivery: takes one token from a bucket refilled at max_watch_updates_per_s. If
+  // there is none, returns false and sets *retry_after to when the next one is there.
+  bool TakeWatchToken(std::chrono::nanoseconds* retry_after);
+  void RefundWatchToken();
 
   // Events of this tenant queued or buffered: admission against max_queued_events.
   std::atomic<int64_t> queued_events{0};
@@ -58,9 +63,15 @@ class TenantUsage {
  private:
   const std::string tenant_;
   mutable std::mutex mu_;
+  struct Bucket {
+    double tokens = -1;  // < 0: full (first use)
+    std::chrono::steady_clock::time_point refill;
+    // Refills at `rate` per second, capacity one second's worth; returns the tokens there.
+    double Refill(double rate);
+  };
   TenantQuota quota_;  // protected by mu_
-  double tokens_ = -1;  // protected by mu_; < 0: full (first use)
-  std::chrono::steady_clock::time_point refill_;  // protected by mu_
+  Bucket ingest_;      // protected by mu_
+  Bucket watch_;       // protected by mu_
 };
 
 }  // namespace locd::server

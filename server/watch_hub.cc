@@ -58,7 +58,8 @@ uint32_t SiteFeed::SlotOf(const std::string& device_name, uint64_t* changes) {
 // --- WatchSubscriber --------------------------------------------------------------------------
 
 WatchSubscriber::WatchSubscriber(std::string site_name, WatchFilter filter, size_t max_zone_events,
-                                 std::shared_ptr<SiteFeed> feed, WatchTimer* timer)
+                                 std::shared_ptr<SiteFeed> feed, WatchTimer* timer,
+                                 std::shared_ptr<TenantUsage> usage)
     : site_name_(std::move(site_name)),
       filter_(std::move(filter)),
       max_zone_events_(max_zone_events),
@@ -67,6 +68,7 @@ WatchSubscriber::WatchSubscriber(std::string site_name, WatchFilter filter, size
                         : std::chrono::nanoseconds(0)),
       feed_(std::move(feed)),
       timer_(timer),
+      usage_(std::move(usage)),
       cursor_(feed_->seq()) {}
 
 bool WatchSubscriber::PassesDevice(const std::string& device_id) const {
@@ -203,6 +205,21 @@ void WatchSubscriber::Pump() {
   }
   const SteadyTime now = std::chrono::steady_clock::now();
   CollectLocked(now, /*register_waiter=*/false);
+  // The tenant's delivery budget: without a token, poses keep conflating until one is there.
+  bool token = false;
+  if (usage_ != nullptr && zone_events_.empty() && pending_count_ > 0) {
+    std::chrono::nanoseconds retry{0};
+    if (!usage_->TakeWatchToken(&retry)) {
+      const SteadyTime when = now + retry;
+      if (!timer_due_ || when < *timer_due_) {
+        timer_due_ = when;
+        l.unlock();
+        timer_->Schedule(when, weak_from_this());
+      }
+      return;
+    }
+    token = true;
+  }
   std::optional<SteadyTime> next_due;
   auto item = TakeLocked(now, &next_due);
   if (!item && zone_events_.empty()) {
@@ -211,6 +228,7 @@ void WatchSubscriber::Pump() {
     CollectLocked(now, /*register_waiter=*/true);
     item = TakeLocked(now, &next_due);
   }
+  if (token && (!item || !item->update)) usage_->RefundWatchToken();
   if (!item) {
     if (next_due && (!timer_due_ || *next_due < *timer_due_)) {
       timer_due_ = next_due;
@@ -344,12 +362,13 @@ void WatchTimer::Run() {
 
 WatchHub::WatchHub(Options options) : options_(options) {}
 
-std::shared_ptr<WatchSubscriber> WatchHub::Subscribe(const std::string& site_name, WatchFilter filter) {
+std::shared_ptr<WatchSubscriber> WatchHub::Subscribe(const std::string& site_name, WatchFilter filter,
+                                                     std::shared_ptr<TenantUsage> usage) {
   std::lock_guard<std::mutex> l(mu_);
   SiteEntry& entry = by_site_[site_name];
   if (!entry.feed) entry.feed = std::make_shared<SiteFeed>();
   auto sub = std::make_shared<WatchSubscriber>(site_name, std::move(filter), options_.max_zone_events, entry.feed,
-                                               &timer_);
+                                               &timer_, std::move(usage));
   auto list = entry.subscribers ? std::make_shared<List>(*entry.subscribers) : std::make_shared<List>();
   list->push_back(sub);
   entry.subscribers = std::move(list);

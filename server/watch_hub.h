@@ -37,6 +37,7 @@
 
 #include "core/common/status.h"
 #include "server/device.h"
+#include "server/quota.h"
 
 namespace locd::server {
 
@@ -141,8 +142,9 @@ struct WatchQueueStats {
 
 class WatchSubscriber : public std::enable_shared_from_this<WatchSubscriber> {
  public:
+  // `usage` (may be null): its max_watch_updates_per_s budget paces pose writes.
   WatchSubscriber(std::string site_name, WatchFilter filter, size_t max_zone_events,
-                  std::shared_ptr<SiteFeed> feed, WatchTimer* timer);
+                  std::shared_ptr<SiteFeed> feed, WatchTimer* timer, std::shared_ptr<TenantUsage> usage);
   WatchSubscriber(const WatchSubscriber&) = delete;
   WatchSubscriber& operator=(const WatchSubscriber&) = delete;
 
@@ -198,6 +200,7 @@ class WatchSubscriber : public std::enable_shared_from_this<WatchSubscriber> {
   const std::chrono::nanoseconds min_interval_;
   const std::shared_ptr<SiteFeed> feed_;
   WatchTimer* const timer_;
+  const std::shared_ptr<TenantUsage> usage_;
 
   mutable std::mutex mu_;
   // Protected by mu_.
@@ -255,8 +258,10 @@ class WatchHub {
   WatchHub(const WatchHub&) = delete;
   WatchHub& operator=(const WatchHub&) = delete;
 
-  // Creates and registers a subscriber of `site_name`.
-  std::shared_ptr<WatchSubscriber> Subscribe(const std::string& site_name, WatchFilter filter);
+  // Creates and registers a subscriber of `site_name`; pose writes are paced by the tenant's
+  // max_watch_updates_per_s if `usage` is set.
+  std::shared_ptr<WatchSubscriber> Subscribe(const std::string& site_name, WatchFilter filter,
+                                             std::shared_ptr<TenantUsage> usage = nullptr);
   void Unsubscribe(const std::shared_ptr<WatchSubscriber>& sub);
 
   // Returns true iff the site has subscribers (cheap; lets producers skip work).

@@ -111,7 +111,7 @@ class WatchStream final : public grpc::ServerWriteReactor<grpc::ByteBuffer>, pub
     }
     f.max_rate_hz = req.max_rate_hz();
     f.zone_events_only = req.zone_events_only();
-    sub_ = env_.hub->Subscribe(site->name, std::move(f));
+    sub_ = env_.hub->Subscribe(site->name, std::move(f), site->usage);
     if (req.send_initial())
       for (const auto& d : site->Devices()) sub_->Seed(d->latest());
     sub_->Attach(this);

@@ -309,7 +309,6 @@ class BadInputTest : public ServerTest {
   void SetUp() override {
     ServerTest::SetUp();
     ProvisionTenant("other", &other_);
-    stub_ = std::make_unique<grpc::GenericStub>(channel_);
     // Some state to protect: agv-1 has moved.
     v1::EventBatch b;
     b.set_site(ServerTest::Site());
@@ -339,21 +338,13 @@ class BadInputTest : public ServerTest {
         google::protobuf::MessageFactory::generated_factory()->GetPrototype(method->input_type())->New());
     auto parsed = google::protobuf::util::JsonStringToMessage(row.json, req.get());
     if (!parsed.ok()) return grpc::Status(StatusCode::INTERNAL, "bad test JSON: " + parsed.ToString());
-    std::string bytes = req->SerializeAsString();
-    grpc::Slice slice(bytes);
-    grpc::ByteBuffer in(&slice, 1), out;
-    grpc::ClientContext ctx;
-    Auth(&ctx, KeyOf(row.key));
-    if (row.x_tenant != nullptr) ctx.AddMetadata("x-tenant", row.x_tenant);
-    grpc::CompletionQueue cq;
-    auto call = stub_->PrepareUnaryCall(&ctx, std::string("/") + row.method, in, &cq);
-    call->StartCall();
-    grpc::Status st;
-    call->Finish(&out, &st, reinterpret_cast<void*>(1));
-    void* tag;
-    bool ok;
-    EXPECT_TRUE(cq.Next(&tag, &ok));
-    return st;
+    grpc::ByteBuffer out;
+    return RawCall(std::string("/") + row.method, req->SerializeAsString(),
+                   [&](grpc::ClientContext* ctx) {
+                     Auth(ctx, KeyOf(row.key));
+                     if (row.x_tenant != nullptr) ctx->AddMetadata("x-tenant", row.x_tenant);
+                   },
+                   &out);
   }
 
   // Everything a client can read back, as text.
@@ -419,7 +410,6 @@ class BadInputTest : public ServerTest {
   }
 
   TenantKeys other_;
-  std::unique_ptr<grpc::GenericStub> stub_;
 };
 
 TEST_F(BadInputTest, EveryBadRequestIsRefusedClearlyAndChangesNothing) {

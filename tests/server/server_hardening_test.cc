@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "server/config.h"
+#include "server/watch_hub.h"
 #include "tests/server/test_server.h"
 
 namespace locd::testing {
@@ -362,7 +363,62 @@ TEST_F(HardeningTest, WatchRateOutsideItsRangeIsRefused) {
   }
 }
 
+// Undecodable bytes used to end the stream with an empty status; the raw method parses them.
+TEST_F(HardeningTest, UndecodableWatchRequestIsInvalidArgument) {
+  const std::string garbage = "\x0a\xff\xff\xff\xff\x0f";  // field 1 with an impossible length
+  grpc::ByteBuffer out;
+  grpc::Status st = RawCall("/locd.v1.Watch/Watch", garbage, [&](grpc::ClientContext* c) { Auth(c, acme_.read); }, &out);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("locd.v1.WatchRequest"), std::string::npos) << st.error_message();
+  EXPECT_EQ(server_->hub().subscriber_count(), 0u);
+}
+
 // ---- 4. quotas and fairness -------------------------------------------------------------------
+
+// The watch delivery budget is a quota like the others: default shown, settable, and a stream
+// of the tenant still gets the latest pose under a tiny budget.
+TEST_F(HardeningTest, WatchDeliveryBudgetIsAQuotaAndTheLatestPoseStillArrives) {
+  grpc::ClientContext q;
+  Auth(&q, kGlobalKey);
+  v1::SetTenantQuotaRequest r;
+  r.set_name("tenants/acme");
+  r.mutable_quota()->set_max_watch_updates_per_s(2);
+  v1::Tenant t;
+  ASSERT_TRUE(admin_->SetTenantQuota(&q, r, &t).ok());
+  EXPECT_EQ(t.quota().max_watch_updates_per_s(), 2);
+  EXPECT_EQ(t.quota().max_watchers(), 100);  // the others keep their defaults
+  grpc::ClientContext c;
+  Auth(&c, acme_.read);
+  c.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+  v1::WatchRequest w;
+  w.set_site(Site());
+  w.add_devices("agv-1");
+  auto reader = watch_->Watch(&c, w);
+  ASSERT_TRUE(WaitFor([&] { return server_->hub().subscriber_count() == 1; }));
+  // 50 flushed batches of agv-1: the budget lets about 2 poses a second through; the stream
+  // still ends on the last one, flagged as conflated.
+  for (int i = 1; i <= 50; ++i) {
+    v1::EventBatch b;
+    b.set_site(Site());
+    b.set_flush(true);
+    *b.add_events() = testing::Odo("agv-1", i, 0.01 * i, 0.01);
+    v1::IngestAck ack;
+    ASSERT_TRUE(Write(b, &ack).ok());
+  }
+  v1::WatchResponse resp;
+  int poses = 0;
+  bool conflated = false;
+  while (reader->Read(&resp)) {
+    ++poses;
+    conflated = conflated || resp.conflated();
+    if (resp.pose().seq() == 50) break;
+  }
+  EXPECT_EQ(resp.pose().seq(), 50u);
+  EXPECT_LT(poses, 50);
+  EXPECT_TRUE(conflated);
+  c.TryCancel();
+  (void)reader->Finish();
+}
 
 TEST_F(HardeningTest, TenantQuotasAreEnforcedNamedAndSettableByTheGlobalAdmin) {
   auto set_quota = [&](const std::function<void(v1::TenantQuota*)>& f, const std::string& key = kGlobalKey) {

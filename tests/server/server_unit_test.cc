@@ -15,6 +15,7 @@
 #include "server/device.h"
 #include "server/device_pipeline.h"
 #include "server/names.h"
+#include "server/quota.h"
 #include "server/watch_hub.h"
 #include "tests/server/test_estimator.h"
 
@@ -272,6 +273,44 @@ TEST(WatchSubscriberTest, StalledSubscribersAreNotTouchedByProducers) {
     subs[i]->Detach();
     hub.Unsubscribe(subs[i]);
   }
+}
+
+// A tenant's watchers together write at most max_watch_updates_per_s poses; beyond it poses
+// conflate and each device's latest still arrives.
+TEST(WatchSubscriberTest, TenantWatchBudgetPacesPoseWritesAndKeepsTheLatest) {
+  WatchHub hub(WatchHub::Options{4});
+  TenantQuota q;
+  q.max_watch_updates_per_s = 40;
+  auto usage = std::make_shared<TenantUsage>("t", q);
+  auto sub = hub.Subscribe("tenants/t/sites/s", WatchFilter{}, usage);
+  StuckWriter w;
+  sub->Attach(&w);
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int round = 1; round <= 3; ++round)
+    for (int d = 0; d < 100; ++d) hub.PublishPose("tenants/t/sites/s", Pose(d, static_cast<uint64_t>(round)));
+  // Complete writes as they come until every device's round-3 pose arrived.
+  std::set<std::string> latest;
+  int completed = 0;
+  for (int i = 0; i < 2000 && latest.size() < 100; ++i) {
+    if (w.Writes() > completed) {
+      const WatchItem item = w.Last();
+      if (item.pose && item.pose->seq == 3) latest.insert(item.pose->device_name);
+      ++completed;
+      sub->OnWriteDone(true);
+    } else {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+  }
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_EQ(latest.size(), 100u);
+  // One second's worth at once, then 40/s (an upper bound, not a timing assertion); the 300
+  // publications conflated to about one write per device.
+  EXPECT_LE(w.Writes(), 40 + static_cast<int>(elapsed * 40) + 2);
+  EXPECT_LE(w.Writes(), 200);
+  sub->Close(Status::Unavailable("bye"));
+  sub->OnWriteDone(true);
+  sub->Detach();
+  hub.Unsubscribe(sub);
 }
 
 // --- configuration precedence -------------------------------------------------------------

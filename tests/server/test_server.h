@@ -2,6 +2,7 @@
 // tenant/site/devices and keys of every role. Bounded waits only.
 #pragma once
 
+#include <grpcpp/generic/generic_stub.h>
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 
@@ -189,6 +190,27 @@ class ServerTest : public ::testing::Test {
     grpc::ClientContext c;
     Auth(&c, key.empty() ? acme_.ingest : key);
     return ingest_->WriteEvents(&c, b, ack);
+  }
+
+  // One call of `method` ("/pkg.Service/Method") with raw request bytes over a generic stub;
+  // `prepare` adds metadata. Returns the status, the response bytes in *response.
+  grpc::Status RawCall(const std::string& method, const std::string& request,
+                       const std::function<void(grpc::ClientContext*)>& prepare, grpc::ByteBuffer* response) {
+    grpc::GenericStub stub(channel_);
+    grpc::Slice slice(request);
+    grpc::ByteBuffer in(&slice, 1);
+    grpc::ClientContext ctx;
+    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+    if (prepare) prepare(&ctx);
+    grpc::CompletionQueue cq;
+    auto call = stub.PrepareUnaryCall(&ctx, method, in, &cq);
+    call->StartCall();
+    grpc::Status st;
+    call->Finish(response, &st, reinterpret_cast<void*>(1));
+    void* tag;
+    bool ok;
+    EXPECT_TRUE(cq.Next(&tag, &ok));
+    return st;
   }
 
   v1::Pose GetPose(const std::string& device, const std::string& key = "") {
