@@ -11,6 +11,7 @@
 #include "server/fair_executor.h"
 #include "server/names.h"
 #include "server/ordering.h"
+#include "server/raw_call.h"
 #include "server/services.h"
 
 #ifdef LOCD_HAVE_FILTERS
@@ -54,79 +55,77 @@ Status CheckFinite(double v, const char* field) {
   return Status::Ok();
 }
 
-class AdminService final : public v1::Admin::CallbackService {
+class AdminService final : public RawService<v1::Admin::CallbackService> {
  public:
-  explicit AdminService(const ServiceEnv& env) : env_(env) {}
-
-// Admin calls run on the admin executor (never on gRPC's callback threads: a map of millions
-// of tags takes seconds, a commit waits for an fsync), one at a time per calling tenant, the
-// tenants served round robin.
-#define LOCD_SYNC_UNARY(Method, Req, Resp)                                                       \
-  grpc::ServerUnaryReactor* Method(grpc::CallbackServerContext* ctx, const Req* req, Resp* resp) \
-      override {                                                                                 \
-    auto* r = ctx->DefaultReactor();                                                             \
-    auto p = Authenticate(ctx, env_);                                                            \
-    if (!p.ok()) {                                                                               \
-      r->Finish(ToGrpc(p.status()));                                                             \
-      return r;                                                                                  \
-    }                                                                                            \
-    RunAdmin(*p, [this, ctx, req, resp, r] { r->Finish(ToGrpc(Do##Method(ctx, *req, resp))); }); \
-    return r;                                                                                    \
+  explicit AdminService(const ServiceEnv& env) : env_(env) {
+    // Registered raw (server/raw_call.h): undecodable requests are INVALID_ARGUMENT.
+    // Admin calls run on the admin executor (never on gRPC's callback threads: a map of millions
+    // of tags takes seconds, a commit waits for an fsync), one at a time per calling tenant, the
+    // tenants served round robin.
+#define LOCD_SYNC_UNARY(Method, Req, Resp)                                                               \
+  RegisterRawUnary<Req, Resp>(this, "locd.v1.Admin", #Method, [this](UnaryCall<Req, Resp>* c) {          \
+    auto p = Authenticate(c->ctx(), env_);                                                               \
+    if (!p.ok()) return c->Done(p.status());                                                             \
+    RunAdmin(*p, [this, c] { c->Done(Do##Method(c->ctx(), c->req, &c->resp)); });                       \
+  });
+    LOCD_SYNC_UNARY(CreateTenant, v1::CreateTenantRequest, v1::Tenant)
+    LOCD_SYNC_UNARY(GetTenant, v1::GetTenantRequest, v1::Tenant)
+    LOCD_SYNC_UNARY(ListTenants, v1::ListTenantsRequest, v1::ListTenantsResponse)
+    LOCD_SYNC_UNARY(DeleteTenant, v1::DeleteTenantRequest, v1::DeleteResponse)
+    LOCD_SYNC_UNARY(SetTenantQuota, v1::SetTenantQuotaRequest, v1::Tenant)
+    LOCD_SYNC_UNARY(CreateSite, v1::CreateSiteRequest, v1::Site)
+    LOCD_SYNC_UNARY(GetSite, v1::GetSiteRequest, v1::Site)
+    LOCD_SYNC_UNARY(ListSites, v1::ListSitesRequest, v1::ListSitesResponse)
+    LOCD_SYNC_UNARY(DeleteSite, v1::DeleteSiteRequest, v1::DeleteResponse)
+    LOCD_SYNC_UNARY(GetSiteMap, v1::GetSiteMapRequest, v1::SiteMap)
+    LOCD_SYNC_UNARY(ReplaceSiteMap, v1::ReplaceSiteMapRequest, v1::SiteMap)
+    LOCD_SYNC_UNARY(CreateDevice, v1::CreateDeviceRequest, v1::Device)
+    LOCD_SYNC_UNARY(GetDevice, v1::GetDeviceRequest, v1::Device)
+    LOCD_SYNC_UNARY(ListDevices, v1::ListDevicesRequest, v1::ListDevicesResponse)
+    LOCD_SYNC_UNARY(UpdateDevice, v1::UpdateDeviceRequest, v1::Device)
+    LOCD_SYNC_UNARY(DeleteDevice, v1::DeleteDeviceRequest, v1::DeleteResponse)
+    LOCD_SYNC_UNARY(CalibrateRssi, v1::CalibrateRssiRequest, v1::CalibrateRssiResponse)
+    LOCD_SYNC_UNARY(CreateApiKey, v1::CreateApiKeyRequest, v1::CreateApiKeyResponse)
+    LOCD_SYNC_UNARY(ListApiKeys, v1::ListApiKeysRequest, v1::ListApiKeysResponse)
+    LOCD_SYNC_UNARY(DeleteApiKey, v1::DeleteApiKeyRequest, v1::DeleteResponse)
+    LOCD_SYNC_UNARY(Backup, v1::BackupRequest, v1::BackupResponse)
+#undef LOCD_SYNC_UNARY
+    RegisterRawUnary<v1::SetPoseRequest, v1::Pose>(this, "locd.v1.Admin", "SetPose",
+                                                   [this](auto* c) { HandleSetPose(c); });
+    RegisterRawUnary<v1::ResetDeviceRequest, v1::Pose>(this, "locd.v1.Admin", "ResetDevice",
+                                                       [this](auto* c) { HandleResetDevice(c); });
   }
 
-  LOCD_SYNC_UNARY(CreateTenant, v1::CreateTenantRequest, v1::Tenant)
-  LOCD_SYNC_UNARY(GetTenant, v1::GetTenantRequest, v1::Tenant)
-  LOCD_SYNC_UNARY(ListTenants, v1::ListTenantsRequest, v1::ListTenantsResponse)
-  LOCD_SYNC_UNARY(DeleteTenant, v1::DeleteTenantRequest, v1::DeleteResponse)
-  LOCD_SYNC_UNARY(SetTenantQuota, v1::SetTenantQuotaRequest, v1::Tenant)
-  LOCD_SYNC_UNARY(CreateSite, v1::CreateSiteRequest, v1::Site)
-  LOCD_SYNC_UNARY(GetSite, v1::GetSiteRequest, v1::Site)
-  LOCD_SYNC_UNARY(ListSites, v1::ListSitesRequest, v1::ListSitesResponse)
-  LOCD_SYNC_UNARY(DeleteSite, v1::DeleteSiteRequest, v1::DeleteResponse)
-  LOCD_SYNC_UNARY(GetSiteMap, v1::GetSiteMapRequest, v1::SiteMap)
-  LOCD_SYNC_UNARY(ReplaceSiteMap, v1::ReplaceSiteMapRequest, v1::SiteMap)
-  LOCD_SYNC_UNARY(CreateDevice, v1::CreateDeviceRequest, v1::Device)
-  LOCD_SYNC_UNARY(GetDevice, v1::GetDeviceRequest, v1::Device)
-  LOCD_SYNC_UNARY(ListDevices, v1::ListDevicesRequest, v1::ListDevicesResponse)
-  LOCD_SYNC_UNARY(UpdateDevice, v1::UpdateDeviceRequest, v1::Device)
-  LOCD_SYNC_UNARY(DeleteDevice, v1::DeleteDeviceRequest, v1::DeleteResponse)
-  LOCD_SYNC_UNARY(CalibrateRssi, v1::CalibrateRssiRequest, v1::CalibrateRssiResponse)
-  LOCD_SYNC_UNARY(CreateApiKey, v1::CreateApiKeyRequest, v1::CreateApiKeyResponse)
-  LOCD_SYNC_UNARY(ListApiKeys, v1::ListApiKeysRequest, v1::ListApiKeysResponse)
-  LOCD_SYNC_UNARY(DeleteApiKey, v1::DeleteApiKeyRequest, v1::DeleteResponse)
-  LOCD_SYNC_UNARY(Backup, v1::BackupRequest, v1::BackupResponse)
-#undef LOCD_SYNC_UNARY
-
-  grpc::ServerUnaryReactor* SetPose(grpc::CallbackServerContext* ctx, const v1::SetPoseRequest* req,
-                                    v1::Pose* resp) override {
-    auto* r = ctx->DefaultReactor();
+ private:
+  void HandleSetPose(UnaryCall<v1::SetPoseRequest, v1::Pose>* c) {
+    grpc::CallbackServerContext* ctx = c->ctx();
+    const v1::SetPoseRequest* req = &c->req;
     std::shared_ptr<Device> dev;
     std::optional<int64_t> t_ns;
     Vec3 pose;
     Mat3 cov;
     Status st = PrepareSetPose(ctx, *req, &dev, &t_ns, &pose, &cov);
     if (!st.ok()) {
-      r->Finish(ToGrpc(st));
-      return r;
+      c->Done(st);
+      return;
     }
-    env_.engine->SetPose(dev, t_ns, pose, cov, [r, resp](StatusOr<std::shared_ptr<const PoseSnapshot>> p) {
+    env_.engine->SetPose(dev, t_ns, pose, cov, [c](StatusOr<std::shared_ptr<const PoseSnapshot>> p) {
       if (!p.ok()) {
-        r->Finish(ToGrpc(p.status()));
+        c->Done(p.status());
         return;
       }
-      PoseToProto(**p, resp);
-      r->Finish(grpc::Status::OK);
+      PoseToProto(**p, &c->resp);
+      c->Done(Status::Ok());
     });
-    return r;
   }
 
-  grpc::ServerUnaryReactor* ResetDevice(grpc::CallbackServerContext* ctx, const v1::ResetDeviceRequest* req,
-                                        v1::Pose* resp) override {
-    auto* r = ctx->DefaultReactor();
+  void HandleResetDevice(UnaryCall<v1::ResetDeviceRequest, v1::Pose>* c) {
+    grpc::CallbackServerContext* ctx = c->ctx();
+    const v1::ResetDeviceRequest* req = &c->req;
     auto dev = FindDevice(ctx, req->name(), "name", Access::kAdmin);
     if (!dev.ok()) {
-      r->Finish(ToGrpc(dev.status()));
-      return r;
+      c->Done(dev.status());
+      return;
     }
     ResetOptions opts;
     opts.reset_sequence = req->reset_sequence();
@@ -135,29 +134,27 @@ class AdminService final : public v1::Admin::CallbackService {
     if (req->has_pose_time()) {
       auto t = convert::NanosFromTimestamp(req->pose_time(), "pose_time");
       if (!t.ok()) {
-        r->Finish(ToGrpc(t.status()));
-        return r;
+        c->Done(t.status());
+        return;
       }
       if (*t > WallNowNs() + env_.max_clock_skew_ns) {
-        r->Finish(ToGrpc(Status::InvalidArgument("pose_time: " + FormatUtc(*t) + " is more than " +
-                                                 FormatEventTime(env_.max_clock_skew_ns) +
-                                                 " (--max-clock-skew) ahead of the server clock")));
-        return r;
+        c->Done(Status::InvalidArgument("pose_time: " + FormatUtc(*t) + " is more than " +
+                                        FormatEventTime(env_.max_clock_skew_ns) +
+                                        " (--max-clock-skew) ahead of the server clock"));
+        return;
       }
       opts.pose_t_ns = *t;
     }
-    env_.engine->ResetDevice(*dev, opts, [r, resp](StatusOr<std::shared_ptr<const PoseSnapshot>> p) {
+    env_.engine->ResetDevice(*dev, opts, [c](StatusOr<std::shared_ptr<const PoseSnapshot>> p) {
       if (!p.ok()) {
-        r->Finish(ToGrpc(p.status()));
+        c->Done(p.status());
         return;
       }
-      PoseToProto(**p, resp);
-      r->Finish(grpc::Status::OK);
+      PoseToProto(**p, &c->resp);
+      c->Done(Status::Ok());
     });
-    return r;
   }
 
- private:
   void RunAdmin(const Principal& p, std::function<void()> job) {
     if (env_.admin_executor == nullptr) return job();
     env_.admin_executor->Submit(p.global ? std::string() : p.tenant, std::move(job));

@@ -22,6 +22,7 @@
 #include "server/ingest.h"
 #include "server/engine.h"
 #include "server/names.h"
+#include "server/raw_call.h"
 #include "server/services.h"
 #include "server/stream_registry.h"
 
@@ -89,8 +90,10 @@ void FillAck(const IngestResult& r, uint32_t pre_duplicates, v1::IngestAck* ack)
 }
 
 // One reactor per StreamEvents call: reads batches (at most max_inflight_batches ahead of
-// their acks), writes one ack per batch in batch order, one write in flight.
-class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::IngestAck>, public ClosableStream {
+// their acks), writes one ack per batch in batch order, one write in flight. The method is
+// registered raw: a message that does not decode as an EventBatch ends the stream with
+// INVALID_ARGUMENT once the batches before it are acked (nothing after it is read).
+class IngestStream final : public grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>, public ClosableStream {
  public:
   IngestStream(const ServiceEnv& env, grpc::CallbackServerContext* ctx)
       : env_(env), ctx_(ctx), handle_(std::make_shared<StreamHandle>(this)) {
@@ -107,7 +110,7 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
     }
     std::lock_guard<std::mutex> l(mu_);
     reading_ = true;
-    StartRead(&req_);
+    StartRead(&raw_req_);
   }
 
   void OnReadDone(bool ok) override {
@@ -118,6 +121,20 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
       MaybeFinishLocked();
       return;
     }
+    Status parsed = ParseRequest(&raw_req_, &req_);
+    if (!parsed.ok()) {
+      std::unique_lock<std::mutex> l(mu_);
+      reading_ = false;
+      if (!closing_) {
+        closing_ = true;
+        final_status_ = ToGrpc(Status::InvalidArgument(
+            "message " + std::to_string(messages_ + 1) + " of the stream: " + parsed.message() +
+            "; the batches before it are acknowledged, nothing after it was read"));
+      }
+      Pump(l);
+      return;
+    }
+    ++messages_;
     auto slot = std::make_shared<Slot>();
     {
       std::lock_guard<std::mutex> l(mu_);
@@ -198,7 +215,9 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
     if (broken_) {
       while (!inflight_.empty() && inflight_.front()->done) inflight_.pop_front();
     } else if (!writing_ && !inflight_.empty() && inflight_.front()->done) {
-      write_buf_ = std::move(inflight_.front()->ack);
+      bool own = false;
+      write_buf_.Clear();  // the previous write completed
+      (void)grpc::SerializationTraits<v1::IngestAck>::Serialize(inflight_.front()->ack, &write_buf_, &own);
       inflight_.pop_front();
       writing_ = true;
       write = true;
@@ -214,7 +233,7 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
     }
     l.unlock();
     if (write) StartWrite(&write_buf_);
-    if (read) StartRead(&req_);
+    if (read) StartRead(&raw_req_);
   }
 
   void MaybeFinishLocked() {
@@ -227,8 +246,10 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
   const ServiceEnv env_;
   grpc::CallbackServerContext* const ctx_;
   const std::shared_ptr<StreamHandle> handle_;
-  v1::EventBatch req_;        // the read buffer (one read in flight)
-  v1::IngestAck write_buf_;   // the write buffer (one write in flight)
+  grpc::ByteBuffer raw_req_;  // the read buffer (one read in flight)
+  v1::EventBatch req_;        // raw_req_ parsed (only OnReadDone touches it)
+  uint64_t messages_ = 0;     // messages decoded so far (only OnReadDone touches it)
+  grpc::ByteBuffer write_buf_;  // the write buffer (one write in flight)
 
   std::mutex mu_;
   // Protected by mu_.
@@ -242,36 +263,31 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
   grpc::Status final_status_ = grpc::Status::OK;
 };
 
-class IngestService final : public v1::Ingest::CallbackService {
+// WriteEvents is replaced by a raw handler in the constructor.
+class IngestService final : public RawService<v1::Ingest::WithRawCallbackMethod_StreamEvents<v1::Ingest::Service>> {
  public:
-  explicit IngestService(const ServiceEnv& env) : env_(env) {}
+  explicit IngestService(const ServiceEnv& env) : env_(env) {
+    RegisterRawUnary<v1::EventBatch, v1::IngestAck>(this, "locd.v1.Ingest", "WriteEvents",
+                                                    [this](auto* c) { WriteEvents(c); });
+  }
 
-  grpc::ServerBidiReactor<v1::EventBatch, v1::IngestAck>* StreamEvents(grpc::CallbackServerContext* ctx) override {
+  grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* StreamEvents(grpc::CallbackServerContext* ctx) override {
     return new IngestStream(env_, ctx);
   }
 
-  grpc::ServerUnaryReactor* WriteEvents(grpc::CallbackServerContext* ctx, const v1::EventBatch* req,
-                                        v1::IngestAck* resp) override {
-    auto* r = ctx->DefaultReactor();
-    auto batch = ValidateProtoBatch(ctx, env_, *req);
-    if (!batch.ok()) {
-      r->Finish(ToGrpc(batch.status()));
-      return r;
-    }
+ private:
+  void WriteEvents(UnaryCall<v1::EventBatch, v1::IngestAck>* c) {
+    auto batch = ValidateProtoBatch(c->ctx(), env_, c->req);
+    if (!batch.ok()) return c->Done(batch.status());
     const uint32_t dups = (*batch)->pre_duplicates;
-    Status st = env_.engine->SubmitBatch(*batch, [r, resp, dups](IngestResult res) {
-      if (!res.status.ok()) {
-        r->Finish(ToGrpc(res.status));
-        return;
-      }
-      FillAck(res, dups, resp);
-      r->Finish(grpc::Status::OK);
+    Status st = env_.engine->SubmitBatch(*batch, [c, dups](IngestResult res) {
+      if (!res.status.ok()) return c->Done(res.status);
+      FillAck(res, dups, &c->resp);
+      c->Done(Status::Ok());
     });
-    if (!st.ok()) r->Finish(ToGrpc(st));
-    return r;
+    if (!st.ok()) c->Done(st);
   }
 
- private:
   const ServiceEnv env_;
 };
 

@@ -8,28 +8,26 @@
 #include "server/catalog.h"
 #include "server/convert.h"
 #include "server/names.h"
+#include "server/raw_call.h"
 #include "server/services.h"
 
 namespace locd::server {
 namespace {
 
-class QueryService final : public v1::Query::CallbackService {
+class QueryService final : public RawService<v1::Query::CallbackService> {
  public:
-  explicit QueryService(const ServiceEnv& env) : env_(env) {}
-
-#define LOCD_SYNC_UNARY(Method, Req, Resp)                                                       \
-  grpc::ServerUnaryReactor* Method(grpc::CallbackServerContext* ctx, const Req* req, Resp* resp) \
-      override {                                                                                 \
-    auto* r = ctx->DefaultReactor();                                                             \
-    r->Finish(ToGrpc(Do##Method(ctx, *req, resp)));                                              \
-    return r;                                                                                    \
-  }
-  LOCD_SYNC_UNARY(GetPose, v1::GetPoseRequest, v1::Pose)
-  LOCD_SYNC_UNARY(ListPoses, v1::ListPosesRequest, v1::ListPosesResponse)
-  LOCD_SYNC_UNARY(GetPoseAt, v1::GetPoseAtRequest, v1::Pose)
-  LOCD_SYNC_UNARY(GetTrajectory, v1::GetTrajectoryRequest, v1::Trajectory)
-  LOCD_SYNC_UNARY(GetDeviceStats, v1::GetDeviceStatsRequest, v1::DeviceStats)
+  explicit QueryService(const ServiceEnv& env) : env_(env) {
+    // Registered raw (server/raw_call.h): undecodable requests are INVALID_ARGUMENT.
+#define LOCD_SYNC_UNARY(Method, Req, Resp)                                                                 \
+  RegisterRawUnary<Req, Resp>(this, "locd.v1.Query", #Method,                                               \
+                              [this](UnaryCall<Req, Resp>* c) { c->Done(Do##Method(c->ctx(), c->req, &c->resp)); });
+    LOCD_SYNC_UNARY(GetPose, v1::GetPoseRequest, v1::Pose)
+    LOCD_SYNC_UNARY(ListPoses, v1::ListPosesRequest, v1::ListPosesResponse)
+    LOCD_SYNC_UNARY(GetPoseAt, v1::GetPoseAtRequest, v1::Pose)
+    LOCD_SYNC_UNARY(GetTrajectory, v1::GetTrajectoryRequest, v1::Trajectory)
+    LOCD_SYNC_UNARY(GetDeviceStats, v1::GetDeviceStatsRequest, v1::DeviceStats)
 #undef LOCD_SYNC_UNARY
+  }
 
  private:
   StatusOr<std::shared_ptr<Device>> FindDevice(grpc::CallbackServerContext* ctx, const std::string& name) {

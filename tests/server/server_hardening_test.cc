@@ -1,6 +1,8 @@
 // Hardening (issue 7): each test is one attack found against an earlier main, named after it,
 // run against a real LocdServer over gRPC. Each asserts the clear refusal (code + a message
 // naming what was wrong) and that the daemon keeps serving every other device and tenant.
+#include <grpcpp/generic/generic_stub.h>
+
 #include <cmath>
 #include <limits>
 
@@ -371,6 +373,69 @@ TEST_F(HardeningTest, UndecodableWatchRequestIsInvalidArgument) {
   EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_NE(st.error_message().find("locd.v1.WatchRequest"), std::string::npos) << st.error_message();
   EXPECT_EQ(server_->hub().subscriber_count(), 0u);
+}
+
+// Unary methods used to answer undecodable bytes with an empty UNIMPLEMENTED.
+TEST_F(HardeningTest, UndecodableUnaryRequestsAreInvalidArgumentNamingTheMessage) {
+  const std::string garbage = "\x0a\xff\xff\xff\xff\x0f";
+  const struct {
+    const char* method;
+    const char* type;
+  } cases[] = {{"/locd.v1.Admin/CreateTenant", "locd.v1.CreateTenantRequest"},
+               {"/locd.v1.Admin/SetPose", "locd.v1.SetPoseRequest"},
+               {"/locd.v1.Query/GetPose", "locd.v1.GetPoseRequest"},
+               {"/locd.v1.Ingest/WriteEvents", "locd.v1.EventBatch"}};
+  for (const auto& k : cases) {
+    grpc::ByteBuffer out;
+    grpc::Status st = RawCall(k.method, garbage, [&](grpc::ClientContext* c) { Auth(c, kGlobalKey); }, &out);
+    EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << k.method;
+    EXPECT_NE(st.error_message().find(k.type), std::string::npos) << st.error_message();
+  }
+  EXPECT_EQ(GetPose(Dev("agv-1")).device(), Dev("agv-1"));  // still serving
+}
+
+// StreamEvents used to close with OK and silently drop the rest of the stream.
+TEST_F(HardeningTest, UndecodableMessageInAnIngestStreamEndsItWithInvalidArgument) {
+  grpc::GenericStub stub(channel_);
+  grpc::ClientContext ctx;
+  Auth(&ctx, acme_.ingest);
+  grpc::CompletionQueue cq;
+  auto call = stub.PrepareCall(&ctx, "/locd.v1.Ingest/StreamEvents", &cq);
+  void* tag;
+  bool ok;
+  auto next = [&] { EXPECT_TRUE(cq.Next(&tag, &ok)); };
+  call->StartCall(reinterpret_cast<void*>(1));
+  next();
+  v1::EventBatch b;
+  b.set_site(Site());
+  b.set_flush(true);
+  *b.add_events() = testing::Odo("agv-1", 1, 0.1, 0.2);
+  grpc::Slice good(b.SerializeAsString()), bad(std::string("\x0a\xff\xff\xff\xff\x0f"));
+  grpc::ByteBuffer m1(&good, 1), m2(&bad, 1), in;
+  call->Write(m1, reinterpret_cast<void*>(2));
+  next();
+  call->Write(m2, reinterpret_cast<void*>(3));
+  next();
+  call->Read(&in, reinterpret_cast<void*>(4));
+  next();
+  ASSERT_TRUE(ok);  // the ack of the first batch
+  std::vector<grpc::Slice> slices;
+  ASSERT_TRUE(in.Dump(&slices).ok());
+  std::string bytes;
+  for (const auto& sl : slices) bytes.append(reinterpret_cast<const char*>(sl.begin()), sl.size());
+  v1::IngestAck ack;
+  ASSERT_TRUE(ack.ParseFromString(bytes));
+  EXPECT_EQ(ack.error_code(), 0) << ack.error_message();
+  call->Read(&in, reinterpret_cast<void*>(5));
+  next();
+  EXPECT_FALSE(ok);  // nothing more
+  grpc::Status st;
+  call->Finish(&st, reinterpret_cast<void*>(6));
+  next();
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("message 2 of the stream"), std::string::npos) << st.error_message();
+  EXPECT_NE(st.error_message().find("locd.v1.EventBatch"), std::string::npos) << st.error_message();
+  EXPECT_EQ(GetPose(Dev("agv-1")).seq(), 1u);  // the first batch was applied
 }
 
 // ---- 4. quotas and fairness -------------------------------------------------------------------
