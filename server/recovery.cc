@@ -142,6 +142,7 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
     ++report->devices;
   }
 
+  const auto t_catalog = std::chrono::steady_clock::now();
   // 2. Snapshots. Each is parsed here and loaded on its shard while the next one is parsed.
   std::vector<std::string> stale;
   std::vector<std::future<Status>> loads;
@@ -182,11 +183,17 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
     report->history.push_back({rd.device, begin, s->history_end()});
     return true;
   }));
+  const auto t_scanned = std::chrono::steady_clock::now();
   for (auto& f : loads) {
     Status st = f.get();
     if (snap_status.ok() && !st.ok()) snap_status = st;
   }
   LOCD_RETURN_IF_ERROR(snap_status);
+  const auto t_restored = std::chrono::steady_clock::now();
+  auto secs = [](auto a, auto b) { return std::chrono::duration<double>(b - a).count(); };
+  spdlog::debug("recovery: catalog {:.3f} s, snapshots scanned, parsed and estimators built {:.3f} s, "
+                "shards done restoring {:.3f} s later",
+                secs(t0, t_catalog), secs(t_catalog, t_scanned), secs(t_scanned, t_restored));
   if (!stale.empty()) {
     WriteSet w;
     for (const auto& k : stale) {

@@ -238,6 +238,11 @@ Status Store::Scan(WriteSet::Family f, std::string_view prefix, std::string_view
                    const std::function<bool(std::string_view, std::string_view)>& fn) const {
   rocksdb::ReadOptions ro;
   ro.verify_checksums = true;
+  // Scans are bulk reads (recovery, history loading): each block is read once, so it is not
+  // worth inserting into the block cache (measured: at 10,000 devices the cache inserts, with
+  // their allocations and page faults, were a third of the restart), and reading ahead pays.
+  ro.fill_cache = false;
+  ro.readahead_size = 2 << 20;
   std::unique_ptr<rocksdb::Iterator> it(db_->NewIterator(ro, handle(f)));
   const std::string start = from.empty() ? std::string(prefix) : std::string(from);
   for (it->Seek(start); it->Valid(); it->Next()) {
