@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <ctime>
 #include <deque>
 #include <functional>
 #include <future>
@@ -769,6 +770,14 @@ std::future<Status> Engine::RestoreDevice(std::shared_ptr<Device> device, Device
 
 // --- snapshots -------------------------------------------------------------------------------
 
+namespace {
+double ThreadCpuMs() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+}
+}  // namespace
+
 Status Engine::SnapshotNow() {
   if (store_ == nullptr) return Status::Ok();
   MutexLock round(&snap_mu_);
@@ -786,7 +795,7 @@ Status Engine::SnapshotNow() {
     Shard::HistoryUndo undo;
     size_t devices = 0;
     uint64_t bytes = 0;
-    double ms = 0;
+    double ms = 0, cpu_ms = 0;
   };
   std::vector<ShardRound> rounds(shards_.size());
   const size_t max_devices = std::max<size_t>(1, options_.snapshot_chunk);
@@ -802,6 +811,7 @@ Status Engine::SnapshotNow() {
       pending.emplace_back(k, p->get_future());
       if (!Post(static_cast<int>(k), 0, [r, p, max_devices, max_bytes](Shard& s) {
             const auto c0 = std::chrono::steady_clock::now();
+            const double cpu0 = ThreadCpuMs();
             if (!r->started) {
               r->started = true;
               r->todo = s.AllDevices();
@@ -811,6 +821,7 @@ Status Engine::SnapshotNow() {
             c->devices = s.SnapshotInto(r->todo, &r->next, max_devices, max_bytes, &c->writes, &c->bytes, &c->undo);
             r->finished = r->next >= r->todo.size();
             c->ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - c0).count();
+            c->cpu_ms = ThreadCpuMs() - cpu0;
             p->set_value(std::move(c));
           }))
         p->set_value(nullptr);
@@ -825,6 +836,7 @@ Status Engine::SnapshotNow() {
       add.devices += c->devices;
       add.bytes += c->bytes;
       add.max_chunk_ms = std::max(add.max_chunk_ms, c->ms);
+      add.max_chunk_cpu_ms = std::max(add.max_chunk_cpu_ms, c->cpu_ms);
       if (c->writes.empty()) continue;
       Status w = st.ok() ? store_->Write(c->writes, false) : st;
       if (!w.ok()) {
@@ -851,6 +863,7 @@ Status Engine::SnapshotNow() {
   if (st.ok() && truncate_to != UINT64_MAX) snap_stats_.truncated_to = truncate_to;
   snap_stats_.last_round_ms = ms;
   snap_stats_.max_chunk_ms = std::max(snap_stats_.max_chunk_ms, add.max_chunk_ms);
+  snap_stats_.max_chunk_cpu_ms = std::max(snap_stats_.max_chunk_cpu_ms, add.max_chunk_cpu_ms);
   if (!st.ok()) spdlog::error("snapshot: round failed: {}", st.ToString());
   return st;
 }

@@ -177,7 +177,8 @@ class Engine {
     uint64_t bytes = 0;
     uint64_t truncated_to = 0;
     double last_round_ms = 0;
-    double max_chunk_ms = 0;  // longest time a shard was busy serializing (ingest waited)
+    double max_chunk_ms = 0;      // longest time a shard was busy serializing (ingest waited), wall clock
+    double max_chunk_cpu_ms = 0;  // the CPU time of the chunks (the work itself, without preemption)
   };
   SnapshotStats snapshot_stats() const;
 

@@ -422,9 +422,9 @@ int Run(const Flags& f) {
               " vehicles driving): events fed, offered / achieved rate",
           Num(static_cast<double>(g.events), "%.0f") + " in " + Num(g.seconds, "%.1f") + " s, " +
               Num(offered, "%.0f") + " / " + Num(ev_per_s, "%.0f") + " ev/s");
-      row("phase 3: snapshot rounds (last round, longest chunk = longest ingest pause)",
+      row("phase 3: snapshot rounds (last round, longest chunk = longest ingest pause, wall / its CPU time)",
           std::to_string(snaps.rounds) + " (" + Num(snaps.last_round_ms, "%.0f") + " ms, " +
-              Num(snaps.max_chunk_ms, "%.1f") + " ms)");
+              Num(snaps.max_chunk_ms, "%.1f") + " / " + Num(snaps.max_chunk_cpu_ms, "%.1f") + " ms)");
       const uint64_t growth = max_log.load() > base.log ? max_log.load() - base.log : 0;
       row("phase 3: log family at the start / peak / at the end", Mb(base.log) + " / " + Mb(max_log.load()) + " / " + Mb(sz.log));
       row("phase 3: log growth (peak - start) per event of one snapshot interval at the achieved rate",
