@@ -1,0 +1,238 @@
+"""pytest of the locd Python client (clients/python) against a real locd (conftest.py)."""
+
+import math
+import threading
+import time
+
+import pytest
+
+import locd
+from conftest import ADMIN_KEY, SITE_MAP, LocdProcess, t0
+
+COV = ((0.01, 0, 0), (0, 0.01, 0), (0, 0, 0.003))
+
+
+def dev(site, d):
+    return f"{site}/devices/{d}"
+
+
+def drive(session, device, start, n, step=0.05, dt=0.05):
+    """Queues n odometry increments of `step` m forward, dt s apart, from device time start."""
+    for i in range(n):
+        session.odometry(device, start + dt * (i + 1), step)
+
+
+def wait_until(pred, timeout=30.0, what="condition"):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return
+        time.sleep(0.02)
+    pytest.fail(f"timed out waiting for {what}")
+
+
+def test_metadata_from_resource_names():
+    assert locd.tenant_of("tenants/acme/sites/dock/devices/a") == "acme"
+    assert locd.tenant_of("sites/x") == ""
+    assert locd.site_of("tenants/acme/sites/dock/devices/a") == "tenants/acme/sites/dock"
+    c = locd.Client("127.0.0.1:1", key="k" * 20)
+    assert c.metadata("tenants/acme/sites/dock") == [
+        ("authorization", "Bearer " + "k" * 20), ("x-tenant", "acme")]
+    assert locd.Client("127.0.0.1:1").metadata("tenants/b") == [("x-tenant", "b")]
+
+
+def test_devices(client, site):
+    devices = client.list_devices(site)
+    assert [d.id for d in devices] == ["agv-1", "agv-2"]
+    d = client.get_device(dev(site, "agv-1"))
+    assert isinstance(d, locd.Device)
+    assert d.kind == "VEHICLE" and d.effective_filter == "odometry"
+    assert d.create_time is not None
+    p = client.get_pose(dev(site, "agv-1"))
+    assert isinstance(p, locd.Pose) and p.status == "INITIALIZING"
+
+
+def test_errors(client, site):
+    with pytest.raises(locd.Error) as e:
+        client.get_pose(dev(site, "nope"))
+    assert e.value.code == "NOT_FOUND" and "nope" in e.value.message
+    with pytest.raises(locd.Error) as e:
+        client.create_device(site, "agv-1", filter="odometry")
+    assert e.value.code == "ALREADY_EXISTS"
+    with pytest.raises(locd.Error) as e:  # not positive definite
+        client.set_pose(dev(site, "agv-1"), 0, 0, 0, covariance=[0] * 9)
+    assert e.value.code == "INVALID_ARGUMENT"
+    with pytest.raises(locd.Error) as e:
+        client.history("tenants/nobody/sites/x/devices/y")
+    assert e.value.code == "NOT_FOUND"
+
+
+def test_set_pose_ingest_pose_and_history(client, site):
+    name = dev(site, "agv-1")
+    base = t0()
+    p = client.set_pose(name, 0.0, 0.0, 0.0, covariance=COV, time=base)
+    assert p.status == "TRACKING" and p.covariance == ((0.01, 0, 0), (0, 0.01, 0), (0, 0, 0.003))
+    assert abs(p.t - base) < 1e-6
+
+    acks = []
+    with client.ingest(site, max_batch_events=25) as s:
+        s.on_ack = acks.append
+        drive(s, "agv-1", base, 100)
+        assert s.next_seq("agv-1") == 101
+        s.flush(server_flush=True)
+        s.drain()
+        assert s.accepted_seq("agv-1") == 100
+        assert s.stats.events_sent == 100 and s.stats.events_accepted == 100
+        # 4 full batches sent by odometry(), then the empty batch carrying the server flush
+        assert s.stats.batches_acked == 5 and s.stats.reconnects == 0
+    assert [a.batch_id for a in acks] == [1, 2, 3, 4, 5]
+    assert isinstance(acks[-1], locd.IngestAck) and acks[-1].error_code == ""
+    assert acks[-1].devices["agv-1"].accepted_seq == 100
+
+    p = client.get_pose(name)
+    assert p.seq == 100 and p.status == "TRACKING"
+    assert p.x == pytest.approx(5.0, abs=1e-6) and p.y == pytest.approx(0.0, abs=1e-6)
+    assert "dock" in p.zones
+    assert p.covariance[1][1] > 0.01  # uncertainty grew while driving
+    assert p.covariance[1][2] == p.covariance[2][1]
+
+    h = client.history(name)
+    assert isinstance(h, locd.Trajectory) and not h.truncated and len(h) > 10
+    ts = [q.t for q in h]
+    assert ts == sorted(ts)
+    assert h[-1].x == pytest.approx(5.0, abs=0.11)  # history keeps an entry per 0.1 s
+    part = client.history(name, start=base + 1.0, end=base + 2.0)
+    assert len(part) > 0 and all(base + 1.0 - 1e-6 <= q.t <= base + 2.0 + 1e-6 for q in part)
+    few = client.history(name, max_points=3)
+    assert len(few) == 3 and few.truncated and few[0].t == h[0].t
+
+    stats = client.device_stats(name)
+    assert stats.accepted_seq == 100 and stats.events_applied == 100
+
+
+def test_refused_batch_is_reported_not_resent(client, site):
+    base = t0()
+    with client.ingest(site) as s:
+        s.odometry("ghost", base + 1, 0.1)  # unknown device: the whole batch is refused
+        s.drain()
+        assert s.first_error is not None and s.first_error.code == "NOT_FOUND"
+        assert s.stats.batches_refused == 1 and s.stats.events_refused == 1
+        s.odometry("agv-2", base + 1, 0.1)  # the stream stays open
+        s.drain()
+        assert s.accepted_seq("agv-2") == 1 and s.stats.reconnects == 0
+
+
+def test_watch_pose_updates_and_zone_events(client, site):
+    name = dev(site, "agv-2")
+    base = t0()
+    client.set_pose(name, 0.0, 0.0, 0.0, time=base)
+    got = []
+    entered = threading.Event()
+    w = client.watch(site, devices=["agv-2"], send_initial=True, timeout=120)
+
+    def consume():
+        for u in w:
+            got.append(u)
+            if isinstance(u, locd.ZoneEvent) and u.transition == "ENTER":
+                entered.set()
+
+    th = threading.Thread(target=consume, daemon=True)
+    th.start()
+    wait_until(lambda: any(isinstance(u, locd.Pose) for u in got), what="the initial pose")
+    with client.ingest(site) as s:
+        drive(s, "agv-2", base, 60)  # 0 -> 3 m: enters "dock" at x > 2
+        s.flush(server_flush=True)
+    assert entered.wait(30), f"no ENTER zone event, got {got[-3:]}"
+    w.cancel()
+    th.join(10)
+    assert not th.is_alive(), "watch iteration did not end after cancel()"
+    zone = [u for u in got if isinstance(u, locd.ZoneEvent)]
+    assert zone[0].zone == "dock" and zone[0].device == name and zone[0].x > 2.0
+    poses = [u for u in got if isinstance(u, locd.Pose)]
+    assert all(p.device == name for p in poses) and len(poses) >= 2
+
+
+def test_watch_invalid_argument(client, site):
+    with pytest.raises(locd.Error) as e:
+        list(client.watch(site, max_rate_hz=-1, timeout=10))
+    assert e.value.code == "INVALID_ARGUMENT"
+
+
+def test_resend_after_reconnect_lost_acks(client, site):
+    """Acks lost on the wire, then the stream breaks: the session resends what was not
+    acknowledged; the server drops the duplicates, nothing is applied twice."""
+    name = dev(site, "agv-1")
+    base = t0()
+    client.set_pose(name, 0.0, 0.0, 0.0, time=base)
+    with client.ingest(site, max_batch_events=10) as s:
+        s._set_drop_acks_for_test(True)
+        drive(s, "agv-1", base, 30)
+        s.flush()
+        wait_until(lambda: client.device_stats(name).accepted_seq == 30,
+                   what="the server to accept 30 events")
+        assert s.accepted_seq("agv-1") == 0 and s.inflight == 3
+        s._inject_disconnect_for_test()
+        s._set_drop_acks_for_test(False)
+        drive(s, "agv-1", base + 30 * 0.05, 20)
+        s.flush(server_flush=True)
+        s.drain()
+        assert s.stats.reconnects >= 1
+        assert s.stats.events_resent >= 30 and s.stats.duplicates >= 30
+        assert s.accepted_seq("agv-1") == 50
+    st = client.device_stats(name)
+    assert st.accepted_seq == 50 and st.events_applied == 50 and st.duplicates_dropped >= 30
+    assert client.get_pose(name).x == pytest.approx(2.5, abs=1e-6)
+
+
+def test_resend_after_server_restart(tmp_path):
+    """The server goes away with events in flight and comes back (durable data dir, same
+    port): drain() reconnects, resends, and every event is applied once."""
+    srv = LocdProcess(["--insecure-dev", "--data-dir", str(tmp_path / "data"), "--sync", "always"])
+    srv.start()
+    try:
+        c = locd.Client(srv.address, timeout=10.0)
+        tenant = c.create_tenant("restart")
+        site = c.create_site(tenant, "w1", map=SITE_MAP)
+        c.create_device(site, "agv-1", filter="odometry")
+        name = dev(site, "agv-1")
+        base = t0()
+        c.set_pose(name, 0.0, 0.0, 0.0, time=base)
+        s = c.ingest(site, max_batch_events=10, max_reconnects=40)
+        drive(s, "agv-1", base, 20)
+        s.drain()
+        assert s.accepted_seq("agv-1") == 20
+        s._set_drop_acks_for_test(True)  # these acks get lost with the server
+        drive(s, "agv-1", base + 1.0, 20)
+        s.flush()
+        wait_until(lambda: c.device_stats(name).accepted_seq == 40, what="40 accepted")
+        srv.stop()
+        s._set_drop_acks_for_test(False)
+        drive(s, "agv-1", base + 2.0, 20)  # queued while the server is down
+        srv.start()
+        s.flush(server_flush=True)
+        s.drain(timeout=120)
+        s.close()
+        assert s.accepted_seq("agv-1") == 60 and s.stats.reconnects >= 1
+        st = c.device_stats(name)
+        assert st.accepted_seq == 60
+        assert c.get_pose(name).x == pytest.approx(3.0, abs=1e-6)
+        c.close()
+    finally:
+        srv.stop()
+
+
+def test_api_key_and_unauthenticated():
+    srv = LocdProcess(["--ephemeral", "--admin-key", ADMIN_KEY]).start()
+    try:
+        with pytest.raises(locd.Error) as e:
+            locd.Client(srv.address, timeout=10).list_devices("tenants/a/sites/b")
+        assert e.value.code == "UNAUTHENTICATED"
+        c = locd.Client(srv.address, key=ADMIN_KEY, timeout=10)
+        s = c.create_site(c.create_tenant("keyed"), "w1", map=SITE_MAP)
+        c.create_device(s, "agv-1", filter="odometry")
+        assert [d.id for d in c.list_devices(s)] == ["agv-1"]
+        with pytest.raises(locd.Error) as e:
+            locd.Client(srv.address, key="wrong-key-0123456789", timeout=10).list_devices(s)
+        assert e.value.code == "UNAUTHENTICATED"
+    finally:
+        srv.stop()
