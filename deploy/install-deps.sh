@@ -5,7 +5,8 @@ pkgs=(cmake g++ make pkg-config libeigen3-dev nlohmann-json3-dev libyaml-cpp-dev
       libfmt-dev libcli11-dev libgtest-dev libgmock-dev libbenchmark-dev
       libgrpc++-dev libssl-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc
       librocksdb-dev
-      clang-14 libclang-rt-14-dev)  # clang: tests/fuzz (libFuzzer), tests/thread_safety_check.sh
+      clang-14 libclang-rt-14-dev  # clang: tests/fuzz (libFuzzer), tests/thread_safety_check.sh
+      python3-grpcio python3-protobuf python3-pytest python3-matplotlib)  # clients/python
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
