@@ -38,10 +38,20 @@ class LocdProcess:
 
     def start(self, key="", timeout=30.0):
         self.proc = subprocess.Popen(
-            [self.bin, "--listen", self.address, "--log-level", "warn"] + self.args,
+            [self.bin, "--listen", self.address, "--log-level", "warn", "--shutdown-grace-ms", "500"]
+            + self.args,
             stdout=self.log, stderr=subprocess.STDOUT)
-        c = locd.Client(self.address, key=key, timeout=2.0)
         deadline = time.monotonic() + timeout
+        # First the TCP port (a gRPC channel that failed to connect backs off for >= 1 s).
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                pytest.fail(f"locd exited with {self.proc.returncode}: {self.output()}")
+            try:
+                socket.create_connection(("127.0.0.1", self.port), timeout=1.0).close()
+                break
+            except OSError:
+                time.sleep(0.02)
+        c = locd.Client(self.address, key=key, timeout=2.0)
         try:
             while time.monotonic() < deadline:
                 if self.proc.poll() is not None:

@@ -130,11 +130,16 @@ def test_watch_pose_updates_and_zone_events(client, site):
     entered = threading.Event()
     w = client.watch(site, devices=["agv-2"], send_initial=True, timeout=120)
 
+    errors = []
+
     def consume():
-        for u in w:
-            got.append(u)
-            if isinstance(u, locd.ZoneEvent) and u.transition == "ENTER":
-                entered.set()
+        try:
+            for u in w:
+                got.append(u)
+                if isinstance(u, locd.ZoneEvent) and u.transition == "ENTER":
+                    entered.set()
+        except locd.Error as e:
+            errors.append(e)
 
     th = threading.Thread(target=consume, daemon=True)
     th.start()
@@ -142,10 +147,11 @@ def test_watch_pose_updates_and_zone_events(client, site):
     with client.ingest(site) as s:
         drive(s, "agv-2", base, 60)  # 0 -> 3 m: enters "dock" at x > 2
         s.flush(server_flush=True)
-    assert entered.wait(30), f"no ENTER zone event, got {got[-3:]}"
+    assert entered.wait(30), f"no ENTER zone event; errors {errors}, got {got}"
     w.cancel()
     th.join(10)
     assert not th.is_alive(), "watch iteration did not end after cancel()"
+    assert not errors
     zone = [u for u in got if isinstance(u, locd.ZoneEvent)]
     assert zone[0].zone == "dock" and zone[0].device == name and zone[0].x > 2.0
     poses = [u for u in got if isinstance(u, locd.Pose)]
@@ -207,15 +213,21 @@ def test_resend_after_server_restart(tmp_path):
         wait_until(lambda: c.device_stats(name).accepted_seq == 40, what="40 accepted")
         srv.stop()
         s._set_drop_acks_for_test(False)
-        drive(s, "agv-1", base + 2.0, 20)  # queued while the server is down
+        # Queued while the server is down (fewer than max_batch_events: nothing is sent yet;
+        # a full batch would make odometry() flush and reconnect, blocking until it is back).
+        drive(s, "agv-1", base + 2.0, 5)
         srv.start()
-        s.flush(server_flush=True)
-        s.drain(timeout=120)
-        s.close()
-        assert s.accepted_seq("agv-1") == 60 and s.stats.reconnects >= 1
+        try:
+            s.flush(server_flush=True)
+            s.drain(timeout=120)
+            s.close()
+        except locd.Error as e:
+            pytest.fail(f"{e}; stats {s.stats}; locd log: {srv.output()}")
+        assert s.accepted_seq("agv-1") == 45 and s.stats.reconnects >= 1
+        assert s.stats.events_resent >= 20  # the 20 whose acks were lost
         st = c.device_stats(name)
-        assert st.accepted_seq == 60
-        assert c.get_pose(name).x == pytest.approx(3.0, abs=1e-6)
+        assert st.accepted_seq == 45
+        assert c.get_pose(name).x == pytest.approx(45 * 0.05, abs=1e-6)
         c.close()
     finally:
         srv.stop()

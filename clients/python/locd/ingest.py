@@ -272,6 +272,13 @@ class IngestSession:
             if attempt > 0:
                 _time.sleep(delay)
                 delay = min(delay * 2, 2.0)
+            # A stream opened on a channel that is not connected may hang instead of failing
+            # (grpcio 1.51): wait until the channel is ready, a failed attempt otherwise.
+            try:
+                grpc.channel_ready_future(self._client._channel).result(timeout=max(delay, 1.0))
+            except grpc.FutureTimeoutError:
+                self._last_status = "UNAVAILABLE: channel not ready"
+                continue
             self._open_stream()
             ok = True
             for b in resend:
