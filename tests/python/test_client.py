@@ -248,3 +248,35 @@ def test_api_key_and_unauthenticated():
         assert e.value.code == "UNAUTHENTICATED"
     finally:
         srv.stop()
+
+
+def test_flush_reconnects_while_server_restarts(tmp_path):
+    """Full batches are sent while the server is down: flush() keeps the unacknowledged ones
+    and reconnects (with backoff) until the server is back; nothing is lost or doubled."""
+    srv = LocdProcess(["--insecure-dev", "--data-dir", str(tmp_path / "data"), "--sync", "always"])
+    srv.start()
+    try:
+        c = locd.Client(srv.address, timeout=10.0)
+        site = c.create_site(c.create_tenant("down"), "w1", map=SITE_MAP)
+        c.create_device(site, "agv-1", filter="odometry")
+        name = dev(site, "agv-1")
+        base = t0()
+        c.set_pose(name, 0.0, 0.0, 0.0, time=base)
+        s = c.ingest(site, max_batch_events=10, max_reconnects=40)
+        drive(s, "agv-1", base, 10)
+        s.drain()
+        srv.stop()
+        restarter = threading.Timer(1.0, srv.start)
+        restarter.start()
+        drive(s, "agv-1", base + 0.5, 30)  # 3 full batches: flush() reconnects meanwhile
+        s.flush(server_flush=True)
+        s.drain(timeout=120)
+        s.close()
+        restarter.join()
+        assert s.accepted_seq("agv-1") == 40 and s.stats.reconnects >= 1
+        st = c.device_stats(name)
+        assert st.accepted_seq == 40  # and x below: every event applied exactly once
+        assert c.get_pose(name).x == pytest.approx(40 * 0.05, abs=1e-6)
+        c.close()
+    finally:
+        srv.stop()

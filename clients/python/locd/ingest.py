@@ -259,16 +259,8 @@ class IngestSession:
             raise from_rpc_error(s.status)
         delay = self.reconnect_delay
         for attempt in range(self.max_reconnects + 1):
-            # Resend what was not acknowledged, minus events whose seq is now acknowledged.
             with self._cv:
                 self.stats.reconnects += 1
-                resend = []
-                for b in self._inflight:
-                    evs = [e for e in b.events if e.seq > self._accepted.get(e.device, 0)]
-                    if evs or b.flush:
-                        resend.append(ingest_pb2.EventBatch(site=b.site, batch_id=b.batch_id,
-                                                            flush=b.flush, events=evs))
-                self._inflight.clear()
             if attempt > 0:
                 _time.sleep(delay)
                 delay = min(delay * 2, 2.0)
@@ -279,6 +271,15 @@ class IngestSession:
             except grpc.FutureTimeoutError:
                 self._last_status = "UNAVAILABLE: channel not ready"
                 continue
+            # Resend what was not acknowledged, minus events whose seq is now acknowledged.
+            with self._cv:
+                resend = []
+                for b in self._inflight:
+                    evs = [e for e in b.events if e.seq > self._accepted.get(e.device, 0)]
+                    if evs or b.flush:
+                        resend.append(ingest_pb2.EventBatch(site=b.site, batch_id=b.batch_id,
+                                                            flush=b.flush, events=evs))
+                self._inflight.clear()
             self._open_stream()
             ok = True
             for b in resend:
