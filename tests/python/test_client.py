@@ -190,20 +190,25 @@ def test_resend_after_reconnect_lost_acks(client, site):
     assert client.get_pose(name).x == pytest.approx(2.5, abs=1e-6)
 
 
+def one_device_session(srv, tenant_id):
+    """A tenant, a site, device agv-1 set to (0, 0, 0) and an ingest session of 10-event
+    batches: (client, device name, time base, session)."""
+    c = locd.Client(srv.address, timeout=10.0)
+    site = c.create_site(c.create_tenant(tenant_id), "w1", map=SITE_MAP)
+    c.create_device(site, "agv-1", filter="odometry")
+    name = dev(site, "agv-1")
+    base = t0()
+    c.set_pose(name, 0.0, 0.0, 0.0, time=base)
+    return c, name, base, c.ingest(site, max_batch_events=10, max_reconnects=40)
+
+
 def test_resend_after_server_restart(tmp_path):
     """The server goes away with events in flight and comes back (durable data dir, same
     port): drain() reconnects, resends, and every event is applied once."""
     srv = LocdProcess(["--insecure-dev", "--data-dir", str(tmp_path / "data"), "--sync", "always"])
     srv.start()
     try:
-        c = locd.Client(srv.address, timeout=10.0)
-        tenant = c.create_tenant("restart")
-        site = c.create_site(tenant, "w1", map=SITE_MAP)
-        c.create_device(site, "agv-1", filter="odometry")
-        name = dev(site, "agv-1")
-        base = t0()
-        c.set_pose(name, 0.0, 0.0, 0.0, time=base)
-        s = c.ingest(site, max_batch_events=10, max_reconnects=40)
+        c, name, base, s = one_device_session(srv, "restart")
         drive(s, "agv-1", base, 20)
         s.drain()
         assert s.accepted_seq("agv-1") == 20
@@ -256,13 +261,7 @@ def test_flush_reconnects_while_server_restarts(tmp_path):
     srv = LocdProcess(["--insecure-dev", "--data-dir", str(tmp_path / "data"), "--sync", "always"])
     srv.start()
     try:
-        c = locd.Client(srv.address, timeout=10.0)
-        site = c.create_site(c.create_tenant("down"), "w1", map=SITE_MAP)
-        c.create_device(site, "agv-1", filter="odometry")
-        name = dev(site, "agv-1")
-        base = t0()
-        c.set_pose(name, 0.0, 0.0, 0.0, time=base)
-        s = c.ingest(site, max_batch_events=10, max_reconnects=40)
+        c, name, base, s = one_device_session(srv, "down")
         drive(s, "agv-1", base, 10)
         s.drain()
         srv.stop()
