@@ -3,7 +3,7 @@ project(locd VERSION 0.1.0 LANGUAGES CXX)
 
 option(LOCD_BUILD_TESTS "Build the tests" ON)
 option(LOCD_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
-option(LOCD_BUILD_SERVER "Build proto/, server/ and clients/ (needs gRPC)" ON)
+option(LOCD_BUILD_SERVER "Build proto/, server/, the gRPC clients and the locd executable (needs gRPC)" ON)
 option(LOCD_FUZZ "Build the libFuzzer targets of tests/fuzz (needs clang; instruments every target)" OFF)
 
 set(CMAKE_CXX_STANDARD 20)
@@ -26,6 +26,11 @@ if(LOCD_FUZZ)
   include(${PROJECT_SOURCE_DIR}/tests/fuzz/instrument.cmake)
 endif()
 
+# Every name given to target_link_libraries must be a CMake target: an area (folder) that is
+# missing, or a target renamed in one place only, is an error at configure time instead of a
+# silent `-lname` or a feature left out.
+set(CMAKE_LINK_LIBRARIES_ONLY_TARGETS ON)
+
 # Common warnings for our own targets.
 add_library(locd_warnings INTERFACE)
 target_compile_options(locd_warnings INTERFACE -Wall -Wextra -Wpedantic -Wno-unused-parameter)
@@ -38,6 +43,10 @@ if(LOCD_BUILD_SERVER)
   add_subdirectory(server)
 endif()
 add_subdirectory(clients)
+if(LOCD_BUILD_SERVER)
+  # The composition root: `locd` = server/ (locd_server) + clients/demo (locd_demo_fleet).
+  add_subdirectory(server/daemon)
+endif()
 
 if(LOCD_BUILD_TESTS)
   enable_testing()

@@ -1,4 +1,9 @@
-include(${CMAKE_CURRENT_SOURCE_DIR}/locsim.cmake OPTIONAL)
+# clients/: one folder, one target (docs/clients.md). Executables land in build/clients/.
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
+add_subdirectory(locsim)
 if(LOCD_BUILD_SERVER)
-  include(${CMAKE_CURRENT_SOURCE_DIR}/locctl.cmake OPTIONAL)
+  add_subdirectory(client)
+  add_subdirectory(sink)
+  add_subdirectory(locctl)
+  add_subdirectory(demo)
 endif()

@@ -9,10 +9,11 @@ target_sources(locd_core PRIVATE
   filters/estimator.cc
   filters/filter_spec.cc
 )
-# Per-area source lists (each a target_sources(locd_core ...) call).
-include(${CMAKE_CURRENT_SOURCE_DIR}/rfid.cmake OPTIONAL)
-include(${CMAKE_CURRENT_SOURCE_DIR}/wifi.cmake OPTIONAL)
-include(${CMAKE_CURRENT_SOURCE_DIR}/sim.cmake OPTIONAL)
+# The areas' libraries (locd_rfid, locd_wifi, locd_sim_base, locd_filters, locd_sim). Each file
+# is required: a missing one is a configure error, not a daemon without filters.
+include(${CMAKE_CURRENT_SOURCE_DIR}/rfid.cmake)
+include(${CMAKE_CURRENT_SOURCE_DIR}/wifi.cmake)
+include(${CMAKE_CURRENT_SOURCE_DIR}/sim.cmake)
 target_include_directories(locd_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_features(locd_core PUBLIC cxx_std_20)
 target_link_libraries(locd_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json yaml-cpp PRIVATE locd_warnings)

@@ -20,9 +20,7 @@ target_link_libraries(locd_sim_base PUBLIC locd_core PRIVATE locd_warnings)
 target_compile_features(locd_sim_base PUBLIC cxx_std_20)
 
 # The factory and the evaluator need the filters of the other areas.
-if(TARGET locd_rfid AND TARGET locd_wifi)
-  add_library(locd_filters STATIC filters/factory.cc)
-  target_link_libraries(locd_filters PUBLIC locd_rfid locd_wifi locd_core PRIVATE locd_warnings)
-  add_library(locd_sim STATIC sim/evaluator.cc)
-  target_link_libraries(locd_sim PUBLIC locd_sim_base locd_filters Threads::Threads PRIVATE locd_warnings)
-endif()
+add_library(locd_filters STATIC filters/factory.cc)
+target_link_libraries(locd_filters PUBLIC locd_rfid locd_wifi locd_core PRIVATE locd_warnings)
+add_library(locd_sim STATIC sim/evaluator.cc)
+target_link_libraries(locd_sim PUBLIC locd_sim_base locd_filters Threads::Threads PRIVATE locd_warnings)

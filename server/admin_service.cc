@@ -13,9 +13,7 @@
 #include "server/ordering.h"
 #include "server/services.h"
 
-#ifdef LOCD_HAVE_FILTERS
 #include "core/calib/rssi_calibration.h"
-#endif
 
 namespace locd::server {
 namespace {
@@ -378,7 +376,6 @@ class AdminService final : public v1::Admin::CallbackService {
     LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteName(req.site(), "site"));
     LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kAdmin));
     LOCD_ASSIGN_OR_RETURN(auto site, env_.catalog->FindSite(n.tenant, n.site));
-#ifdef LOCD_HAVE_FILTERS
     std::vector<RssiSample> samples;
     samples.reserve(static_cast<size_t>(req.samples_size()));
     for (const auto& s : req.samples()) samples.push_back({Vec2(s.x(), s.y()), s.ap_id(), s.rssi_dbm()});
@@ -404,11 +401,6 @@ class AdminService final : public v1::Admin::CallbackService {
       SiteMapToProto(n.tenant, n.site, info, resp->mutable_map());
     }
     return Status::Ok();
-#else
-    (void)site;
-    (void)resp;
-    return Status::Unimplemented("this locd was built without the core filters (RSSI calibration unavailable)");
-#endif
   }
 
   // --- API keys ---

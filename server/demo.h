@@ -1,8 +1,8 @@
-// The --demo hook: ProvisionDemo creates, in-process, a demo tenant and site (tag grid,
-// access points, storage areas, zones), its devices and a demo API key. The simulated fleet
-// that streams into it over real gRPC lives in clients/ (target `locd_demo_fleet`, which
-// implements StartDemoFleet below); `locd --demo` calls it when that target exists.
-// docs/architecture.md "Demo hook" describes the contract.
+// The server half of --demo: ProvisionDemo creates, in-process, a demo tenant and site (tag
+// grid, access points, storage areas, zones), its devices and a demo API key. The simulated
+// fleet that streams into it over real gRPC lives in clients/demo (target `locd_demo_fleet`);
+// the composition root of `locd` (server/daemon/main.cc) starts it with the DemoSetup below.
+// server/ itself never depends on clients/. docs/architecture.md "Composition root".
 //
 // Thread safety: ProvisionDemo uses the server's thread-safe catalog and key store.
 #pragma once
@@ -55,15 +55,5 @@ SiteMapSpec DemoMap();
 
 // The text `locd --demo` prints: address, key and three locctl commands to try.
 std::string DemoBanner(const DemoSetup& setup);
-
-// Implemented by clients/ (locd_demo_fleet): starts streaming a simulated fleet for `setup`
-// to setup.address with setup.key, on its own threads. The returned object stops the fleet
-// (and joins its threads) in Stop() and in its destructor.
-class DemoFleet {
- public:
-  virtual ~DemoFleet() = default;
-  virtual void Stop() = 0;
-};
-StatusOr<std::unique_ptr<DemoFleet>> StartDemoFleet(const DemoSetup& setup);
 
 }  // namespace locd::server

@@ -15,29 +15,15 @@
 #include "server/stream_registry.h"
 #include "server/watch_hub.h"
 
-#ifdef LOCD_HAVE_FILTERS
 #include "core/filters/factory.h"
-#endif
 
 namespace locd::server {
 
 EstimatorFactory DefaultEstimatorFactory() {
-#ifdef LOCD_HAVE_FILTERS
   return [](const DeviceConfig& cfg, std::shared_ptr<const SiteMap> map) { return MakeEstimator(cfg, std::move(map)); };
-#else
-  return [](const DeviceConfig&, std::shared_ptr<const SiteMap>) -> StatusOr<std::unique_ptr<Estimator>> {
-    return Status::FailedPrecondition("this locd was built without the core filters");
-  };
-#endif
 }
 
-std::vector<std::string> AvailableFilterKinds() {
-#ifdef LOCD_HAVE_FILTERS
-  return KnownFilterKinds();
-#else
-  return {};
-#endif
-}
+std::vector<std::string> AvailableFilterKinds() { return KnownFilterKinds(); }
 
 LocdServer::LocdServer(ServerOptions options) : options_(std::move(options)) {
   keys_ = std::make_unique<KeyStore>();

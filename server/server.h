@@ -51,13 +51,12 @@ struct ServerOptions {
   size_t watch_max_zone_events = 1024;   // per subscriber
   int max_message_bytes = 16 * 1024 * 1024;
   std::chrono::milliseconds shutdown_grace{5000};  // then open calls are cancelled
-  EstimatorFactory estimator_factory;    // empty = core MakeEstimator (if built with filters)
+  EstimatorFactory estimator_factory;    // empty = core MakeEstimator
 };
 
-// The default estimator factory: core MakeEstimator, or FAILED_PRECONDITION when this build
-// has no filters.
+// The default estimator factory: core MakeEstimator (core/filters/factory.h).
 EstimatorFactory DefaultEstimatorFactory();
-// Filter kinds the default factory knows (empty without filters).
+// Filter kinds the default factory knows.
 std::vector<std::string> AvailableFilterKinds();
 
 class LocdServer {

@@ -1,12 +1,10 @@
 # Google Benchmark programs (figures in docs/performance.md). Not run by ctest.
-if(TARGET locd_filters)
-  add_executable(filters_bench bench/filters_bench.cc)
-  target_link_libraries(filters_bench PRIVATE locd_filters benchmark::benchmark locd_warnings)
-endif()
-include(${CMAKE_CURRENT_SOURCE_DIR}/bench_wifi.cmake OPTIONAL)
+add_executable(filters_bench bench/filters_bench.cc)
+target_link_libraries(filters_bench PRIVATE locd_filters benchmark::benchmark locd_warnings)
+include(${CMAKE_CURRENT_SOURCE_DIR}/bench_wifi.cmake)
 # Restart time and disk use of the durable state (docs/performance.md "Durable state"): an
 # in-process daemon, prints a Markdown table. Not run by ctest.
-if(TARGET locd_server AND TARGET locd_client)
+if(LOCD_BUILD_SERVER)
   add_executable(store_bench bench/store_bench.cc)
   target_link_libraries(store_bench PRIVATE locd_server locd_client locd_proto locd_warnings)
 endif()

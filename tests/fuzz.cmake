@@ -12,7 +12,7 @@ function(locd_add_corpus_replay target)
   set_tests_properties(fuzz_corpus_${target} PROPERTIES TIMEOUT 300)
 endfunction()
 
-if(NOT LOCD_FUZZ AND TARGET locd_filters AND TARGET locd_client)
+if(NOT LOCD_FUZZ)
   add_library(locd_fuzz_site_replay STATIC fuzz/fuzz_site.cc)
   target_link_libraries(locd_fuzz_site_replay PUBLIC locd_server)
   locd_for_each_fuzz_target(locd_add_corpus_replay locd_fuzz_site_replay)

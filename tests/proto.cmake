@@ -1,5 +1,3 @@
 # Tests of proto/: the core <-> locd.v1 conversion library (gRPC-free). Included from
 # tests/CMakeLists.txt when LOCD_BUILD_SERVER is on.
-if(TARGET locd_convert)
-  locd_add_test(proto_convert_test SOURCES proto/convert_test.cc LIBS locd_convert)
-endif()
+locd_add_test(proto_convert_test SOURCES proto/convert_test.cc LIBS locd_convert)

@@ -4,9 +4,7 @@ locd_add_test(sim_determinism_test SOURCES core/sim_determinism_test.cc LIBS loc
 locd_add_test(sim_event_log_test SOURCES core/sim_event_log_test.cc LIBS locd_sim_base)
 locd_add_test(sim_noise_test SOURCES core/sim_noise_test.cc LIBS locd_sim_base)
 # Tests that run the filters (locd_sim exists once locd_rfid and locd_wifi do).
-if(TARGET locd_sim)
-  locd_add_test(sim_evaluator_test SOURCES core/sim_evaluator_test.cc LIBS locd_sim)
-  locd_add_test(sim_accuracy_test SOURCES core/sim_accuracy_test.cc LIBS locd_sim)
-  # Estimator state snapshots of every filter kind, over the RFID and Wi-Fi scenarios.
-  locd_add_test(core_estimator_state_test SOURCES core/estimator_state_test.cc LIBS locd_sim)
-endif()
+locd_add_test(sim_evaluator_test SOURCES core/sim_evaluator_test.cc LIBS locd_sim)
+locd_add_test(sim_accuracy_test SOURCES core/sim_accuracy_test.cc LIBS locd_sim)
+# Estimator state snapshots of every filter kind, over the RFID and Wi-Fi scenarios.
+locd_add_test(core_estimator_state_test SOURCES core/estimator_state_test.cc LIBS locd_sim)

@@ -9,12 +9,9 @@
 #include "clients/client/convert.h"
 #include "clients/client/synthetic_fleet.h"
 #include "locd/v1/admin.grpc.pb.h"
-#include "server/demo.h"
 
-#ifdef LOCD_DEMO_HAVE_SIM
 #include "core/sim/scenario.h"
 #include "core/sim/simulation.h"
-#endif
 
 namespace locd::demo {
 
@@ -39,7 +36,6 @@ class SyntheticFeed final : public DeviceFeed {
   uint64_t seq_ = 1;
 };
 
-#ifdef LOCD_DEMO_HAVE_SIM
 // One simulated lap, replayed forever: lap k has times + k * lap_ns and seqs + k * lap_events.
 class LoopedLapFeed final : public DeviceFeed {
  public:
@@ -157,16 +153,13 @@ StatusOr<std::unique_ptr<DeviceFeed>> MakeLapFeed(const FleetTarget& t, size_t i
   lap_ns = (lap_ns + motion_period - 1) / motion_period * motion_period;
   return std::unique_ptr<DeviceFeed>(new LoopedLapFeed(d.id, std::move(lap), lap_ns, t0_ns));
 }
-#endif
 
 }  // namespace
 
 StatusOr<std::unique_ptr<DeviceFeed>> MakeSimulatedFeed(const FleetTarget& target, size_t i, int64_t t0_ns) {
-#ifdef LOCD_DEMO_HAVE_SIM
   auto f = MakeLapFeed(target, i, t0_ns);
   if (f.ok()) return f;
   spdlog::warn("demo fleet: {}; using the synthetic generator for this device", f.status().ToString());
-#endif
   return std::unique_ptr<DeviceFeed>(new SyntheticFeed(target, i, t0_ns));
 }
 
@@ -264,32 +257,3 @@ void DemoFleetRunner::Run() {
 }
 
 }  // namespace locd::demo
-
-// The hook of server/demo.h.
-namespace locd::server {
-
-namespace {
-class DemoFleetImpl final : public DemoFleet {
- public:
-  explicit DemoFleetImpl(std::unique_ptr<demo::DemoFleetRunner> r) : r_(std::move(r)) {}
-  void Stop() override { r_->Stop(); }
-
- private:
-  std::unique_ptr<demo::DemoFleetRunner> r_;
-};
-}  // namespace
-
-StatusOr<std::unique_ptr<DemoFleet>> StartDemoFleet(const DemoSetup& setup) {
-  demo::FleetTarget t;
-  t.address = setup.address;
-  t.key = setup.key;
-  t.site_name = setup.site_name;
-  t.map = setup.map;
-  for (const DemoDevice& d : setup.devices)
-    t.devices.push_back({d.id, d.kind == DeviceKind::kVehicle, d.config});
-  LOCD_ASSIGN_OR_RETURN(auto runner, demo::DemoFleetRunner::Start(std::move(t)));
-  spdlog::info("demo fleet: {} devices streaming to {} over gRPC", setup.devices.size(), setup.address);
-  return std::unique_ptr<DemoFleet>(new DemoFleetImpl(std::move(runner)));
-}
-
-}  // namespace locd::server

@@ -1,5 +1,6 @@
-// The simulated fleet of `locd --demo` (server/demo.h declares the hook StartDemoFleet, this
-// library implements it). For every provisioned demo device it simulates one closed lap of a
+// The simulated fleet of `locd --demo`, started by the composition root of `locd`
+// (server/daemon/main.cc) with what server/demo.h ProvisionDemo created; this library does
+// not depend on server/. For every provisioned demo device it simulates one closed lap of a
 // route with the core simulator (core/sim/simulation.h: odometry 333 Hz + RFID 50 Hz for
 // vehicles, IMU 10 Hz + Wi-Fi 1 Hz for handhelds, with the papers' noise models) and replays
 // that lap forever, shifted in time and seq, so the fleet runs until shutdown with bounded

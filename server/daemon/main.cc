@@ -1,4 +1,6 @@
-// locd: the localization daemon. See docs/operations.md.
+// locd: the localization daemon (docs/operations.md). This file is the composition root: it
+// wires the daemon library (server/, LocdServer) and, for --demo, the simulated fleet of
+// clients/demo, which streams into the daemon over real gRPC like any other client.
 #include <cstdlib>
 #include <pthread.h>
 #include <signal.h>
@@ -9,6 +11,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "clients/demo/demo_fleet.h"
 #include "server/config.h"
 #include "server/demo.h"
 #include "server/server.h"
@@ -21,6 +24,17 @@ std::string RandomKey(const char* prefix) {
   std::string k = prefix;
   for (int i = 0; i < 40; ++i) k.push_back(kHex[rd() & 15]);
   return k;
+}
+
+// What the demo fleet streams into: the demo tenant ProvisionDemo created on this daemon.
+locd::demo::FleetTarget FleetTargetOf(const locd::server::DemoSetup& setup) {
+  locd::demo::FleetTarget t;
+  t.address = setup.address;
+  t.key = setup.key;
+  t.site_name = setup.site_name;
+  t.map = setup.map;
+  for (const auto& d : setup.devices) t.devices.push_back({d.id, d.kind == locd::DeviceKind::kVehicle, d.config});
+  return t;
 }
 
 std::string Join(const std::vector<std::string>& v) {
@@ -83,9 +97,7 @@ int main(int argc, char** argv) {
                server.port(), cfg.server.tls_cert_pem.empty() ? "plaintext" : "TLS", cfg.server.engine.workers,
                cfg.server.engine.pipeline.reorder_window_ns / 1'000'000, Join(AvailableFilterKinds()));
 
-#ifdef LOCD_HAVE_DEMO_FLEET
-  std::unique_ptr<DemoFleet> fleet;
-#endif
+  std::unique_ptr<locd::demo::DemoFleetRunner> fleet;
   if (cfg.demo) {
     auto setup = ProvisionDemo(server, cfg.demo_options);
     if (!setup.ok()) {
@@ -93,25 +105,20 @@ int main(int argc, char** argv) {
       server.Shutdown();
       return 1;
     }
-#ifdef LOCD_HAVE_DEMO_FLEET
-    auto f = StartDemoFleet(*setup);
+    auto f = locd::demo::DemoFleetRunner::Start(FleetTargetOf(*setup));
     if (!f.ok()) {
       spdlog::error("--demo: cannot start the simulated fleet: {}", f.status().ToString());
     } else {
       fleet = std::move(f).value();
+      spdlog::info("demo fleet: {} devices streaming to {} over gRPC", setup->devices.size(), setup->address);
     }
-#else
-    spdlog::warn("--demo: this build has no simulated fleet (clients/ target locd_demo_fleet); devices stay idle");
-#endif
     std::cout << DemoBanner(*setup) << std::flush;
   }
 
   int sig = 0;
   sigwait(&sigs, &sig);
   spdlog::info("received {}, shutting down", sig == SIGTERM ? "SIGTERM" : "SIGINT");
-#ifdef LOCD_HAVE_DEMO_FLEET
   if (fleet) fleet->Stop();
-#endif
   server.Shutdown();
   if (server.abandoned_shards() > 0) {
     // A worker is stuck in a task: its thread still uses the engine, so the process ends here

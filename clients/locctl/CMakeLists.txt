@@ -1,0 +1,10 @@
+# locctl: the CLI (apply, get, list, watch, set-pose, history, replay, simulate). `replay`
+# reads locsim event logs with core/sim's reader (locd_sim_base).
+add_executable(locctl)
+target_sources(locctl PRIVATE
+  main.cc
+  commands.cc
+  replay.cc
+  simulate.cc
+)
+target_link_libraries(locctl PRIVATE locd_client locd_sim_base nlohmann_json::nlohmann_json locd_warnings)
