@@ -1,11 +1,23 @@
 #!/usr/bin/env bash
 # Installs the Debian 12 packages locd needs, only those that are missing.
+#   LOCD_DEPS=build  deploy/install-deps.sh   # what compiling locd and locctl needs (deploy/Dockerfile)
+#   deploy/install-deps.sh                    # everything: build + tests, benchmarks, fuzzing, scripts
 set -euo pipefail
-pkgs=(cmake g++ make pkg-config libeigen3-dev nlohmann-json3-dev libyaml-cpp-dev libspdlog-dev
-      libfmt-dev libcli11-dev libgtest-dev libgmock-dev libbenchmark-dev
-      libgrpc++-dev libssl-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc
-      librocksdb-dev
-      clang-14 libclang-rt-14-dev)  # clang: tests/fuzz (libFuzzer), tests/thread_safety_check.sh
+build=(cmake g++ make pkg-config libeigen3-dev nlohmann-json3-dev libyaml-cpp-dev libspdlog-dev
+       libfmt-dev libcli11-dev
+       libgrpc++-dev libssl-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc
+       librocksdb-dev
+       prometheus-cpp-dev)  # /metrics: prometheus-cpp core + civetweb (server/http_server.cc)
+test=(libgtest-dev libgmock-dev libbenchmark-dev
+      clang-14 libclang-rt-14-dev  # clang: tests/fuzz (libFuzzer), tests/thread_safety_check.sh
+      curl                         # tests/server/server_metrics_test.cc scrapes /metrics with it
+      python3-yaml                 # tests/deploy/k8s_manifests_test.py
+      nginx)                       # deploy/scale-out-test.sh: the tenant-routing proxy (grpc_pass)
+case "${LOCD_DEPS:-all}" in
+  build) pkgs=("${build[@]}") ;;
+  all) pkgs=("${build[@]}" "${test[@]}") ;;
+  *) echo "install-deps: LOCD_DEPS must be build or all, not '${LOCD_DEPS}'" >&2; exit 2 ;;
+esac
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -9,6 +9,7 @@ set(LOCD_PROTO_FILES
   locd/v1/query.proto
   locd/v1/watch.proto
   locd/store/v1/store.proto
+  grpc/health/v1/health.proto
 )
 
 set(LOCD_PROTO_GEN_DIR ${CMAKE_CURRENT_BINARY_DIR}/gen)

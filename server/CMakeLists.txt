@@ -4,6 +4,10 @@
 # CMakeLists.txt after clients/), which wires locd_server and clients/demo together.
 find_package(OpenSSL REQUIRED)
 find_package(RocksDB REQUIRED)
+# prometheus-cpp (Debian prometheus-cpp-dev): its core library for the metric model and the
+# text format; civetweb (which prometheus-cpp's pull library is built on) is the HTTP server.
+find_package(prometheus-cpp CONFIG REQUIRED)
+find_package(civetweb CONFIG REQUIRED)
 
 add_library(locd_server STATIC)
 target_sources(locd_server PRIVATE
@@ -30,9 +34,12 @@ target_sources(locd_server PRIVATE
   server.cc
   config.cc
   demo.cc
+  metrics.cc
+  http_server.cc
 )
 target_include_directories(locd_server PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_features(locd_server PUBLIC cxx_std_20)
 target_link_libraries(locd_server
   PUBLIC locd_core locd_filters locd_proto locd_convert gRPC::grpc++ spdlog::spdlog Threads::Threads
-  PRIVATE gRPC::grpc++_reflection OpenSSL::Crypto yaml-cpp RocksDB::rocksdb locd_warnings)
+  PRIVATE gRPC::grpc++_reflection OpenSSL::Crypto yaml-cpp RocksDB::rocksdb prometheus-cpp::core civetweb::civetweb
+          locd_warnings)

@@ -6,6 +6,8 @@
 #include <spdlog/spdlog.h>
 #include <yaml-cpp/yaml.h>
 
+#include "server/http_server.h"
+
 #include <fstream>
 #include <set>
 #include <sstream>
@@ -114,9 +116,12 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   s.engine.workers = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 
   app.add_option("--listen", s.listen, "HOST:PORT to listen on")->capture_default_str();
+  app.add_option("--http-listen", s.http_listen,
+                 "HOST:PORT of the HTTP server (/metrics in the Prometheus text format); default: none");
   bool allow_plaintext = false;
   app.add_flag("--allow-plaintext", allow_plaintext,
-               "serve without TLS on a non-loopback --listen (a mesh or ingress terminates TLS)");
+               "serve without TLS on a non-loopback --listen or --http-listen (a mesh or ingress terminates TLS, "
+               "a network policy keeps /metrics internal)");
   std::string data_dir;
   bool ephemeral = false;
   std::string sync = "always";
@@ -131,6 +136,9 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   app.add_flag("--demo", cfg->demo, "provision a demo tenant and site and run a simulated fleet");
   app.add_flag("--insecure-dev", s.insecure_dev, "accept calls without an API key (development only)");
   app.add_option("--admin-key", s.admin_key, "bootstrap global admin key (>= 16 characters)");
+  std::string admin_key_file;
+  app.add_option("--admin-key-file", admin_key_file,
+                 "file holding the bootstrap global admin key (a secret mount; trailing newline ignored)");
   app.add_option("--config", cfg->config_file, "YAML or JSON configuration file");
   app.add_option("--log-format", cfg->log_format, "text or json")
       ->check(CLI::IsMember({"text", "json"}))
@@ -333,8 +341,45 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
                "ingress terminates TLS";
     return 2;
   }
+  if (!s.http_listen.empty()) {
+    Status st = CheckHostPort(s.http_listen, "--http-listen");
+    if (!st.ok()) {
+      *message = "locd: " + st.message();
+      return 2;
+    }
+    if (!IsLoopbackListen(s.http_listen) && !allow_plaintext) {
+      *message = "locd: --http-listen '" + s.http_listen +
+                 "' is not a loopback address and /metrics has no key: add --allow-plaintext where a network policy "
+                 "keeps the port internal (e.g. to the Prometheus scraper)";
+      return 2;
+    }
+  }
+  if (!admin_key_file.empty()) {
+    if (!s.admin_key.empty()) {
+      *message = "locd: --admin-key and --admin-key-file exclude each other";
+      return 2;
+    }
+    auto k = ReadFile(admin_key_file, "--admin-key-file");
+    if (!k.ok()) {
+      *message = "locd: " + k.status().message();
+      return 2;
+    }
+    std::string key = *k;
+    while (!key.empty() && (key.back() == '\n' || key.back() == '\r' || key.back() == ' ' || key.back() == '\t'))
+      key.pop_back();
+    if (key.empty()) {
+      *message = "locd: --admin-key-file '" + admin_key_file + "' is empty";
+      return 2;
+    }
+    if (key.find_first_of("\r\n") != std::string::npos) {
+      *message = "locd: --admin-key-file '" + admin_key_file + "' holds more than one line";
+      return 2;
+    }
+    s.admin_key = key;
+  }
   if (!s.admin_key.empty() && s.admin_key.size() < 16) {
-    *message = "locd: --admin-key must be at least 16 characters";
+    *message = std::string("locd: ") + (admin_key_file.empty() ? "--admin-key" : "the key in --admin-key-file") +
+               " must be at least 16 characters";
     return 2;
   }
   return -1;

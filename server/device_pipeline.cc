@@ -1,9 +1,11 @@
 #include "server/device_pipeline.h"
 
 #include <algorithm>
+#include <chrono>
 
 #include "locd/store/v1/store.pb.h"
 #include "proto/convert/convert.h"
+#include "server/metrics.h"
 #include "server/watch_hub.h"
 #include "server/quota.h"
 
@@ -175,7 +177,15 @@ void DevicePipeline::ApplyOne(Buffered&& b, DeviceBatchOutcome* out) {
     out->Reject(id_.id, b.seq, QuarantineError(EventName(b.seq)));
     return;
   }
-  Status st = est_->Apply(b.ev);
+  Status st;
+  if (options_.filter_timing != nullptr && events_applied_ % FilterTiming::kSampleEvery == 0) {
+    const auto t0 = std::chrono::steady_clock::now();
+    st = est_->Apply(b.ev);
+    options_.filter_timing->ForKind(est_->kind())
+        .ObserveNs(std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now() - t0).count());
+  } else {
+    st = est_->Apply(b.ev);
+  }
   if (st.code() == StatusCode::kResourceExhausted) Quarantine(EventName(b.seq) + ": " + st.message());
   if (!st.ok()) {
     ++rejected_by_filter_;

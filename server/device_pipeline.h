@@ -28,6 +28,8 @@ class DeviceSnapshot;
 
 namespace locd::server {
 
+class FilterTiming;
+
 struct PipelineOptions {
   int64_t reorder_window_ns = 50'000'000;   // W
   int64_t history_interval_ns = 100'000'000;
@@ -35,6 +37,9 @@ struct PipelineOptions {
   // Events held in one device's reorder buffer at most; past it the oldest is applied at once
   // and the watermark moves to its time (events of one timestamp would otherwise wait forever).
   size_t max_buffered = 1024;
+  // Metrics (server/metrics.h): one estimator update in FilterTiming::kSampleEvery per device
+  // is timed into its filter kind's histogram. Null: not timed.
+  FilterTiming* filter_timing = nullptr;
 };
 
 // Per-batch, per-device outcome filled by Offer/Flush.

@@ -24,6 +24,7 @@ class KeyStore;
 class WatchHub;
 class StreamRegistry;
 class FairExecutor;
+class Metrics;
 
 // Everything a service needs; owned by LocdServer.
 struct ServiceEnv {
@@ -33,6 +34,7 @@ struct ServiceEnv {
   WatchHub* hub = nullptr;
   StreamRegistry* streams = nullptr;
   FairExecutor* admin_executor = nullptr;  // admin calls run here (null: inline)
+  Metrics* metrics = nullptr;              // null: no --http-listen, nothing recorded
   bool insecure_dev = false;
   size_t max_batch_events = 10000;
   int max_inflight_batches = 8;

@@ -20,6 +20,8 @@
 #include "proto/convert/convert.h"
 #include "server/convert.h"
 #include "server/ingest.h"
+#include "server/metrics.h"
+#include "server/quota.h"
 #include "server/engine.h"
 #include "server/names.h"
 #include "server/services.h"
@@ -61,6 +63,24 @@ StatusOr<std::shared_ptr<ValidatedBatch>> ValidateProtoBatch(grpc::CallbackServe
   limits.max_seq_gap = env.max_seq_gap;
   return ValidateBatch(std::move(in), *site, limits);
 }
+
+int64_t SteadyNowNs() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+
+// The tenant's batch and event counters of a batch the engine took (read before SubmitBatch:
+// the shards own the batch afterwards).
+struct AcceptedCount {
+  explicit AcceptedCount(const ValidatedBatch& b) : usage(b.usage), events(b.events.size()) {}
+  void Add() const {
+    if (usage == nullptr) return;
+    usage->ingest_batches.fetch_add(1, std::memory_order_relaxed);
+    usage->ingest_events.fetch_add(events, std::memory_order_relaxed);
+  }
+  std::shared_ptr<TenantUsage> usage;
+  uint64_t events;
+};
 
 void FillAck(const IngestResult& r, uint32_t pre_duplicates, v1::IngestAck* ack) {
   ack->set_batch_id(r.batch_id);
@@ -119,6 +139,7 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
       return;
     }
     auto slot = std::make_shared<Slot>();
+    if (env_.metrics != nullptr) slot->received_ns = SteadyNowNs();
     {
       std::lock_guard<std::mutex> l(mu_);
       if (closing_ || finished_ || broken_) {
@@ -133,7 +154,9 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
     Status st = batch.status();
     if (st.ok()) {
       const uint32_t dups = (*batch)->pre_duplicates;
+      const AcceptedCount count(**batch);
       st = env_.engine->SubmitBatch(*batch, [this, slot, dups](IngestResult r) {
+        if (env_.metrics != nullptr) env_.metrics->ingest_apply.ObserveNs(SteadyNowNs() - slot->received_ns);
         v1::IngestAck ack;
         FillAck(r, dups, &ack);
         std::unique_lock<std::mutex> l(mu_);
@@ -141,6 +164,7 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
         slot->done = true;
         Pump(l);
       });
+      if (st.ok() && env_.metrics != nullptr) count.Add();
     }
     std::unique_lock<std::mutex> l(mu_);
     if (!st.ok()) {
@@ -189,6 +213,7 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
   struct Slot {
     bool done = false;
     v1::IngestAck ack;
+    int64_t received_ns = 0;  // SteadyNowNs() at receipt (only with metrics)
   };
 
   // Starts the next write / read if possible, or finishes. Called with mu_ held via `l`;
@@ -199,6 +224,7 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
       while (!inflight_.empty() && inflight_.front()->done) inflight_.pop_front();
     } else if (!writing_ && !inflight_.empty() && inflight_.front()->done) {
       write_buf_ = std::move(inflight_.front()->ack);
+      if (env_.metrics != nullptr) env_.metrics->ack.ObserveNs(SteadyNowNs() - inflight_.front()->received_ns);
       inflight_.pop_front();
       writing_ = true;
       write = true;
@@ -253,20 +279,26 @@ class IngestService final : public v1::Ingest::CallbackService {
   grpc::ServerUnaryReactor* WriteEvents(grpc::CallbackServerContext* ctx, const v1::EventBatch* req,
                                         v1::IngestAck* resp) override {
     auto* r = ctx->DefaultReactor();
+    const int64_t received_ns = env_.metrics != nullptr ? SteadyNowNs() : 0;
     auto batch = ValidateProtoBatch(ctx, env_, *req);
     if (!batch.ok()) {
       r->Finish(ToGrpc(batch.status()));
       return r;
     }
     const uint32_t dups = (*batch)->pre_duplicates;
-    Status st = env_.engine->SubmitBatch(*batch, [r, resp, dups](IngestResult res) {
+    Metrics* const m = env_.metrics;
+    const AcceptedCount count(**batch);
+    Status st = env_.engine->SubmitBatch(*batch, [r, resp, dups, m, received_ns](IngestResult res) {
+      if (m != nullptr) m->ingest_apply.ObserveNs(SteadyNowNs() - received_ns);
       if (!res.status.ok()) {
         r->Finish(ToGrpc(res.status));
         return;
       }
       FillAck(res, dups, resp);
+      if (m != nullptr) m->ack.ObserveNs(SteadyNowNs() - received_ns);
       r->Finish(grpc::Status::OK);
     });
+    if (st.ok() && m != nullptr) count.Add();
     if (!st.ok()) r->Finish(ToGrpc(st));
     return r;
   }

@@ -54,6 +54,10 @@ class TenantUsage {
   // Events of this tenant queued or buffered: admission against max_queued_events.
   std::atomic<int64_t> queued_events{0};
   std::atomic<int64_t> watchers{0};
+  // Metrics (server/metrics.h): batches the ingest edge accepted and handed to the shards, and
+  // their events. One relaxed add per batch.
+  std::atomic<uint64_t> ingest_batches{0};
+  std::atomic<uint64_t> ingest_events{0};
 
  private:
   const std::string tenant_;

@@ -6,10 +6,13 @@
 #include <filesystem>
 #include <grpcpp/health_check_service_interface.h>
 #include <grpcpp/impl/service_type.h>
+#include <grpcpp/support/server_interceptor.h>
 #include <spdlog/spdlog.h>
 
 #include "locd/store/v1/store.pb.h"
 #include "server/auth.h"
+#include "server/http_server.h"
+#include "server/metrics.h"
 #include "server/services.h"
 #include "server/fair_executor.h"
 #include "server/stream_registry.h"
@@ -25,7 +28,63 @@ EstimatorFactory DefaultEstimatorFactory() {
 
 std::vector<std::string> AvailableFilterKinds() { return KnownFilterKinds(); }
 
+namespace {
+
+// Counts every finished RPC by (tenant, method, code) into Metrics. The tenant is the
+// x-tenant header when it names an existing tenant (labels stay bounded by the catalog), else "".
+class RpcMetricsInterceptor final : public grpc::experimental::Interceptor {
+ public:
+  RpcMetricsInterceptor(grpc::experimental::ServerRpcInfo* info, Metrics* metrics, const Catalog* catalog)
+      : method_(info->method()), metrics_(metrics), catalog_(catalog) {}
+  ~RpcMetricsInterceptor() override {
+    if (!counted_) Count(grpc::StatusCode::CANCELLED);  // ended without a status (cancelled)
+  }
+
+  void Intercept(grpc::experimental::InterceptorBatchMethods* methods) override {
+    using grpc::experimental::InterceptionHookPoints;
+    if (methods->QueryInterceptionHookPoint(InterceptionHookPoints::POST_RECV_INITIAL_METADATA)) {
+      auto* md = methods->GetRecvInitialMetadata();
+      auto it = md->find("x-tenant");
+      if (it != md->end()) tenant_.assign(it->second.data(), it->second.size());
+    }
+    if (methods->QueryInterceptionHookPoint(InterceptionHookPoints::PRE_SEND_STATUS))
+      Count(methods->GetSendStatus().error_code());
+    methods->Proceed();
+  }
+
+ private:
+  void Count(grpc::StatusCode code) {
+    counted_ = true;
+    if (!tenant_.empty() && !catalog_->Usage(tenant_).ok()) tenant_.clear();
+    metrics_->CountRpc(tenant_, method_, static_cast<int>(code));
+  }
+
+  const std::string method_;
+  Metrics* const metrics_;
+  const Catalog* const catalog_;
+  std::string tenant_;
+  bool counted_ = false;
+};
+
+class RpcMetricsFactory final : public grpc::experimental::ServerInterceptorFactoryInterface {
+ public:
+  RpcMetricsFactory(Metrics* metrics, const Catalog* catalog) : metrics_(metrics), catalog_(catalog) {}
+  grpc::experimental::Interceptor* CreateServerInterceptor(grpc::experimental::ServerRpcInfo* info) override {
+    return new RpcMetricsInterceptor(info, metrics_, catalog_);
+  }
+
+ private:
+  Metrics* const metrics_;
+  const Catalog* const catalog_;
+};
+
+}  // namespace
+
 LocdServer::LocdServer(ServerOptions options) : options_(std::move(options)) {
+  if (!options_.http_listen.empty()) {
+    metrics_ = std::make_unique<Metrics>();
+    options_.engine.pipeline.filter_timing = &metrics_->filter_update;
+  }
   keys_ = std::make_unique<KeyStore>();
   WatchHub::Options ho;
   ho.max_zone_events = options_.watch_max_zone_events;
@@ -73,6 +132,8 @@ Status LocdServer::OpenState() {
   return Status::Ok();
 }
 
+int LocdServer::http_port() const { return http_ ? http_->port() : 0; }
+
 std::string LocdServer::loopback_address() const { return "127.0.0.1:" + std::to_string(port_); }
 
 Status LocdServer::Start() {
@@ -90,6 +151,7 @@ Status LocdServer::Start() {
   env.hub = hub_.get();
   env.streams = streams_.get();
   env.admin_executor = admin_executor_.get();
+  env.metrics = metrics_.get();
   env.insecure_dev = options_.insecure_dev;
   env.max_batch_events = options_.max_batch_events;
   env.max_clock_skew_ns = static_cast<int64_t>(options_.max_clock_skew.count()) * 1'000'000;
@@ -126,6 +188,11 @@ Status LocdServer::Start() {
   builder.SetMaxReceiveMessageSize(options_.max_message_bytes);
   builder.SetMaxSendMessageSize(options_.max_message_bytes);
   for (auto& s : services_) builder.RegisterService(s.get());
+  if (metrics_) {
+    std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> interceptors;
+    interceptors.push_back(std::make_unique<RpcMetricsFactory>(metrics_.get(), catalog_.get()));
+    builder.experimental().SetInterceptorCreators(std::move(interceptors));
+  }
   server_ = builder.BuildAndStart();
   if (!server_ || port_ == 0) {
     server_.reset();
@@ -136,6 +203,24 @@ Status LocdServer::Start() {
     return Status::Unavailable("cannot listen on '" + options_.listen + "'");
   }
   server_->GetHealthCheckService()->SetServingStatus(false);
+  if (metrics_) {
+    // /metrics answers during recovery too (locd_ready 0).
+    HttpServer::Options ho;
+    ho.listen = options_.http_listen;
+    http_ = std::make_unique<HttpServer>(ho);
+    http_->Handle("/metrics", [this](const HttpRequest&) {
+      return HttpResponse{200, "text/plain; version=0.0.4; charset=utf-8",
+                          metrics_->RenderText(*catalog_, store_.get(), ready_.load(std::memory_order_acquire))};
+    });
+    Status hs = http_->Start();
+    if (!hs.ok()) {
+      http_.reset();
+      server_->Shutdown(std::chrono::system_clock::now());
+      server_->Wait();
+      server_.reset();
+      return hs;
+    }
+  }
   started_ = true;
   if (store_) {
     Status st = Recover(*store_, *catalog_, *keys_, *engine_, options_.engine.pipeline.history_capacity, &recovery_);
@@ -211,6 +296,7 @@ void LocdServer::Shutdown() {
     spdlog::info("shutdown: gRPC server stopped after {} ms",
                  std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - t0).count());
   }
+  if (http_) http_->Stop();  // its handlers read the catalog and the store
   if (history_loader_.joinable()) history_loader_.join();
   if (engine_) engine_->Stop();
   if (engine_ && engine_->abandoned_shards() > 0) {

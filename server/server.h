@@ -30,9 +30,13 @@ class KeyStore;
 class WatchHub;
 class StreamRegistry;
 class FairExecutor;
+class HttpServer;
+class Metrics;
 
 struct ServerOptions {
   std::string listen = "127.0.0.1:50051";  // HOST:PORT; port 0 picks a free port
+  // HTTP server for /metrics (server/http_server.h); empty = none, and no metrics recorded.
+  std::string http_listen;
   bool insecure_dev = false;             // allow calls without a key (as global admin)
   std::string admin_key;                 // bootstrap global admin key (required unless insecure_dev)
   // TLS: all three are PEM file contents (not paths). Empty cert = plaintext.
@@ -83,6 +87,10 @@ class LocdServer {
   CommitLog& commit_log() { return *log_; }
   // The bound port (after Start).
   int port() const { return port_; }
+  // The bound HTTP port (after Start; 0 without http_listen).
+  int http_port() const;
+  // The metrics (null without http_listen).
+  Metrics* metrics() { return metrics_.get(); }
   // "127.0.0.1:PORT" style address to reach this server on loopback.
   std::string loopback_address() const;
 
@@ -116,6 +124,8 @@ class LocdServer {
   std::vector<std::unique_ptr<grpc::Service>> services_;
   std::unique_ptr<grpc::Server> server_;
   int port_ = 0;
+  std::unique_ptr<Metrics> metrics_;
+  std::unique_ptr<HttpServer> http_;
   std::atomic<bool> shutting_down_{false};
   std::atomic<bool> ready_{false};
   RecoveryReport recovery_;

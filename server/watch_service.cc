@@ -8,6 +8,7 @@
 #include "locd/v1/watch.grpc.pb.h"
 #include "server/catalog.h"
 #include "server/convert.h"
+#include "server/metrics.h"
 #include "server/names.h"
 #include "server/ordering.h"
 #include "server/services.h"
@@ -40,7 +41,9 @@ class WatchStream final : public grpc::ServerWriteReactor<v1::WatchResponse>, pu
     buf_.set_conflated(item.conflated);
     buf_.set_conflated_total(item.conflated_total);
     buf_.set_zone_events_dropped_total(item.zone_events_dropped_total);
-    convert::SetTimestampNanos(WallNowNs(), buf_.mutable_server_time());
+    const int64_t now_ns = WallNowNs();
+    convert::SetTimestampNanos(now_ns, buf_.mutable_server_time());
+    if (item.pose && env_.metrics != nullptr) env_.metrics->watch_delivery.ObserveNs(now_ns - item.pose->update_ns);
     StartWrite(&buf_);
   }
   void Finish(Status status) override { grpc::ServerWriteReactor<v1::WatchResponse>::Finish(ToGrpc(status)); }

@@ -77,6 +77,7 @@ StatusOr<std::unique_ptr<Connection>> Connection::Create(const ConnectionOptions
   c->query_ = locd::v1::Query::NewStub(c->channel_);
   c->ingest_ = locd::v1::Ingest::NewStub(c->channel_);
   c->watch_ = locd::v1::Watch::NewStub(c->channel_);
+  c->health_ = grpc::health::v1::Health::NewStub(c->channel_);
   return c;
 }
 

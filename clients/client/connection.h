@@ -15,6 +15,7 @@
 #include <string_view>
 
 #include "core/common/status.h"
+#include "grpc/health/v1/health.grpc.pb.h"
 #include "locd/v1/admin.grpc.pb.h"
 #include "locd/v1/ingest.grpc.pb.h"
 #include "locd/v1/query.grpc.pb.h"
@@ -66,6 +67,7 @@ class Connection {
   locd::v1::Query::Stub& query() const { return *query_; }
   locd::v1::Ingest::Stub& ingest() const { return *ingest_; }
   locd::v1::Watch::Stub& watch() const { return *watch_; }
+  grpc::health::v1::Health::Stub& health() const { return *health_; }
 
  private:
   Connection() = default;
@@ -78,6 +80,7 @@ class Connection {
   std::unique_ptr<locd::v1::Query::Stub> query_;
   std::unique_ptr<locd::v1::Ingest::Stub> ingest_;
   std::unique_ptr<locd::v1::Watch::Stub> watch_;
+  std::unique_ptr<grpc::health::v1::Health::Stub> health_;
 };
 
 // The tenant id of a resource name ("tenants/acme/sites/x" -> "acme"), or "" if none.

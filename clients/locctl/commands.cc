@@ -466,6 +466,24 @@ int RunBackup(const GlobalFlags& g, const BackupFlags& f) {
   return 0;
 }
 
+int RunHealth(const GlobalFlags& g, const HealthFlags& f) {
+  auto cc = Connect(g);
+  if (!cc.ok()) return Report(cc.status());
+  const Connection& c = **cc;
+  grpc::health::v1::HealthCheckRequest req;
+  req.set_service(f.service);
+  grpc::health::v1::HealthCheckResponse resp;
+  auto ctx = c.NewContext("", g.timeout_s);
+  Status st = Rpc("Health/Check '" + f.service + "'", c.health().Check(ctx.get(), req, &resp));
+  if (!st.ok()) return Report(st);
+  const std::string status = grpc::health::v1::HealthCheckResponse::ServingStatus_Name(resp.status());
+  if (g.json)
+    std::cout << "{\"service\":\"" << f.service << "\",\"status\":\"" << status << "\"}\n";
+  else
+    std::cout << status << "\n";
+  return resp.status() == grpc::health::v1::HealthCheckResponse::SERVING ? 0 : 1;
+}
+
 int RunHistory(const GlobalFlags& g, const HistoryFlags& f) {
   auto cc = Connect(g);
   if (!cc.ok()) return Report(cc.status());

@@ -92,6 +92,13 @@ struct BackupFlags {
 };
 int RunBackup(const GlobalFlags& g, const BackupFlags& f);
 
+struct HealthFlags {
+  std::string service;  // "" = the server as a whole
+};
+// grpc.health.v1.Health/Check (no key needed): prints the status; exit 0 iff SERVING, 1
+// otherwise (NOT_SERVING, an unknown service, or the server cannot be reached).
+int RunHealth(const GlobalFlags& g, const HealthFlags& f);
+
 struct SimulateFlags {
   int vehicles = 10;
   int handhelds = 0;

@@ -82,6 +82,10 @@ int main(int argc, char** argv) {
   auto* backup = app.add_subcommand("backup", "write a consistent copy of the daemon's data dir to DIR (on the server)");
   backup->add_option("directory", bf.directory, "directory on the server's filesystem; must not exist")->required();
 
+  HealthFlags hcf;
+  auto* health = app.add_subcommand("health", "grpc.health.v1 Check (no key needed): exit 0 iff SERVING");
+  health->add_option("--service", hcf.service, "service name, e.g. locd.v1.Ingest (default: the whole server)");
+
   ReplayFlags rf;
   auto* replay = app.add_subcommand("replay", "stream a locsim event log into the daemon");
   replay->add_option("log", rf.log, "JSON Lines event log (locsim record)")->required();
@@ -123,6 +127,7 @@ int main(int argc, char** argv) {
   if (history->parsed()) return RunHistory(g, hf);
   if (replay->parsed()) return RunReplay(g, rf);
   if (backup->parsed()) return RunBackup(g, bf);
+  if (health->parsed()) return RunHealth(g, hcf);
   if (sim->parsed()) return RunSimulate(g, mf);
   return 2;
 }
