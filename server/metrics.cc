@@ -12,6 +12,7 @@
 #include <limits>
 #include <sstream>
 
+#include "core/filters/filter_spec.h"
 #include "server/catalog.h"
 #include "server/device.h"
 #include "server/quota.h"
@@ -108,23 +109,20 @@ LatencyHistogram::Snapshot LatencyHistogram::Read() const {
   return s;
 }
 
-const std::array<const char*, 8> FilterTiming::kKinds = {"odometry", "qekf", "cekf", "cekf_ht", "pf",
-                                                         "ekf_wifi", "ekf_wifi_mh", "other"};
-
-FilterTiming::FilterTiming()
-    : h_{LatencyHistogram(FilterBounds()), LatencyHistogram(FilterBounds()), LatencyHistogram(FilterBounds()),
-         LatencyHistogram(FilterBounds()), LatencyHistogram(FilterBounds()), LatencyHistogram(FilterBounds()),
-         LatencyHistogram(FilterBounds()), LatencyHistogram(FilterBounds())} {}
+FilterTiming::FilterTiming() : kinds_(KnownFilterKinds()) {
+  kinds_.push_back("other");
+  for (size_t i = 0; i < kinds_.size(); ++i) h_.push_back(std::make_unique<LatencyHistogram>(FilterBounds()));
+}
 
 LatencyHistogram& FilterTiming::ForKind(std::string_view kind) {
-  for (size_t i = 0; i + 1 < kKinds.size(); ++i)
-    if (kind == kKinds[i]) return h_[i];
-  return h_.back();
+  for (size_t i = 0; i + 1 < kinds_.size(); ++i)
+    if (kind == kinds_[i]) return *h_[i];
+  return *h_.back();
 }
 
 std::vector<std::pair<std::string, const LatencyHistogram*>> FilterTiming::All() const {
   std::vector<std::pair<std::string, const LatencyHistogram*>> out;
-  for (size_t i = 0; i < kKinds.size(); ++i) out.emplace_back(kKinds[i], &h_[i]);
+  for (size_t i = 0; i < kinds_.size(); ++i) out.emplace_back(kinds_[i], h_[i].get());
   return out;
 }
 

@@ -19,6 +19,7 @@
 #include <atomic>
 #include <cstdint>
 #include <map>
+#include <memory>
 #include <mutex>
 #include <string>
 #include <string_view>
@@ -68,15 +69,16 @@ class LatencyHistogram {
 class FilterTiming {
  public:
   static constexpr uint64_t kSampleEvery = 16;
-  FilterTiming();
+  FilterTiming();  // one histogram per KnownFilterKinds() entry, and "other"
   // The histogram of `kind` ("cekf", "pf", ...; unknown kinds share "other").
   LatencyHistogram& ForKind(std::string_view kind);
   // (kind, histogram) for every kind, in a fixed order.
   std::vector<std::pair<std::string, const LatencyHistogram*>> All() const;
 
  private:
-  static const std::array<const char*, 8> kKinds;  // the last is "other"
-  std::array<LatencyHistogram, 8> h_;
+  // Constant after construction.
+  std::vector<std::string> kinds_;  // the last is "other"
+  std::vector<std::unique_ptr<LatencyHistogram>> h_;
 };
 
 class Metrics {

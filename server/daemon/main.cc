@@ -96,6 +96,8 @@ int main(int argc, char** argv) {
   spdlog::info("locd listening on {} (port {}, {}, workers={}, reorder window {} ms, filters: {})", cfg.server.listen,
                server.port(), cfg.server.tls_cert_pem.empty() ? "plaintext" : "TLS", cfg.server.engine.workers,
                cfg.server.engine.pipeline.reorder_window_ns / 1'000'000, Join(AvailableFilterKinds()));
+  if (!cfg.server.http_listen.empty())
+    spdlog::info("metrics on http://{}/metrics (port {})", cfg.server.http_listen, server.http_port());
 
   std::unique_ptr<locd::demo::DemoFleetRunner> fleet;
   if (cfg.demo) {

@@ -4,10 +4,15 @@
 #include <gtest/gtest.h>
 
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <map>
+#include <regex>
+#include <set>
 #include <sstream>
 #include <string>
+
+#include <nlohmann/json.hpp>
 
 #include "server/config.h"
 #include "tests/clients/locd_harness.h"
@@ -136,6 +141,36 @@ TEST_F(MetricsE2eTest, CountersMoveWithIngestAndLabelsStayBounded) {
   EXPECT_EQ(text.find("veh-0001"), std::string::npos);  // locctl simulate's device ids
   EXPECT_EQ(text.find("hall"), std::string::npos);
   EXPECT_NE(text.find("# TYPE locd_ingest_apply_seconds histogram"), std::string::npos);
+}
+
+// Every metric the Grafana dashboard (deploy/grafana/locd-dashboard.json) queries is exported.
+TEST_F(MetricsE2eTest, TheDashboardQueriesOnlyExportedMetrics) {
+  Simulate({});  // so that the per-tenant families have samples
+  std::string text;
+  ASSERT_EQ(CurlGet(Url("/metrics"), &text), 200);
+  std::set<std::string> families;
+  std::istringstream in(text);
+  for (std::string line; std::getline(in, line);)
+    if (line.rfind("# TYPE ", 0) == 0) families.insert(line.substr(7, line.find(' ', 7) - 7));
+  std::ifstream f(std::string(LOCD_SOURCE_DIR) + "/deploy/grafana/locd-dashboard.json");
+  ASSERT_TRUE(f) << "deploy/grafana/locd-dashboard.json";
+  const nlohmann::json dash = nlohmann::json::parse(f);
+  const std::regex name(R"(\b((?:locd|process)_[a-z_]+))");
+  int queried = 0;
+  for (const auto& panel : dash.at("panels"))
+    for (const auto& target : panel.at("targets")) {
+      const std::string expr = target.at("expr");
+      for (std::sregex_iterator it(expr.begin(), expr.end(), name), end; it != end; ++it) {
+        std::string metric = (*it)[1];
+        for (const char* suffix : {"_bucket", "_count", "_sum"})
+          if (metric.size() > strlen(suffix) && metric.compare(metric.size() - strlen(suffix), std::string::npos, suffix) == 0 &&
+              families.count(metric.substr(0, metric.size() - strlen(suffix))))
+            metric = metric.substr(0, metric.size() - strlen(suffix));
+        EXPECT_TRUE(families.count(metric)) << panel.at("title") << ": " << metric << " is not exported";
+        ++queried;
+      }
+    }
+  EXPECT_GT(queried, 20);
 }
 
 TEST_F(MetricsE2eTest, UnknownPathsAndMethodsAreRefused) {

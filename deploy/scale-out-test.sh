@@ -1,0 +1,212 @@
+#!/usr/bin/env bash
+# Tenant-sharded scale-out on nginx, on loopback (docs/operations.md "Scale-out"): three locd
+# replicas, each on its own data dir, behind nginx with deploy/k8s/nginx.conf (its upstream
+# addresses rewritten to 127.0.0.1). Checks:
+#   1. TENANTS tenants (default 24) are provisioned and fed (locctl simulate) through the proxy;
+#   2. each tenant lives on exactly one replica (ListTenants on each replica directly), and more
+#      than one replica owns tenants;
+#   3. queries (locctl get) and Watch (locctl watch) of every tenant work through the proxy;
+#   4. one replica killed (SIGKILL): exactly its tenants answer UNAVAILABLE through the proxy,
+#      the others still answer;
+#   5. that replica restarted on its data dir: its tenants answer again, with their devices.
+# MEASURE=1 then drives MEASURE_VEHICLES vehicles per replica (one tenant each) through the
+# proxy for MEASURE_SECONDS and prints each replica's CPU use and vehicles per core.
+#
+#   deploy/scale-out-test.sh
+#   TENANTS=20 deploy/scale-out-test.sh        # the ctest version (tests/deploy.cmake)
+#   MEASURE=1 MEASURE_VEHICLES=300 deploy/scale-out-test.sh
+#
+# Environment: LOCD_BUILD_DIR (default build), OUT (default a fresh temporary directory),
+# TENANTS, MEASURE, MEASURE_VEHICLES, MEASURE_SECONDS. Everything listens on 127.0.0.1 and stops
+# by itself. Exit 0 iff every check passed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BUILD=${LOCD_BUILD_DIR:-build}
+LOCD=$BUILD/server/locd
+LOCCTL=$BUILD/clients/locctl
+TENANTS=${TENANTS:-24}
+KEY=scale-out-admin-key-0123456789
+NGINX=$(command -v nginx || echo /usr/sbin/nginx)
+for b in "$LOCD" "$LOCCTL" "$NGINX"; do
+  [ -x "$b" ] || { echo "scale-out-test: $b missing (cmake --build $BUILD --target locd locctl; apt-get install nginx)" >&2; exit 1; }
+done
+OUT=${OUT:-$(mktemp -d /tmp/locd-scale-out.XXXXXX)}
+mkdir -p "$OUT"
+t0=$(date +%s.%N)
+
+log() { echo "scale-out-test: $*" >&2; }
+fail() { log "FAIL: $*"; exit 1; }
+free_port() { /usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
+cpu_s() { awk -v hz="$(getconf CLK_TCK)" '{print ($14 + $15) / hz}' "/proc/$1/stat"; }
+
+PIDS=()
+cleanup() {
+  for p in "${PIDS[@]}"; do kill "$p" 2> /dev/null || true; done
+  wait 2> /dev/null || true
+}
+trap cleanup EXIT
+
+PORT=() HTTP=() RPID=()
+start_replica() {
+  local i=$1
+  "$LOCD" --listen "127.0.0.1:${PORT[$i]}" --http-listen "127.0.0.1:${HTTP[$i]}" --data-dir "$OUT/replica-$i" \
+    --admin-key "$KEY" --log-level warn --workers 1 >> "$OUT/replica-$i.log" 2>&1 &
+  RPID[$i]=$!
+  PIDS+=("${RPID[$i]}")
+}
+wait_serving() {  # address
+  for _ in $(seq 150); do
+    [ "$("$LOCCTL" --server "$1" --timeout 1 health 2> /dev/null)" = SERVING ] && return 0
+    sleep 0.2
+  done
+  return 1
+}
+lc() { "$LOCCTL" --server "127.0.0.1:$PROXY" --key "$KEY" "$@"; }
+# The field FIELD of every item of locctl's --json output (one array, or JSON lines).
+json_items() {
+  /usr/bin/python3 -c 'import json, sys
+text = sys.stdin.read().strip()
+items = json.loads(text) if text.startswith("[") else [json.loads(l) for l in text.splitlines() if l.strip()]
+for it in items: print(it[sys.argv[1]])' "$1"
+}
+
+for i in 0 1 2; do
+  PORT[$i]=$(free_port)
+  HTTP[$i]=$(free_port)
+  start_replica "$i"
+done
+for i in 0 1 2; do wait_serving "127.0.0.1:${PORT[$i]}" || { cat "$OUT/replica-$i.log" >&2; fail "replica $i not SERVING"; }; done
+
+# nginx with the shipped proxy configuration, addresses rewritten for loopback.
+PROXY=$(free_port)
+mkdir -p "$OUT/nginx"
+sed -e "s#server locd-0:50051#server 127.0.0.1:${PORT[0]}#" \
+    -e "s#server locd-1:50051#server 127.0.0.1:${PORT[1]}#" \
+    -e "s#server locd-2:50051#server 127.0.0.1:${PORT[2]}#" \
+    -e "s#listen 50051 http2#listen 127.0.0.1:$PROXY http2#" \
+    -e "s#/tmp/#$OUT/nginx/#g" deploy/k8s/nginx.conf > "$OUT/nginx/nginx.conf"
+grep -q "127.0.0.1:${PORT[2]}" "$OUT/nginx/nginx.conf" || fail "could not rewrite deploy/k8s/nginx.conf"
+"$NGINX" -p "$OUT/nginx" -c "$OUT/nginx/nginx.conf" -g 'daemon off;' > "$OUT/nginx.log" 2>&1 &
+PIDS+=($!)
+wait_serving "127.0.0.1:$PROXY" || { cat "$OUT/nginx.log" >&2; fail "no health through nginx"; }
+log "3 replicas (127.0.0.1:${PORT[0]}, ${PORT[1]}, ${PORT[2]}) behind nginx on 127.0.0.1:$PROXY; $OUT"
+
+# 1. Tenants provisioned and fed through the proxy, 6 at a time.
+tenant() { printf 't%02d' "$1"; }
+t_prov=$(date +%s.%N)
+for ((k = 0; k < TENANTS; k += 6)); do
+  jobs=()
+  for ((j = k; j < k + 6 && j < TENANTS; ++j)); do
+    t=$(tenant "$j")
+    lc --json simulate --tenant "$t" --site "tenants/$t/sites/hall" --vehicles 2 --duration 1 --keep \
+      > "$OUT/simulate-$t.json" 2> "$OUT/simulate-$t.err" &
+    jobs+=($!)
+  done
+  for p in "${jobs[@]}"; do wait "$p" || fail "locctl simulate through the proxy failed: $(cat "$OUT"/simulate-*.err)"; done
+done
+log "$TENANTS tenants provisioned and fed through the proxy in $(/usr/bin/python3 -c "print(round($(date +%s.%N) - $t_prov, 1))") s"
+
+# 2. Each tenant on exactly one replica.
+declare -A OWNER
+for i in 0 1 2; do
+  owned=$("$LOCCTL" --server "127.0.0.1:${PORT[$i]}" --key "$KEY" --json list | json_items name | cut -d/ -f2)
+  n=0
+  for t in $owned; do
+    [ -z "${OWNER[$t]:-}" ] || fail "tenant $t is on replica ${OWNER[$t]} and on replica $i"
+    OWNER[$t]=$i
+    n=$((n + 1))
+  done
+  COUNT[$i]=$n
+done
+owners=0
+for i in 0 1 2; do [ "${COUNT[$i]}" -gt 0 ] && owners=$((owners + 1)); done
+for ((j = 0; j < TENANTS; ++j)); do
+  t=$(tenant "$j")
+  [ -n "${OWNER[$t]:-}" ] || fail "tenant $t is on no replica"
+done
+[ "$owners" -ge 2 ] || fail "all tenants on one replica: the proxy does not spread them"
+log "each tenant on exactly one replica: ${COUNT[0]} / ${COUNT[1]} / ${COUNT[2]}"
+
+# 3. Queries and Watch through the proxy.
+for ((j = 0; j < TENANTS; ++j)); do
+  t=$(tenant "$j")
+  lc get "tenants/$t/sites/hall/devices/veh-0001" > /dev/null 2> "$OUT/get.err" || fail "get $t through the proxy: $(cat "$OUT/get.err")"
+done
+for ((j = 0; j < TENANTS; j += 5)); do
+  t=$(tenant "$j")
+  n=$(lc watch "tenants/$t/sites/hall" --lines --count 2 --duration 10 | grep -c veh- || true)
+  [ "$n" -ge 1 ] || fail "watch $t through the proxy gave no pose"
+done
+log "get of every tenant and watch of every 5th tenant through the proxy: OK"
+
+# 4. One replica down: only its tenants UNAVAILABLE.
+victim=0
+for i in 0 1 2; do [ "${COUNT[$i]}" -gt "${COUNT[$victim]}" ] && victim=$i; done
+kill -KILL "${RPID[$victim]}"
+wait "${RPID[$victim]}" 2> /dev/null || true
+unavailable=0
+for ((j = 0; j < TENANTS; ++j)); do
+  t=$(tenant "$j")
+  if lc --timeout 5 get "tenants/$t/sites/hall/devices/veh-0001" > /dev/null 2> "$OUT/get.err"; then
+    [ "${OWNER[$t]}" != "$victim" ] || fail "tenant $t of the killed replica $victim still answers"
+  else
+    [ "${OWNER[$t]}" = "$victim" ] || fail "tenant $t (replica ${OWNER[$t]}) failed while replica $victim is down: $(cat "$OUT/get.err")"
+    grep -q UNAVAILABLE "$OUT/get.err" || fail "tenant $t of the killed replica: not UNAVAILABLE: $(cat "$OUT/get.err")"
+    unavailable=$((unavailable + 1))
+  fi
+done
+[ "$unavailable" = "${COUNT[$victim]}" ] || fail "$unavailable tenants unavailable, replica $victim owns ${COUNT[$victim]}"
+log "replica $victim killed: its ${COUNT[$victim]} tenants UNAVAILABLE, the other $((TENANTS - unavailable)) answer"
+
+# 5. Restarted on its data dir: its tenants are back.
+start_replica "$victim"
+wait_serving "127.0.0.1:${PORT[$victim]}" || { tail "$OUT/replica-$victim.log" >&2; fail "replica $victim did not restart"; }
+for ((j = 0; j < TENANTS; ++j)); do
+  t=$(tenant "$j")
+  n=""
+  for _ in $(seq 50); do  # nginx reconnects to the restarted upstream on the next call
+    n=$(lc --json list --devices "tenants/$t/sites/hall" 2> "$OUT/get.err" | json_items name | wc -l || true)
+    [ "$n" -ge 2 ] && break
+    sleep 0.2
+  done
+  [ "$n" -ge 2 ] || fail "tenant $t after the restart of replica $victim: $(cat "$OUT/get.err")"
+done
+log "replica $victim restarted on its data dir: all $TENANTS tenants answer with their devices"
+
+if [ "${MEASURE:-0}" = 1 ]; then
+  V=${MEASURE_VEHICLES:-300}
+  S=${MEASURE_SECONDS:-10}
+  # One tenant per replica (found by the hash: the first tN of each owner).
+  declare -A PICK
+  for ((j = 0; j < TENANTS; ++j)); do t=$(tenant "$j"); [ -n "${PICK[${OWNER[$t]}]:-}" ] || PICK[${OWNER[$t]}]=$t; done
+  declare -A C0
+  for i in 0 1 2; do C0[$i]=$(cpu_s "${RPID[$i]}"); done
+  m0=$(date +%s.%N)
+  jobs=()
+  for i in "${!PICK[@]}"; do
+    t=${PICK[$i]}
+    lc --json simulate --tenant "$t" --site "tenants/$t/sites/load" --vehicles "$V" --duration "$S" --streams 2 \
+      > "$OUT/measure-$i.json" 2> "$OUT/measure-$i.err" &
+    jobs+=($!)
+  done
+  for p in "${jobs[@]}"; do wait "$p" || fail "measure: locctl simulate failed"; done
+  m1=$(date +%s.%N)
+  echo
+  echo "| replica | vehicles | offered ev/s | acked ev/s | CPU % (of one core) | vehicles per core |"
+  echo "|---|---|---|---|---|---|"
+  for i in "${!PICK[@]}"; do
+    c1=$(cpu_s "${RPID[$i]}")
+    /usr/bin/python3 - "$OUT/measure-$i.json" "$i" "$V" "${C0[$i]}" "$c1" "$m0" "$m1" <<'EOF'
+import json, sys
+d = json.load(open(sys.argv[1])); i, v = sys.argv[2], int(sys.argv[3])
+c0, c1, t0, t1 = map(float, sys.argv[4:8])
+cpu = (c1 - c0) / (t1 - t0)
+print(f"| {i} | {v} | {d['offered_events_per_s']:,.0f} | {d['acked_events_per_s']:,.0f} | {100 * cpu:.0f} | "
+      f"{v / cpu if cpu > 0 else float('nan'):,.0f} |")
+EOF
+  done
+  echo
+  echo "(the generator, nginx and the three replicas share $(nproc) cores; CPU % includes the provisioning)"
+fi
+
+log "OK in $(/usr/bin/python3 -c "print(round($(date +%s.%N) - $t0, 1))") s"
