@@ -62,12 +62,11 @@ wait_serving() {  # address
   return 1
 }
 lc() { "$LOCCTL" --server "127.0.0.1:$PROXY" --key "$KEY" "$@"; }
-# The field FIELD of every item of locctl's --json output (one array, or JSON lines).
+# The field FIELD of every item of a locctl --json list ({"tenants": [...]}, {"devices": [...]}).
 json_items() {
   /usr/bin/python3 -c 'import json, sys
-text = sys.stdin.read().strip()
-items = json.loads(text) if text.startswith("[") else [json.loads(l) for l in text.splitlines() if l.strip()]
-for it in items: print(it[sys.argv[1]])' "$1"
+for items in json.load(sys.stdin).values():
+  for it in items: print(it[sys.argv[1]])' "$1"
 }
 
 for i in 0 1 2; do

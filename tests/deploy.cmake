@@ -1,7 +1,16 @@
 # Tests of deploy/: the Kubernetes manifests, nginx.conf, the Dockerfile and compose.yaml
-# cross-checked (python3-yaml, Debian's /usr/bin/python3). The container image and the
-# three-replica scale-out run as scripts (deploy/container-test.sh, deploy/scale-out-test.sh):
-# docs/testing.md says how long each takes.
+# cross-checked (python3-yaml, Debian's /usr/bin/python3), and the tenant-sharded scale-out on
+# nginx. The container image is a script only (deploy/container-test.sh: it builds locd inside
+# the image, too slow for every CI run; docs/testing.md has its time).
 add_test(NAME deploy_k8s_manifests_test
          COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/k8s_manifests_test.py ${PROJECT_SOURCE_DIR})
 set_tests_properties(deploy_k8s_manifests_test PROPERTIES TIMEOUT 60)
+# Three real replicas behind real nginx on 127.0.0.1, 20 tenants (deploy/scale-out-test.sh; ~30 s).
+find_program(LOCD_NGINX nginx PATHS /usr/sbin)
+if(NOT LOCD_NGINX)
+  message(FATAL_ERROR "nginx not found: deploy/install-deps.sh installs it (deploy_scale_out_test)")
+endif()
+add_test(NAME deploy_scale_out_test
+         COMMAND ${CMAKE_COMMAND} -E env LOCD_BUILD_DIR=${PROJECT_BINARY_DIR} TENANTS=20
+                 ${PROJECT_SOURCE_DIR}/deploy/scale-out-test.sh)
+set_tests_properties(deploy_scale_out_test PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
