@@ -9,11 +9,9 @@
 #   MEM_DEVICES=200 deploy/bench-ingest.sh      # devices per filter kind for the RSS figures
 #
 #   LOCD_STATE="--data-dir DIR --sync always" deploy/bench-ingest.sh   # durable (DIR is replaced)
-#   METRICS=1 deploy/bench-ingest.sh            # with --http-listen, /metrics scraped every second
 #
 # Environment: LOCD_BUILD_DIR (default build), LOCD_STATE, DEVICES, DURATION, STREAMS, MEM_DEVICES,
-# SKIP_MEMORY=1, SKIP_SINK=1 (no bare-sink run: the ratio column is then empty), METRICS=1
-# (docs/performance.md "Metrics overhead"). Everything listens on 127.0.0.1 only and stops by itself.
+# SKIP_MEMORY=1. Everything listens on 127.0.0.1 only and stops by itself.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUILD=${LOCD_BUILD_DIR:-build}
@@ -47,28 +45,13 @@ start_locd() {
   # LOCD_STATE: --ephemeral (default) or e.g. "--data-dir DIR --sync always" (a fresh DIR per start).
   local state=${LOCD_STATE:---ephemeral}
   if [[ "$state" == *--data-dir* ]]; then rm -rf "$OUT/data"; state="${state//DIR/$OUT/data}"; fi
-  local metrics=()
-  if [ "${METRICS:-0}" = 1 ]; then HTTP_PORT=$(free_port); metrics=(--http-listen "127.0.0.1:$HTTP_PORT"); fi
   # shellcheck disable=SC2086
-  "$LOCD" --listen "127.0.0.1:$LOCD_PORT" --insecure-dev --log-level warn $state "${metrics[@]}" "$@" > "$OUT/locd.log" 2>&1 &
+  "$LOCD" --listen "127.0.0.1:$LOCD_PORT" --insecure-dev --log-level warn $state "$@" > "$OUT/locd.log" 2>&1 &
   LOCD_PID=$!
   PIDS+=("$LOCD_PID")
   wait_port "$LOCD_PORT" || { echo "bench-ingest: locd did not start" >&2; cat "$OUT/locd.log" >&2; exit 1; }
-  SCRAPER_PID=""
-  if [ "${METRICS:-0}" = 1 ]; then
-    # A Prometheus-like scraper, once a second (Prometheus' default is 15 s: this is harsher).
-    (while kill -0 "$LOCD_PID" 2> /dev/null; do
-       curl -s --max-time 5 -o "$OUT/metrics.txt" "http://127.0.0.1:$HTTP_PORT/metrics" || true
-       sleep 1
-     done) &
-    SCRAPER_PID=$!
-    PIDS+=("$SCRAPER_PID")
-  fi
 }
-stop_locd() {
-  kill -TERM "$LOCD_PID"; wait "$LOCD_PID" || true
-  if [ -n "$SCRAPER_PID" ]; then kill "$SCRAPER_PID" 2> /dev/null || true; wait "$SCRAPER_PID" 2> /dev/null || true; fi
-}
+stop_locd() { kill -TERM "$LOCD_PID"; wait "$LOCD_PID" || true; }
 
 SINK_PORT=$(free_port)
 "$SINK" --listen "127.0.0.1:$SINK_PORT" > "$OUT/sink.log" 2>&1 &
@@ -90,12 +73,8 @@ for n in $DEVICES; do
   c1=$(cpu_s "$LOCD_PID")
   stop_locd
   locd_cpu=$("$PY" -c "print(round(100*($c1-$c0)/($t1-$t0)))")
-  if [ "${SKIP_SINK:-0}" = 1 ]; then
-    echo '{"acked_events_per_s": 0, "ack_latency_ms": {"p50": 0, "p99": 0}}' > "$OUT/sink_$n.json"
-  else
-    "$LOCCTL" --server "127.0.0.1:$SINK_PORT" --json simulate --vehicles "$n" --duration "$DURATION" \
-      --streams "$STREAMS" --no-provision --site "tenants/bench/sites/sink-$n" > "$OUT/sink_$n.json"
-  fi
+  "$LOCCTL" --server "127.0.0.1:$SINK_PORT" --json simulate --vehicles "$n" --duration "$DURATION" \
+    --streams "$STREAMS" --no-provision --site "tenants/bench/sites/sink-$n" > "$OUT/sink_$n.json"
   "$PY" - "$OUT/locd_$n.json" "$OUT/sink_$n.json" "$n" "$locd_cpu" <<'EOF'
 import json, sys
 d = json.load(open(sys.argv[1])); s = json.load(open(sys.argv[2]))
@@ -103,7 +82,7 @@ f = lambda x: f"{x:,.0f}"
 lat = lambda j: f"{j['p50']:.1f} / {j['p99']:.1f}"
 w = d.get("watch_latency_ms", {"p50": 0, "p99": 0})
 print(f"| {sys.argv[3]} | {f(d['offered_events_per_s'])} | {f(d['acked_events_per_s'])} | {f(s['acked_events_per_s'])} | "
-      f"{d['acked_events_per_s'] / s['acked_events_per_s'] if s['acked_events_per_s'] else float('nan'):.2f} | {lat(d['ack_latency_ms'])} | {lat(s['ack_latency_ms'])} | "
+      f"{d['acked_events_per_s'] / s['acked_events_per_s']:.2f} | {lat(d['ack_latency_ms'])} | {lat(s['ack_latency_ms'])} | "
       f"{lat(w)} | {sys.argv[4]} | {d['generator_cpu_percent']:.0f} | {d['max_generator_lag_ms']:.0f} |")
 EOF
 done
