@@ -23,18 +23,13 @@ OUT=${OUT:-/tmp/locd-bench-ingest}
 LOCD=$BUILD/server/locd
 LOCCTL=$BUILD/clients/locctl
 SINK=$BUILD/clients/grpc_sink
-PY=/usr/bin/python3
-[ -x "$PY" ] || PY=python3
+. deploy/lib.sh
 for b in "$LOCD" "$LOCCTL" "$SINK"; do
   [ -x "$b" ] || { echo "bench-ingest: $b not built (cmake --build $BUILD --target locd locctl grpc_sink)" >&2; exit 1; }
 done
 mkdir -p "$OUT"
 
-free_port() { "$PY" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
-# CPU seconds (user + system) of a process.
-cpu_s() { awk -v hz="$(getconf CLK_TCK)" '{print ($14 + $15) / hz}' "/proc/$1/stat"; }
 rss_kb() { awk '/VmRSS/ {print $2}' "/proc/$1/status"; }
-wait_port() { for _ in $(seq 100); do (echo > "/dev/tcp/127.0.0.1/$1") 2>/dev/null && return 0; sleep 0.1; done; return 1; }
 
 PIDS=()
 cleanup() { for p in "${PIDS[@]}"; do kill "$p" 2>/dev/null || true; done; wait 2>/dev/null || true; }

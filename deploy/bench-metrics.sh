@@ -20,9 +20,7 @@ DURATION=${DURATION:-10}
 OUT=${OUT:-/tmp/locd-bench-metrics}
 mkdir -p "$OUT"
 for b in "$LOCD" "$LOCCTL"; do [ -x "$b" ] || { echo "bench-metrics: $b not built" >&2; exit 1; }; done
-free_port() { /usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
-cpu_s() { awk -v hz="$(getconf CLK_TCK)" '{print ($14 + $15) / hz}' "/proc/$1/stat"; }
-wait_port() { for _ in $(seq 100); do (echo > "/dev/tcp/127.0.0.1/$1") 2> /dev/null && return 0; sleep 0.1; done; return 1; }
+. deploy/lib.sh
 PIDS=()
 cleanup() { for p in "${PIDS[@]}"; do kill "$p" 2> /dev/null || true; done; wait 2> /dev/null || true; }
 trap cleanup EXIT

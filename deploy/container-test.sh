@@ -28,7 +28,7 @@ for tool in podman debootstrap curl; do
 done
 [ "$(id -u)" -eq 0 ] || { echo "container-test: run as root (podman image mount, chroot)" >&2; exit 1; }
 
-free_port() { /usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
+. deploy/lib.sh
 log() { echo "container-test: $*" >&2; }
 fail() { log "FAIL: $*"; exit 1; }
 

@@ -14,7 +14,7 @@
 #
 #   deploy/scale-out-test.sh
 #   TENANTS=20 deploy/scale-out-test.sh        # the ctest version (tests/deploy.cmake)
-#   MEASURE=1 MEASURE_VEHICLES=300 deploy/scale-out-test.sh
+#   MEASURE=1 MEASURE_VEHICLES=250 deploy/scale-out-test.sh   # <= 250: the per-tenant ingest quota (100 k ev/s)
 #
 # Environment: LOCD_BUILD_DIR (default build), OUT (default a fresh temporary directory),
 # TENANTS, MEASURE, MEASURE_VEHICLES, MEASURE_SECONDS. Everything listens on 127.0.0.1 and stops
@@ -36,8 +36,7 @@ t0=$(date +%s.%N)
 
 log() { echo "scale-out-test: $*" >&2; }
 fail() { log "FAIL: $*"; exit 1; }
-free_port() { /usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
-cpu_s() { awk -v hz="$(getconf CLK_TCK)" '{print ($14 + $15) / hz}' "/proc/$1/stat"; }
+. deploy/lib.sh
 
 PIDS=()
 cleanup() {
@@ -173,7 +172,7 @@ done
 log "replica $victim restarted on its data dir: all $TENANTS tenants answer with their devices"
 
 if [ "${MEASURE:-0}" = 1 ]; then
-  V=${MEASURE_VEHICLES:-300}
+  V=${MEASURE_VEHICLES:-250}
   S=${MEASURE_SECONDS:-10}
   # One tenant per replica (found by the hash: the first tN of each owner).
   declare -A PICK

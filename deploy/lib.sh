@@ -1,0 +1,9 @@
+# Helpers of the deploy/ scripts (sourced: `. deploy/lib.sh` from the repository root).
+PY=/usr/bin/python3
+[ -x "$PY" ] || PY=python3
+# A free TCP port on 127.0.0.1 (the kernel's pick; free when printed).
+free_port() { "$PY" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
+# CPU seconds (user + system) of a process.
+cpu_s() { awk -v hz="$(getconf CLK_TCK)" '{print ($14 + $15) / hz}' "/proc/$1/stat"; }
+# Waits up to 10 s until 127.0.0.1:PORT accepts connections; false if it never does.
+wait_port() { for _ in $(seq 100); do (echo > "/dev/tcp/127.0.0.1/$1") 2> /dev/null && return 0; sleep 0.1; done; return 1; }
