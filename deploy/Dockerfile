@@ -1,6 +1,7 @@
 # locd container image (docs/operations.md "Container image").
 #
-#   podman build --isolation=chroot -f deploy/Dockerfile -t locd:dev .     # from the repository root
+#   podman build --isolation=chroot --format docker -f deploy/Dockerfile -t locd:dev .   # repository root
+#   (--format docker keeps the HEALTHCHECK, which the OCI image format has no field for)
 #   deploy/container-test.sh                                               # build + smoke test
 #
 # Stage 1 builds locd and locctl with the -dev packages; stage 2 is debian:bookworm-slim with

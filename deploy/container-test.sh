@@ -48,8 +48,9 @@ fi
 # --- 2. the build -------------------------------------------------------------------------
 t_build=$(date +%s)
 if [ "${SKIP_BUILD:-0}" != 1 ]; then
-  log "podman build --isolation=chroot -f deploy/Dockerfile -t $IMAGE (JOBS=$JOBS)"
-  podman build --isolation=chroot --build-arg JOBS="$JOBS" -f deploy/Dockerfile -t "$IMAGE" . > "$WORK.build.log" 2>&1 ||
+  log "podman build --isolation=chroot --format docker -f deploy/Dockerfile -t $IMAGE (JOBS=$JOBS)"
+  podman build --isolation=chroot --format docker --build-arg JOBS="$JOBS" -f deploy/Dockerfile -t "$IMAGE" . \
+    > "$WORK.build.log" 2>&1 ||
     { tail -30 "$WORK.build.log" >&2; fail "podman build (log: $WORK.build.log)"; }
 fi
 build_s=$(($(date +%s) - t_build))

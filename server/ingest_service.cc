@@ -70,9 +70,10 @@ int64_t SteadyNowNs() {
 }
 
 // The tenant's batch and event counters of a batch the engine took (read before SubmitBatch:
-// the shards own the batch afterwards).
+// the shards own the batch afterwards). Nothing is copied or counted without metrics.
 struct AcceptedCount {
-  explicit AcceptedCount(const ValidatedBatch& b) : usage(b.usage), events(b.events.size()) {}
+  AcceptedCount(const ValidatedBatch& b, const Metrics* metrics)
+      : usage(metrics != nullptr ? b.usage : nullptr), events(b.events.size()) {}
   void Add() const {
     if (usage == nullptr) return;
     usage->ingest_batches.fetch_add(1, std::memory_order_relaxed);
@@ -154,7 +155,7 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
     Status st = batch.status();
     if (st.ok()) {
       const uint32_t dups = (*batch)->pre_duplicates;
-      const AcceptedCount count(**batch);
+      const AcceptedCount count(**batch, env_.metrics);
       st = env_.engine->SubmitBatch(*batch, [this, slot, dups](IngestResult r) {
         if (env_.metrics != nullptr) env_.metrics->ingest_apply.ObserveNs(SteadyNowNs() - slot->received_ns);
         v1::IngestAck ack;
@@ -164,7 +165,7 @@ class IngestStream final : public grpc::ServerBidiReactor<v1::EventBatch, v1::In
         slot->done = true;
         Pump(l);
       });
-      if (st.ok() && env_.metrics != nullptr) count.Add();
+      if (st.ok()) count.Add();
     }
     std::unique_lock<std::mutex> l(mu_);
     if (!st.ok()) {
@@ -287,7 +288,7 @@ class IngestService final : public v1::Ingest::CallbackService {
     }
     const uint32_t dups = (*batch)->pre_duplicates;
     Metrics* const m = env_.metrics;
-    const AcceptedCount count(**batch);
+    const AcceptedCount count(**batch, m);
     Status st = env_.engine->SubmitBatch(*batch, [r, resp, dups, m, received_ns](IngestResult res) {
       if (m != nullptr) m->ingest_apply.ObserveNs(SteadyNowNs() - received_ns);
       if (!res.status.ok()) {
@@ -298,7 +299,7 @@ class IngestService final : public v1::Ingest::CallbackService {
       if (m != nullptr) m->ack.ObserveNs(SteadyNowNs() - received_ns);
       r->Finish(grpc::Status::OK);
     });
-    if (st.ok() && m != nullptr) count.Add();
+    if (st.ok()) count.Add();
     if (!st.ok()) r->Finish(ToGrpc(st));
     return r;
   }
