@@ -152,8 +152,10 @@ log "health: $health"
 locctl --key "$KEY" apply /mnt/warehouse.yaml > /dev/null || fail "locctl apply"
 locctl --key "$KEY" --json simulate --tenant ct --site tenants/ct/sites/hall --vehicles 2 --duration 2 --keep \
   > "$WORK/simulate.json" || fail "locctl simulate"
+stat() { echo "$1" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)[sys.argv[1]])' "$2"; }
 before=$(locctl --key "$KEY" --json get tenants/ct/sites/hall/devices/veh-0001 --stats)
-applied_before=$(echo "$before" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["events_applied"])')
+applied_before=$(stat "$before" events_applied)
+accepted_before=$(stat "$before" accepted_seq)
 [ "$applied_before" -gt 0 ] || fail "no events applied: $before"
 metrics=$(curl -sS --max-time 5 "http://127.0.0.1:$HTTP_PORT/metrics") || fail "GET /metrics"
 echo "$metrics" | grep -q '^locd_events_applied_total{tenant="ct"} [1-9]' || fail "/metrics shows no applied events of tenant ct"
@@ -165,8 +167,13 @@ log "SIGTERM: exit 0; restarting on the same volume"
 start
 health=$(wait_serving) || fail "health not SERVING after the restart"
 after=$(locctl --key "$KEY" --json get tenants/ct/sites/hall/devices/veh-0001 --stats)
-applied_after=$(echo "$after" | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["events_applied"])')
-[ "$applied_after" = "$applied_before" ] || fail "after the restart veh-0001 has $applied_after events applied, not $applied_before"
+applied_after=$(stat "$after" events_applied)
+accepted_after=$(stat "$after" accepted_seq)
+# Everything acknowledged is there; the events the reorder buffer held at SIGTERM were applied
+# by the shutdown flush, so every accepted event is applied now.
+[ "$accepted_after" = "$accepted_before" ] || fail "after the restart veh-0001 has accepted_seq $accepted_after, not $accepted_before"
+[ "$applied_after" -ge "$applied_before" ] && [ "$applied_after" = "$accepted_after" ] ||
+  fail "after the restart veh-0001 has $applied_after events applied (before: $applied_before, accepted: $accepted_after)"
 locctl --key "$KEY" get tenants/acme/sites/dortmund > /dev/null || fail "the applied site is gone after the restart"
 stop
 [ "$rc" = 0 ] || fail "locd exited $rc after the second SIGTERM"
@@ -175,4 +182,4 @@ test_s=$(($(date +%s) - t_test))
 echo "container-test: OK (mode: $MODE)"
 echo "  image $IMAGE: $((size / 1000000)) MB ($(podman image inspect --format '{{.Size}}' "$BASE" | awk '{printf "%d", $1/1000000}') MB of it the base), user $user"
 echo "  build ${build_s} s, smoke test ${test_s} s, total $(($(date +%s) - t_start)) s"
-echo "  state kept across the restart: veh-0001 with $applied_after events applied, tenants ct and acme"
+echo "  state kept across the restart: veh-0001 accepted_seq $accepted_after, $applied_after events applied ($applied_before before SIGTERM; the rest were in the reorder buffer), tenants ct and acme"
