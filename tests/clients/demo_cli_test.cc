@@ -60,7 +60,13 @@ class DemoCliTest : public ::testing::Test {
 testing::LocdProcess* DemoCliTest::locd_ = nullptr;
 
 TEST_F(DemoCliTest, PrintsAddressKeyAndCommands) {
-  const std::string out = locd_->Output();
+  // The banner comes after the demo is provisioned and its fleet simulated, which can be after
+  // the server first answers (WaitReady): wait for it, bounded.
+  std::string out = locd_->Output();
+  for (int i = 0; i < 300 && out.find("locctl --server") == std::string::npos; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    out = locd_->Output();
+  }
   EXPECT_NE(out.find(locd_->address()), std::string::npos) << out;
   EXPECT_NE(out.find(kDemoKey), std::string::npos) << out;
   EXPECT_NE(out.find("locctl --server"), std::string::npos) << out;
