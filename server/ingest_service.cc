@@ -20,6 +20,8 @@
 #include "proto/convert/convert.h"
 #include "server/convert.h"
 #include "server/ingest.h"
+#include "server/metrics.h"
+#include "server/quota.h"
 #include "server/engine.h"
 #include "server/names.h"
 #include "server/raw_call.h"
@@ -62,6 +64,25 @@ StatusOr<std::shared_ptr<ValidatedBatch>> ValidateProtoBatch(grpc::CallbackServe
   limits.max_seq_gap = env.max_seq_gap;
   return ValidateBatch(std::move(in), *site, limits);
 }
+
+int64_t SteadyNowNs() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+
+// The tenant's batch and event counters of a batch the engine took (read before SubmitBatch:
+// the shards own the batch afterwards). Nothing is copied or counted without metrics.
+struct AcceptedCount {
+  AcceptedCount(const ValidatedBatch& b, const Metrics* metrics)
+      : usage(metrics != nullptr ? b.usage : nullptr), events(b.events.size()) {}
+  void Add() const {
+    if (usage == nullptr) return;
+    usage->ingest_batches.fetch_add(1, std::memory_order_relaxed);
+    usage->ingest_events.fetch_add(events, std::memory_order_relaxed);
+  }
+  std::shared_ptr<TenantUsage> usage;
+  uint64_t events;
+};
 
 void FillAck(const IngestResult& r, uint32_t pre_duplicates, v1::IngestAck* ack) {
   ack->set_batch_id(r.batch_id);
@@ -136,6 +157,7 @@ class IngestStream final : public grpc::ServerBidiReactor<grpc::ByteBuffer, grpc
     }
     ++messages_;
     auto slot = std::make_shared<Slot>();
+    if (env_.metrics != nullptr) slot->received_ns = SteadyNowNs();
     {
       std::lock_guard<std::mutex> l(mu_);
       if (closing_ || finished_ || broken_) {
@@ -150,7 +172,9 @@ class IngestStream final : public grpc::ServerBidiReactor<grpc::ByteBuffer, grpc
     Status st = batch.status();
     if (st.ok()) {
       const uint32_t dups = (*batch)->pre_duplicates;
+      const AcceptedCount count(**batch, env_.metrics);
       st = env_.engine->SubmitBatch(*batch, [this, slot, dups](IngestResult r) {
+        if (env_.metrics != nullptr) env_.metrics->ingest_apply.ObserveNs(SteadyNowNs() - slot->received_ns);
         v1::IngestAck ack;
         FillAck(r, dups, &ack);
         std::unique_lock<std::mutex> l(mu_);
@@ -158,6 +182,7 @@ class IngestStream final : public grpc::ServerBidiReactor<grpc::ByteBuffer, grpc
         slot->done = true;
         Pump(l);
       });
+      if (st.ok()) count.Add();
     }
     std::unique_lock<std::mutex> l(mu_);
     if (!st.ok()) {
@@ -206,6 +231,7 @@ class IngestStream final : public grpc::ServerBidiReactor<grpc::ByteBuffer, grpc
   struct Slot {
     bool done = false;
     v1::IngestAck ack;
+    int64_t received_ns = 0;  // SteadyNowNs() at receipt (only with metrics)
   };
 
   // Starts the next write / read if possible, or finishes. Called with mu_ held via `l`;
@@ -218,6 +244,7 @@ class IngestStream final : public grpc::ServerBidiReactor<grpc::ByteBuffer, grpc
       bool own = false;
       write_buf_.Clear();  // the previous write completed
       (void)grpc::SerializationTraits<v1::IngestAck>::Serialize(inflight_.front()->ack, &write_buf_, &own);
+      if (env_.metrics != nullptr) env_.metrics->ack.ObserveNs(SteadyNowNs() - inflight_.front()->received_ns);
       inflight_.pop_front();
       writing_ = true;
       write = true;
@@ -277,14 +304,20 @@ class IngestService final : public RawService<v1::Ingest::WithRawCallbackMethod_
 
  private:
   void WriteEvents(UnaryCall<v1::EventBatch, v1::IngestAck>* c) {
+    const int64_t received_ns = env_.metrics != nullptr ? SteadyNowNs() : 0;
     auto batch = ValidateProtoBatch(c->ctx(), env_, c->req);
     if (!batch.ok()) return c->Done(batch.status());
     const uint32_t dups = (*batch)->pre_duplicates;
-    Status st = env_.engine->SubmitBatch(*batch, [c, dups](IngestResult res) {
+    Metrics* const m = env_.metrics;
+    const AcceptedCount count(**batch, m);
+    Status st = env_.engine->SubmitBatch(*batch, [c, dups, m, received_ns](IngestResult res) {
+      if (m != nullptr) m->ingest_apply.ObserveNs(SteadyNowNs() - received_ns);
       if (!res.status.ok()) return c->Done(res.status);
       FillAck(res, dups, &c->resp);
+      if (m != nullptr) m->ack.ObserveNs(SteadyNowNs() - received_ns);
       c->Done(Status::Ok());
     });
+    if (st.ok()) count.Add();
     if (!st.ok()) c->Done(st);
   }
 

@@ -26,7 +26,7 @@ struct TenantQuota {
   int64_t max_particles = 10'000;          // per particle-filter device
   int64_t max_api_keys = 100;
   int64_t max_watchers = 100;              // concurrent Watch streams
-  int64_t max_ingest_events_per_s = 100'000;  // sustained; bursts of one second's worth
+  int64_t max_ingest_events_per_s = 500'000;  // sustained (1000 vehicles at native rates: 383 k/s)
   int64_t max_queued_events = 200'000;     // queued for the workers and held for reordering
   int64_t max_watch_updates_per_s = 20'000;  // poses written to all its Watch streams
 };
@@ -59,6 +59,10 @@ class TenantUsage {
   // Events of this tenant queued or buffered: admission against max_queued_events.
   std::atomic<int64_t> queued_events{0};
   std::atomic<int64_t> watchers{0};
+  // Metrics (server/metrics.h): batches the ingest edge accepted and handed to the shards, and
+  // their events. One relaxed add per batch.
+  std::atomic<uint64_t> ingest_batches{0};
+  std::atomic<uint64_t> ingest_events{0};
 
  private:
   const std::string tenant_;

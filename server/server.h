@@ -30,9 +30,13 @@ class KeyStore;
 class WatchHub;
 class StreamRegistry;
 class FairExecutor;
+class HttpServer;
+class Metrics;
 
 struct ServerOptions {
   std::string listen = "127.0.0.1:50051";  // HOST:PORT; port 0 picks a free port
+  // HTTP server for /metrics (server/http_server.h); empty = none, and no metrics recorded.
+  std::string http_listen;
   bool insecure_dev = false;             // allow calls without a key (as global admin)
   std::string admin_key;                 // bootstrap global admin key (required unless insecure_dev)
   // TLS: all three are PEM file contents (not paths). Empty cert = plaintext.
@@ -51,13 +55,12 @@ struct ServerOptions {
   size_t watch_max_zone_events = 1024;   // per subscriber
   int max_message_bytes = 16 * 1024 * 1024;
   std::chrono::milliseconds shutdown_grace{5000};  // then open calls are cancelled
-  EstimatorFactory estimator_factory;    // empty = core MakeEstimator (if built with filters)
+  EstimatorFactory estimator_factory;    // empty = core MakeEstimator
 };
 
-// The default estimator factory: core MakeEstimator, or FAILED_PRECONDITION when this build
-// has no filters.
+// The default estimator factory: core MakeEstimator (core/filters/factory.h).
 EstimatorFactory DefaultEstimatorFactory();
-// Filter kinds the default factory knows (empty without filters).
+// Filter kinds the default factory knows.
 std::vector<std::string> AvailableFilterKinds();
 
 class LocdServer {
@@ -84,6 +87,10 @@ class LocdServer {
   CommitLog& commit_log() { return *log_; }
   // The bound port (after Start).
   int port() const { return port_; }
+  // The bound HTTP port (after Start; 0 without http_listen).
+  int http_port() const;
+  // The metrics (null without http_listen).
+  Metrics* metrics() { return metrics_.get(); }
   // "127.0.0.1:PORT" style address to reach this server on loopback.
   std::string loopback_address() const;
 
@@ -117,6 +124,8 @@ class LocdServer {
   std::vector<std::unique_ptr<grpc::Service>> services_;
   std::unique_ptr<grpc::Server> server_;
   int port_ = 0;
+  std::unique_ptr<Metrics> metrics_;
+  std::unique_ptr<HttpServer> http_;
   std::atomic<bool> shutting_down_{false};
   std::atomic<bool> ready_{false};
   RecoveryReport recovery_;

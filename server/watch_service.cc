@@ -8,6 +8,7 @@
 #include "locd/v1/watch.grpc.pb.h"
 #include "server/catalog.h"
 #include "server/convert.h"
+#include "server/metrics.h"
 #include "server/names.h"
 #include "server/ordering.h"
 #include "server/services.h"
@@ -49,7 +50,8 @@ class WatchStream final : public grpc::ServerWriteReactor<grpc::ByteBuffer>, pub
     tail.set_conflated(item.conflated);
     tail.set_conflated_total(item.conflated_total);
     tail.set_zone_events_dropped_total(item.zone_events_dropped_total);
-    convert::SetTimestampNanos(WallNowNs(), tail.mutable_server_time());
+    const int64_t now_ns = WallNowNs();
+    convert::SetTimestampNanos(now_ns, tail.mutable_server_time());
     tail.SerializeToString(&tail_);
     grpc::Slice slices[2];
     size_t n = 0;
@@ -59,6 +61,7 @@ class WatchStream final : public grpc::ServerWriteReactor<grpc::ByteBuffer>, pub
     }
     slices[n++] = grpc::Slice(tail_.data(), tail_.size());
     buf_ = grpc::ByteBuffer(slices, n);
+    if (item.pose && env_.metrics != nullptr) env_.metrics->watch_delivery.ObserveNs(now_ns - item.pose->update_ns);
     StartWrite(&buf_);
   }
   void Finish(Status status) override { grpc::ServerWriteReactor<grpc::ByteBuffer>::Finish(ToGrpc(status)); }
