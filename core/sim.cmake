@@ -12,6 +12,7 @@ add_library(locd_sim_base STATIC
   sim/imu_simulator.cc
   sim/rfid_simulator.cc
   sim/wifi_simulator.cc
+  sim/shadowing_field.cc
   sim/labyrinth.cc
   sim/simulation.cc
   sim/metrics.cc

@@ -4,6 +4,7 @@ add_library(locd_wifi STATIC)
 target_sources(locd_wifi PRIVATE
   filters/ekf_wifi.cc
   filters/ekf_wifi_mh.cc
+  filters/ekf_wifi_bias.cc
   calib/rssi_calibration.cc
 )
 target_link_libraries(locd_wifi PUBLIC locd_core PRIVATE locd_warnings)

@@ -4,10 +4,12 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <limits>
 #include <optional>
 #include <string>
 
 #include "core/common/geometry.h"
+#include "core/common/status.h"
 
 namespace locd {
 
@@ -56,7 +58,25 @@ struct FilterConfig {
   // detected (case 3 / the chord exit); in [1, kMaxMissReads]. 1 is the paper's.
   int miss_reads = 1;
   uint64_t seed = 1;             // pf: per-device RNG seed (replays are reproducible)
+  // Wi-Fi kinds: per-reading χ² innovation gate, a reading is dropped (and counted, see
+  // Estimator::gated_readings) when ν²/S_ii > wifi_gate_chi2; 0 = off (paper 2 has none).
+  // 10.83 = χ²₁(0.999). ekf_wifi_bias's default is kDefaultWifiBiasGate.
+  std::optional<double> wifi_gate_chi2;
+  // ekf_wifi_bias (core/filters/ekf_wifi_bias.h): the shadowing model of the filter.
+  //   wifi_bias_fraction  share of each AP's R_i (r_db2) that is spatially correlated
+  //                       shadowing (a bias state), in [0, 1); the rest is white
+  //   wifi_bias_corr_m    correlation length L of that shadowing, m (> 0)
+  //   wifi_bias_tau_s     its temporal time constant τ, s (> 0; +inf: static radio)
+  double wifi_bias_fraction = 0.8;
+  double wifi_bias_corr_m = 5.0;
+  double wifi_bias_tau_s = std::numeric_limits<double>::infinity();
 };
+
+inline constexpr double kDefaultWifiBiasGate = 10.83;  // χ²₁(0.999)
+
+// The one validator of the filter part of a DeviceConfig's Wi-Fi options: INVALID_ARGUMENT
+// naming the field ("filter.wifi_gate_chi2: must be finite and >= 0, got -1").
+Status ValidateWifiFilterConfig(const FilterConfig& f);
 
 struct DeviceConfig {
   RfidReaderConfig reader;

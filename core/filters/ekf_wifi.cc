@@ -8,6 +8,7 @@
 #include <numbers>
 
 #include "core/common/byte_io.h"
+#include "core/filters/filter_spec.h"
 #include "core/filters/state_io.h"
 #include "core/models/rssi_model.h"
 
@@ -49,12 +50,14 @@ StatusOr<std::unique_ptr<Estimator>> EkfWifi::Create(std::shared_ptr<const SiteM
                                                      const DeviceConfig& cfg) {
   Options o;
   o.speed_constraint = cfg.filter.speed_constraint;
+  o.gate_chi2 = cfg.filter.wifi_gate_chi2.value_or(0.0);
   return Create(std::move(map), cfg, o);
 }
 
 StatusOr<std::unique_ptr<Estimator>> EkfWifi::Create(std::shared_ptr<const SiteMap> map,
                                                      const DeviceConfig& cfg, const Options& opts) {
   if (!map) return Status::InvalidArgument("ekf_wifi: site map is null");
+  LOCD_RETURN_IF_ERROR(ValidateWifiFilterConfig(cfg.filter));
   if (map->access_points().empty())
     return Status::FailedPrecondition("site map has no Wi-Fi access points");
   LOCD_RETURN_IF_ERROR(CheckPositive(cfg.imu.P_diag, "imu.P_diag"));
@@ -103,6 +106,7 @@ void EkfWifi::DoReset() {
   t_update_ = kNegInf;
   init_buf_.clear();
   loglik_ = 0;
+  gated_ = 0;
 }
 
 Status EkfWifi::DoSetPose(double t, const Vec3& pose, const Mat3& cov) {
@@ -291,8 +295,8 @@ Status EkfWifi::Predict(double t, double dt, const ImuIncrement& u) {
 // ---------------------------------------------------------------------------------------
 // Correction, eqs. 9-11
 
-Status EkfWifi::ValidateScan(const WifiScan& z) const {
-  const size_t n_aps = map_->access_points().size();
+Status EkfWifi::ValidateScan(const SiteMap& map, const WifiScan& z) {
+  const size_t n_aps = map.access_points().size();
   for (size_t i = 0; i < z.readings.size(); ++i) {
     const WifiReading& r = z.readings[i];
     auto field = [i] { return "wifi.readings[" + std::to_string(i) + "]"; };  // only on error
@@ -304,13 +308,13 @@ Status EkfWifi::ValidateScan(const WifiScan& z) const {
     for (size_t j = 0; j < i; ++j)
       if (z.readings[j].ap == r.ap)
         return Status::InvalidArgument(field() + ": duplicate access point '" +
-                                       map_->access_point(r.ap).id + "'");
+                                       map.access_point(r.ap).id + "'");
   }
   return Status::Ok();
 }
 
 Status EkfWifi::CorrectInPlace(const WifiReading* readings, int m, State* x, StateCov* Sigma,
-                               double* loglik) const {
+                               double* loglik, uint64_t* gated) const {
   // Readings used (gamma_k), after the optional gate at x^-.
   const Vec2 p0((*x)(0), (*x)(1));
   const AccessPoint* aps[kB];
@@ -322,7 +326,10 @@ Status EkfWifi::CorrectInPlace(const WifiReading* readings, int m, State* x, Sta
       const Vec2 Hi = RssiModel::H(ap, p0);
       const double nu_i = readings[i].rssi_dbm - RssiModel::h(ap, p0);
       const double s_ii = Hi.dot(Sigma->block<2, 2>(0, 0) * Hi) + ap.r_db2;
-      if (nu_i * nu_i > opts_.gate_chi2 * s_ii) continue;  // gated out
+      if (nu_i * nu_i > opts_.gate_chi2 * s_ii) {  // gated out
+        ++*gated;
+        continue;
+      }
     }
     aps[used] = &ap;
     z[used] = readings[i].rssi_dbm;
@@ -374,7 +381,7 @@ Status EkfWifi::CorrectInPlace(const WifiReading* readings, int m, State* x, Sta
 }
 
 Status EkfWifi::Correct(double t, const WifiScan& z) {
-  LOCD_RETURN_IF_ERROR(ValidateScan(z));
+  LOCD_RETURN_IF_ERROR(ValidateScan(*map_, z));
   if (status_ != TrackStatus::kTracking) return TryInitializeFromScans(t, z);
   if (z.readings.empty()) {  // gamma_k = 0: the correction is the identity
     t_update_ = t;
@@ -383,9 +390,10 @@ Status EkfWifi::Correct(double t, const WifiScan& z) {
   State x = x_;
   StateCov Sigma = Sigma_;
   double ll = 0;
+  uint64_t gated = 0;
   const int m = static_cast<int>(z.readings.size());
   for (int b = 0; b < m; b += kMaxBatch) {
-    Status st = CorrectInPlace(z.readings.data() + b, std::min(kMaxBatch, m - b), &x, &Sigma, &ll);
+    Status st = CorrectInPlace(z.readings.data() + b, std::min(kMaxBatch, m - b), &x, &Sigma, &ll, &gated);
     if (!st.ok()) {
       status_ = TrackStatus::kDiverged;
       reason_ = "diverged in Wi-Fi correction: " + st.message() + "; waiting for Wi-Fi scans to re-initialize";
@@ -397,6 +405,7 @@ Status EkfWifi::Correct(double t, const WifiScan& z) {
   x_ = x;
   Sigma_ = Sigma;
   loglik_ += ll;
+  gated_ += gated;
   if (opts_.speed_constraint) constraint_pending_ = true;  // the step's constraint follows (15)
   t_update_ = t;
   return Status::Ok();

@@ -29,8 +29,10 @@
 //   on the fly). kAfterScan (constraint only after a correction that heard >= 1 AP) is
 //   kept for comparison. Overlapping areas: at most one constraint per axis per step
 //   (areas tested in map order).
-// * Innovation gate: none by default (paper 2 has none). Options::gate_chi2 > 0 drops a
-//   reading whose normalized innovation squared ν²/S_ii exceeds it.
+// * Innovation gate: none by default (paper 2 has none). Options::gate_chi2 > 0
+//   (FilterConfig::wifi_gate_chi2, spec "ekf_wifi:gate=X") drops a reading whose normalized
+//   innovation squared ν²/S_ii exceeds it (a χ² test with 1 degree of freedom per reading,
+//   S_ii = H_i Σ H_i^T + R_i at x^-) and counts it (gated_readings()).
 // * Options::second_order (off by default; not paper 2) adds the second-order terms of h to
 //   the correction: the predicted RSSI gets ½ tr(∇²h Σp) and R_i gets ½ tr((∇²h Σp)²). It
 //   matters where the position prior is wide compared to the distance to an AP, where the
@@ -107,7 +109,8 @@ class EkfWifi : public Estimator {
   static constexpr double kMaxInitStd = 30.0;
 
   // Creates the filter for `map` with the noise of cfg.imu and the options implied by
-  // cfg.filter (speed_constraint; kind "ekf_wifi"). FAILED_PRECONDITION "site map has no
+  // cfg.filter (speed_constraint, wifi_gate_chi2 (default 0: off, as paper 2); kind
+  // "ekf_wifi"); cfg.filter is checked by ValidateWifiFilterConfig. FAILED_PRECONDITION "site map has no
   // Wi-Fi access points" for a map without APs; INVALID_ARGUMENT for a null map or a
   // non-positive / non-finite entry of P, Q, Σ0 or nominal_dt.
   static StatusOr<std::unique_ptr<Estimator>> Create(std::shared_ptr<const SiteMap> map,
@@ -126,6 +129,9 @@ class EkfWifi : public Estimator {
   State state() const;
   StateCov covariance() const;
   TrackStatus status() const { return status_; }
+  // Readings dropped by Options::gate_chi2 since creation or Reset. Not part of the snapshot
+  // (the ekf_wifi record stays as it was); a restored filter counts from 0.
+  uint64_t gated_readings() const override { return gated_; }
   const Options& options() const { return opts_; }
 
   // Sum of the log-likelihoods of the updates applied since the last (re)initialization:
@@ -167,6 +173,10 @@ class EkfWifi : public Estimator {
   };
   StatusOr<Fix> SolveFix(const std::vector<WifiReading>& readings) const;
 
+  // OK iff every reading of `z` names an access point of `map`, has a finite RSSI and no AP
+  // appears twice; else INVALID_ARGUMENT naming the reading ("wifi.readings[2].rssi_dbm: ...").
+  static Status ValidateScan(const SiteMap& map, const WifiScan& z);
+
  protected:
   Status Predict(double t, double dt, const ImuIncrement& u) override;
   Status Correct(double t, const WifiScan& z) override;
@@ -186,10 +196,11 @@ class EkfWifi : public Estimator {
     WifiReading r;
   };
 
-  Status ValidateScan(const WifiScan& z) const;
   // Correction (9)-(11) of x/Σ in place with the given readings (all heard APs).
   // Adds log N(ν; 0, S) to *loglik.
-  Status CorrectInPlace(const WifiReading* readings, int m, State* x, StateCov* Sigma, double* loglik) const;
+  // Adds the readings the gate dropped to *gated.
+  Status CorrectInPlace(const WifiReading* readings, int m, State* x, StateCov* Sigma, double* loglik,
+                        uint64_t* gated) const;
   Status TryInitializeFromScans(double t, const WifiScan& z);
   // Health check; on failure marks diverged and returns INTERNAL naming `what`.
   Status CheckHealth(const State& x, const StateCov& Sigma, std::string_view what);
@@ -215,6 +226,7 @@ class EkfWifi : public Estimator {
   double t_update_;                  // time of the last state change
   std::vector<TimedReading> init_buf_;  // readings for the initial fix
   double loglik_ = 0;                   // see log_likelihood()
+  uint64_t gated_ = 0;                  // see gated_readings()
 };
 
 }  // namespace locd

@@ -24,6 +24,7 @@ StatusOr<std::unique_ptr<Estimator>> EkfWifiMh::Create(std::shared_ptr<const Sit
                                                        const DeviceConfig& cfg) {
   EkfWifi::Options o;
   o.speed_constraint = cfg.filter.speed_constraint;
+  o.gate_chi2 = cfg.filter.wifi_gate_chi2.value_or(0.0);
   return Create(std::move(map), cfg, o);
 }
 
@@ -308,6 +309,12 @@ Estimate EkfWifiMh::estimate() const {
   e.reason = std::to_string(comps_.size()) + " heading hypotheses (best weight " +
              std::to_string(*std::max_element(w.begin(), w.end())) + ")";
   return e;
+}
+
+uint64_t EkfWifiMh::gated_readings() const {
+  uint64_t g = 0;
+  for (const Component& c : comps_) g = std::max(g, c.f->gated_readings());
+  return g;
 }
 
 }  // namespace locd

@@ -64,6 +64,8 @@ class EkfWifiMh : public Estimator {
   std::unique_ptr<Estimator> Clone() const override;
   size_t MemoryBytes() const override;
 
+  // The most readings any live hypothesis has gated (each gates at its own prediction).
+  uint64_t gated_readings() const override;
   // Number of live hypotheses (1 when collapsed or not yet initialized).
   int hypotheses() const { return static_cast<int>(comps_.size()); }
   // Weights (normalized), in component order.

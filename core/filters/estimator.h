@@ -77,6 +77,10 @@ class Estimator {
 
   double last_time() const { return last_t_; }
 
+  // Readings the filter's innovation gate dropped since it was created or Reset (Wi-Fi kinds
+  // with FilterConfig::wifi_gate_chi2 > 0; 0 for the others).
+  virtual uint64_t gated_readings() const { return 0; }
+
   // Appends to *out a snapshot of the full dynamic state: magic, version, kind(), the time
   // bookkeeping of Apply, then the filter's own state (everything that can influence a later
   // output; not the configuration or the map, which LoadState's caller supplies).

@@ -4,6 +4,7 @@
 #include "core/filters/cekf_ht.h"
 #include "core/filters/dead_reckoning.h"
 #include "core/filters/ekf_wifi.h"
+#include "core/filters/ekf_wifi_bias.h"
 #include "core/filters/ekf_wifi_mh.h"
 #include "core/filters/particle_filter.h"
 #include "core/filters/qekf.h"
@@ -21,6 +22,7 @@ StatusOr<std::unique_ptr<Estimator>> MakeEstimator(const DeviceConfig& cfg, std:
   if (k == "pf") return ParticleFilter::Create(std::move(map), cfg);
   if (k == "ekf_wifi") return EkfWifi::Create(std::move(map), cfg);
   if (k == "ekf_wifi_mh") return EkfWifiMh::Create(std::move(map), cfg);
+  if (k == "ekf_wifi_bias") return EkfWifiBias::Create(std::move(map), cfg);
   return Status::InvalidArgument("filter.kind: unknown filter kind '" + k + "'");
 }
 

@@ -1,11 +1,12 @@
 #include "core/filters/filter_spec.h"
 
 #include <charconv>
+#include <cmath>
 
 namespace locd {
 
 std::vector<std::string> KnownFilterKinds() {
-  return {"odometry", "cekf", "cekf_ht", "cekf_pass", "qekf", "pf", "ekf_wifi", "ekf_wifi_mh"};
+  return {"odometry", "cekf", "cekf_ht", "cekf_pass", "qekf", "pf", "ekf_wifi", "ekf_wifi_mh", "ekf_wifi_bias"};
 }
 
 bool IsKnownFilterKind(std::string_view kind) {
@@ -53,8 +54,28 @@ StatusOr<FilterSpec> ParseFilterSpec(std::string_view spec) {
       return Status::InvalidArgument(what + ": miss_reads must be an integer in [1, " + std::to_string(kMaxMissReads) +
                                      "]");
     out.miss_reads = static_cast<int>(n);
-  } else if ((kind == "ekf_wifi" || kind == "ekf_wifi_mh") && (arg == "unconstrained" || arg == "constrained")) {
-    out.speed_constraint = arg == "constrained";
+  } else if (kind == "ekf_wifi" || kind == "ekf_wifi_mh" || kind == "ekf_wifi_bias") {
+    // One or more options separated by ':': constrained | unconstrained | gate=X.
+    constexpr std::string_view kGate = "gate=";
+    std::string_view rest = arg;
+    while (true) {
+      const size_t next = rest.find(':');
+      const std::string_view opt = rest.substr(0, next);
+      if (opt == "unconstrained" || opt == "constrained") {
+        out.speed_constraint = opt == "constrained";
+      } else if (opt.substr(0, kGate.size()) == kGate) {
+        const std::string_view num = opt.substr(kGate.size());
+        double g = -1;
+        const auto [p, ec] = std::from_chars(num.data(), num.data() + num.size(), g);
+        if (ec != std::errc() || p != num.data() + num.size() || !std::isfinite(g) || g < 0)
+          return Status::InvalidArgument(what + ": gate must be a number >= 0 (0: off)");
+        out.wifi_gate_chi2 = g;
+      } else {
+        return Status::InvalidArgument(what + ": '" + std::string(kind) + "' takes no option '" + std::string(opt) + "'");
+      }
+      if (next == std::string_view::npos) break;
+      rest = rest.substr(next + 1);
+    }
   } else {
     return Status::InvalidArgument(what + ": '" + std::string(kind) + "' takes no option '" + std::string(arg) + "'");
   }
@@ -67,6 +88,23 @@ Status ParseFilterSpec(std::string_view spec, FilterConfig* out) {
   if (s.particles) out->particles = *s.particles;
   if (s.speed_constraint) out->speed_constraint = *s.speed_constraint;
   if (s.miss_reads) out->miss_reads = *s.miss_reads;
+  if (s.wifi_gate_chi2) out->wifi_gate_chi2 = *s.wifi_gate_chi2;
+  return Status::Ok();
+}
+
+Status ValidateWifiFilterConfig(const FilterConfig& f) {
+  if (f.wifi_gate_chi2 && (!std::isfinite(*f.wifi_gate_chi2) || *f.wifi_gate_chi2 < 0))
+    return Status::InvalidArgument("filter.wifi_gate_chi2: must be finite and >= 0, got " +
+                                   std::to_string(*f.wifi_gate_chi2));
+  if (!std::isfinite(f.wifi_bias_fraction) || f.wifi_bias_fraction < 0 || f.wifi_bias_fraction >= 1)
+    return Status::InvalidArgument("filter.wifi_bias_fraction: must be in [0, 1), got " +
+                                   std::to_string(f.wifi_bias_fraction));
+  if (!std::isfinite(f.wifi_bias_corr_m) || !(f.wifi_bias_corr_m > 0))
+    return Status::InvalidArgument("filter.wifi_bias_corr_m: must be finite and > 0, got " +
+                                   std::to_string(f.wifi_bias_corr_m));
+  if (std::isnan(f.wifi_bias_tau_s) || !(f.wifi_bias_tau_s > 0))
+    return Status::InvalidArgument("filter.wifi_bias_tau_s: must be > 0 (inf: static), got " +
+                                   std::to_string(f.wifi_bias_tau_s));
   return Status::Ok();
 }
 

@@ -4,8 +4,10 @@
 //
 // Syntax: KIND[:OPTION] where KIND is one of KnownFilterKinds() and OPTION is
 //   - for "pf": the particle count, a decimal integer in [1, kMaxParticles];
-//   - for "ekf_wifi" and "ekf_wifi_mh": "constrained" or "unconstrained" (the storage-area
-//     speed constraint);
+//   - for "ekf_wifi", "ekf_wifi_mh" and "ekf_wifi_bias": one or more of "constrained" or
+//     "unconstrained" (the storage-area speed constraint) and "gate=X" (the χ² innovation
+//     gate FilterConfig::wifi_gate_chi2, X >= 0, 0 = off), separated by ':', e.g.
+//     "ekf_wifi_bias:unconstrained:gate=9";
 //   - for "cekf" and "cekf_ht": "miss_reads=N", N a decimal integer in [1, kMaxMissReads]
 //     (FilterConfig::miss_reads);
 // no other kind takes an option. Case-sensitive, no white space.
@@ -45,6 +47,7 @@ struct FilterSpec {
   std::optional<int> particles;          // "pf:N"
   std::optional<bool> speed_constraint;  // "ekf_wifi:constrained" / ":unconstrained"
   std::optional<int> miss_reads;         // "cekf:miss_reads=3"
+  std::optional<double> wifi_gate_chi2;  // "ekf_wifi:gate=10.83"
 };
 
 // Parses a spec. INVALID_ARGUMENT naming the spec, e.g.

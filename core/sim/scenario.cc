@@ -182,7 +182,7 @@ void ParseMap(const JsonNode& m, SiteMapSpec* spec) {
 }
 
 void ParseDevice(const JsonNode& d, Scenario* s) {
-  d.CheckKeys({"id", "reader", "odometry_noise", "imu_noise", "initial_pose"});
+  d.CheckKeys({"id", "reader", "odometry_noise", "imu_noise", "initial_pose", "wifi_filter"});
   s->device_id = d.StringOr("id", "agv-1");
   if (s->device_id.empty()) d.Get("id").Fail("must not be empty");
   if (auto r = d.Find("reader")) s->device.reader = ParseReader(*r, s->device.reader, true);
@@ -196,6 +196,17 @@ void ParseDevice(const JsonNode& d, Scenario* s) {
     if (auto q = i->Find("Q_diag")) s->device.imu.Q_diag = Vector<5>(*q, true);
     if (auto q = i->Find("sigma0_diag")) s->device.imu.sigma0_diag = Vector<5>(*q, true);
     if (auto t = i->Find("nominal_dt")) s->device.imu.nominal_dt = Positive(*t);
+  }
+  if (auto w = d.Find("wifi_filter")) {  // FilterConfig's Wi-Fi options (device_config.h)
+    w->CheckKeys({"gate_chi2", "bias_fraction", "bias_corr_m", "bias_tau_s"});
+    FilterConfig& f = s->device.filter;
+    if (auto g = w->Find("gate_chi2")) f.wifi_gate_chi2 = NonNegative(*g);
+    if (auto g = w->Find("bias_fraction")) {
+      f.wifi_bias_fraction = NonNegative(*g);
+      if (!(f.wifi_bias_fraction < 1)) g->Fail("must be < 1");
+    }
+    if (auto g = w->Find("bias_corr_m")) f.wifi_bias_corr_m = Positive(*g);
+    if (auto g = w->Find("bias_tau_s")) f.wifi_bias_tau_s = Positive(*g);
   }
   if (auto p = d.Find("initial_pose")) {
     p->CheckKeys({"x", "y", "theta_deg", "cov_diag"});
@@ -289,7 +300,8 @@ void ParseSensors(const JsonNode& s, Scenario* sc) {
   }
   if (auto w = s.Find("wifi")) {
     w->CheckKeys({"period_s", "phase_s", "shadowing_db", "scan_miss_probability",
-                  "ap_miss_probability", "min_rssi_dbm", "quantize_db"});
+                  "ap_miss_probability", "min_rssi_dbm", "quantize_db", "correlated_shadowing",
+                  "foreign_aps", "outliers", "moved_aps"});
     sc->wifi.enabled = true;
     if (auto p = w->Find("period_s")) sc->wifi.period_ns = Nanos(*p, true);
     if (auto p = w->Find("phase_s")) sc->wifi.phase_ns = Nanos(*p, false);
@@ -298,6 +310,50 @@ void ParseSensors(const JsonNode& s, Scenario* sc) {
     if (auto p = w->Find("ap_miss_probability")) sc->wifi.ap_miss_probability = Probability(*p);
     if (auto p = w->Find("min_rssi_dbm")) sc->wifi.min_rssi_dbm = p->Number();
     if (auto p = w->Find("quantize_db")) sc->wifi.quantize_db = NonNegative(*p);
+    if (auto c = w->Find("correlated_shadowing")) {
+      c->CheckKeys({"sigma_db", "correlation_m", "temporal_sigma_db", "temporal_tau_s", "components"});
+      CorrelatedShadowingSpec& cs = sc->wifi.correlated;
+      cs.enabled = true;
+      if (auto p = c->Find("sigma_db")) cs.sigma_db = NonNegative(*p);
+      if (auto p = c->Find("correlation_m")) cs.correlation_m = Positive(*p);
+      if (auto p = c->Find("temporal_sigma_db")) cs.temporal_sigma_db = NonNegative(*p);
+      if (auto p = c->Find("temporal_tau_s")) cs.temporal_tau_s = Positive(*p);
+      if (auto p = c->Find("components")) cs.components = IntIn(*p, 1, 4096);
+    }
+    if (auto f = w->Find("foreign_aps")) {
+      f->CheckKeys({"count", "probability", "rssi_dbm"});
+      ForeignApSpec& fa = sc->wifi.foreign;
+      fa.count = IntIn(f->Get("count"), 0, 1000);
+      if (auto p = f->Find("probability")) fa.probability = Probability(*p);
+      if (auto r = f->Find("rssi_dbm")) {
+        if (r->size() != 2) r->Fail("expected [min, max]");
+        fa.rssi_min_dbm = r->At(0).Number();
+        fa.rssi_max_dbm = r->At(1).Number();
+        if (!(fa.rssi_max_dbm >= fa.rssi_min_dbm)) r->Fail("max < min");
+      }
+    }
+    if (auto o = w->Find("outliers")) {
+      o->CheckKeys({"probability", "min_db", "max_db"});
+      RssiOutlierSpec& os = sc->wifi.outliers;
+      if (auto p = o->Find("probability")) os.probability = Probability(*p);
+      if (auto p = o->Find("min_db")) os.min_db = NonNegative(*p);
+      if (auto p = o->Find("max_db")) os.max_db = NonNegative(*p);
+      if (os.max_db < os.min_db) o->Get("max_db").Fail("must be >= min_db");
+    }
+    if (auto m = w->Find("moved_aps")) {
+      for (size_t i = 0; i < m->size(); ++i) {
+        JsonNode n = m->At(i);
+        n.CheckKeys({"id", "pos", "at_s"});
+        MovedApSpec mv;
+        mv.id = n.Get("id").String();
+        mv.pos = n.Get("pos").Point();
+        mv.at_s = NonNegative(n.Get("at_s"));
+        bool known = false;
+        for (const AccessPoint& ap : sc->map.access_points) known = known || ap.id == mv.id;
+        if (!known) n.Get("id").Fail("not an access point of the map");
+        sc->wifi.moved_aps.push_back(mv);
+      }
+    }
   }
 }
 

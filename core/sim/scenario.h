@@ -90,6 +90,40 @@ struct ImuSimSpec {
   Eigen::Vector3d P_diag{9.424e-8, 9.424e-8, 0.247e-8};  // IMU noise s_k (default: the device's)
 };
 
+// Spatially correlated shadowing (core/sim/shadowing_field.h) plus a temporal AR(1) part,
+// both per AP, added to the white shadowing of WifiSimSpec::shadowing_db. Opt-in: a scenario
+// without "correlated_shadowing" draws no random number for it (its logs are unchanged).
+struct CorrelatedShadowingSpec {
+  bool enabled = false;
+  double sigma_db = 4.0;           // σ_s of the spatial field (eq. S1)
+  double correlation_m = 5.0;      // L of eq. S1
+  double temporal_sigma_db = 0.0;  // σ_t of the AR(1) part (0: none)
+  double temporal_tau_s = 30.0;    // its time constant τ
+  int components = 256;            // M sinusoids per field (eq. S2)
+};
+
+// Access points of other networks heard in the scans (ids "foreign-NN", not in the map).
+struct ForeignApSpec {
+  int count = 0;              // distinct foreign APs
+  double probability = 0.5;   // each is in a given scan with this probability
+  double rssi_min_dbm = -92;  // RSSI uniform in [min, max]
+  double rssi_max_dbm = -60;
+};
+
+// Multipath spikes: a reading is off by ±U[min_db, max_db] (random sign) with `probability`.
+struct RssiOutlierSpec {
+  double probability = 0;
+  double min_db = 10;
+  double max_db = 25;
+};
+
+// An access point whose true position changes at time at_s while the map keeps the old one.
+struct MovedApSpec {
+  std::string id;
+  Vec2 pos{0, 0};
+  double at_s = 0;
+};
+
 struct WifiSimSpec {
   bool enabled = false;
   int64_t period_ns = 4'000'000'000;
@@ -99,6 +133,10 @@ struct WifiSimSpec {
   double ap_miss_probability = 0;     // one AP not heard in a scan
   double min_rssi_dbm = -95;          // receiver sensitivity
   double quantize_db = 0;             // > 0: round RSSI to this step (real drivers report 1 dB)
+  CorrelatedShadowingSpec correlated;  // "correlated_shadowing"
+  ForeignApSpec foreign;               // "foreign_aps"
+  RssiOutlierSpec outliers;            // "outliers"
+  std::vector<MovedApSpec> moved_aps;  // "moved_aps"
 };
 
 struct InitialPose {

@@ -128,10 +128,10 @@ StatusOr<EventLog> Simulate(const Scenario& sc, uint64_t seed) {
     }
   }
   if (sc.wifi.enabled) {
-    WifiSimulator wifi(map, sc.wifi, SimRng::ForStream(seed, "wifi"));
+    WifiSimulator wifi = WifiSimulator::ForRun(map, sc.wifi, seed);
     for (int64_t t = sc.wifi.phase_ns + sc.wifi.period_ns; t <= t_end; t += sc.wifi.period_ns) {
       const Pose2 p = truth.At(t);
-      WifiScanEvent scan = wifi.Scan(Vec2(p.x, p.y));
+      WifiScanEvent scan = wifi.Scan(Vec2(p.x, p.y), SecondsFromNanos(t));
       if (scan.readings.empty()) continue;
       LogRecord r;
       r.event.payload = std::move(scan);

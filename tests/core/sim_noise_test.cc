@@ -130,12 +130,12 @@ TEST(WifiSimulator, ShadowingHasTheConfiguredVariance) {
   WifiSimSpec ws;
   ws.enabled = true;
   ws.min_rssi_dbm = -300;
-  WifiSimulator sim(*map, ws, SimRng(14));  // shadowing_db < 0: sqrt(r_db2) per AP
+  WifiSimulator sim = WifiSimulator::ForRun(*map, ws, 14);  // shadowing_db < 0: sqrt(r_db2) per AP
   const Vec2 p(7, 3);
   const double h1 = RssiModel::h((*map)->access_point(0), p), h2 = RssiModel::h((*map)->access_point(1), p);
   Moments m1, m2;
   for (int i = 0; i < kSamples / 2; ++i) {
-    const WifiScanEvent s = sim.Scan(p);
+    const WifiScanEvent s = sim.Scan(p, 2.0 * i);
     ASSERT_EQ(s.readings.size(), 2u);
     m1.Add(s.readings[0].rssi_dbm - h1);
     m2.Add(s.readings[1].rssi_dbm - h2);
@@ -153,13 +153,13 @@ TEST(WifiSimulator, MissProbabilities) {
   WifiSimSpec ws;
   ws.scan_miss_probability = 0.3;
   ws.ap_miss_probability = 0.5;
-  WifiSimulator sim(*map, ws, SimRng(15));
+  WifiSimulator sim = WifiSimulator::ForRun(*map, ws, 15);
   int heard = 0;
   const int n = 100000;
-  for (int i = 0; i < n; ++i) heard += !sim.Scan({5, 0}).readings.empty();
+  for (int i = 0; i < n; ++i) heard += !sim.Scan({5, 0}, i).readings.empty();
   EXPECT_NEAR(static_cast<double>(heard) / n, 0.7 * 0.5, 0.01);
   // Below the sensitivity nothing is heard.
-  EXPECT_TRUE(sim.Scan({5000, 0}).readings.empty());
+  EXPECT_TRUE(sim.Scan({5000, 0}, n).readings.empty());
 }
 
 TEST(RfidSimulator, TagPlacementNoiseAndDetection) {
