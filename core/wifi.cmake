@@ -6,5 +6,8 @@ target_sources(locd_wifi PRIVATE
   filters/ekf_wifi_mh.cc
   filters/ekf_wifi_bias.cc
   calib/rssi_calibration.cc
+  calib/fingerprint.cc
+  calib/shadowing_fit.cc
+  models/radio_map_model.cc
 )
 target_link_libraries(locd_wifi PUBLIC locd_core PRIVATE locd_warnings)

@@ -4,6 +4,8 @@
 //   locsim record SCENARIO --seed S --out LOG
 //   locsim replay LOG --scenario SCENARIO --filter F [--json] [--poses OUT]
 //   locsim calibrate SAMPLES --scenario SCENARIO [--per-ap-n] [--apply OUT]
+//   locsim survey SCENARIO --seed S --out SAMPLES
+//   locsim static SCENARIO [--filters ...] [--runs N] [--seed S] [--duration 60] [--threads T] [--json]
 #include <CLI/CLI.hpp>
 
 #include <cstdio>
@@ -17,10 +19,12 @@
 #include <nlohmann/json.hpp>
 
 #include "core/calib/rssi_calibration.h"
+#include "core/calib/shadowing_fit.h"
 #include "core/sim/evaluator.h"
 #include "core/sim/event_log.h"
 #include "core/sim/scenario.h"
 #include "core/sim/simulation.h"
+#include "core/sim/static_eval.h"
 
 namespace {
 
@@ -141,6 +145,59 @@ int Calibrate(const std::string& samples_path, const std::string& scenario_path,
   auto res = CalibrateRssi(**map, *samples, per_ap_n ? PathLossMode::kPerApN : PathLossMode::kSharedN);
   if (!res.ok()) return Fail(res.status().WithPrefix(samples_path));
   std::cout << CalibrationToJson(*res) << "\n";
+  // The spatial correlation of the residuals under the calibrated model (for ekf_wifi_bias:
+  // device.wifi_filter.bias_fraction / bias_corr_m), on stderr so that stdout stays the
+  // calibration document.
+  SiteMapSpec spec = sc->map;
+  if (ApplyCalibration(*res, false, &spec).ok()) {
+    auto cal_map = SiteMap::Create(spec);
+    auto fit = cal_map.ok() ? FitShadowing(**cal_map, *samples) : StatusOr<ShadowingFit>(cal_map.status());
+    if (fit.ok())
+      std::cerr << "locsim: residual shadowing: nugget " << fit->nugget_db2 << " dB2, correlated " << fit->sill_db2
+                << " dB2 (fraction " << fit->fraction << "), correlation length " << fit->corr_m << " m, "
+                << fit->pairs << " pairs\n";
+    else
+      std::cerr << "locsim: no shadowing fit: " << fit.status().message() << "\n";
+  }
+  return 0;
+}
+
+int Survey(const std::string& scenario_path, uint64_t seed, const std::string& out_path) {
+  auto sc = LoadScenarioFile(scenario_path);
+  if (!sc.ok()) return FailFile(sc.status());
+  auto survey = SimulateSurvey(*sc, seed);
+  if (!survey.ok()) return Fail(survey.status());
+  std::ofstream out(out_path, std::ios::binary | std::ios::trunc);
+  if (!out) return Fail(Status::Unavailable(out_path + ": cannot create"));
+  for (const SurveyReading& r : *survey) {
+    nlohmann::ordered_json j;
+    j["x"] = r.pos.x();
+    j["y"] = r.pos.y();
+    j["ap_id"] = r.ap_id;
+    j["rssi_dbm"] = r.rssi_dbm;
+    out << j.dump() << '\n';
+  }
+  out.flush();
+  if (!out) return Fail(Status::Unavailable(out_path + ": write failed"));
+  std::cerr << "locsim: wrote " << out_path << ": " << survey->size() << " survey readings\n";
+  return 0;
+}
+
+int Static(const std::string& scenario_path, const std::string& filters, int runs, uint64_t seed, int threads,
+           double duration, bool json) {
+  auto sc = LoadScenarioFile(scenario_path);
+  if (!sc.ok()) return FailFile(sc.status());
+  StaticEvalOptions o;
+  o.specs = filters.empty() ? sc->filters : SplitList(filters);
+  if (o.specs.empty()) return Fail(Status::InvalidArgument("no filters: give --filters or list them in the scenario"));
+  o.runs = runs;
+  o.seed = seed;
+  o.threads = threads;
+  o.duration_s = duration;
+  auto ev = EvaluateStatic(*sc, o);
+  if (!ev.ok()) return Fail(ev.status());
+  if (json) std::cout << StaticEvaluationToJson(*ev).dump(2) << "\n";
+  else std::cout << StaticEvaluationTable(*ev);
   return 0;
 }
 
@@ -181,7 +238,25 @@ int main(int argc, char** argv) {
   cal->add_option("--scenario", scenario, "scenario file whose map holds the access point positions")->required();
   cal->add_flag("--per-ap-n", per_ap_n, "fit n per access point instead of one shared n");
 
+  auto* sur = app.add_subcommand("survey", "simulate the radio survey of a seed (samples for calibrate)");
+  sur->add_option("scenario", scenario, "scenario file")->required();
+  sur->add_option("--seed", seed, "seed (the same spatial shadowing as `record --seed`)");
+  sur->add_option("--out", out, "output samples (JSON Lines: x, y, ap_id, rssi_dbm)")->required();
+
+  double duration = 60;
+  auto* sta = app.add_subcommand("static", "static device after a period vs WKNN on the same survey (N cases)");
+  sta->add_option("scenario", scenario, "scenario file (with sensors.imu and sensors.wifi)")->required();
+  sta->add_option("--filters", filters, "comma-separated filter specs (default: the scenario's list)");
+  sta->add_option("--runs", runs, "number of cases (seeds S, S+1, ...)")->check(CLI::Range(1, 100000));
+  sta->add_option("--seed", seed, "seed of the first case");
+  sta->add_option("--duration", duration, "seconds standing still before the position is scored")
+      ->check(CLI::Range(0.1, 86400.0));
+  sta->add_option("--threads", threads, "worker threads across cases")->check(CLI::Range(1, 64));
+  sta->add_flag("--json", json, "print one JSON object");
+
   CLI11_PARSE(app, argc, argv);
+  if (*sur) return Survey(scenario, seed, out);
+  if (*sta) return Static(scenario, filters, runs, seed, threads, duration, json);
   if (*run) return Run(scenario, filters, runs, seed, threads, json);
   if (*rec) return Record(scenario, seed, out);
   if (*rep) return Replay(log, scenario, filter, json, poses);

@@ -9,6 +9,7 @@
 #include "core/filters/filter_spec.h"
 #include "core/filters/state_io.h"
 #include "core/models/imu_model.h"
+#include "core/models/radio_map_model.h"
 #include "core/models/rssi_model.h"
 
 namespace locd {
@@ -45,6 +46,12 @@ StatusOr<std::unique_ptr<Estimator>> EkfWifiBias::Create(std::shared_ptr<const S
   o.bias_fraction = cfg.filter.wifi_bias_fraction;
   o.corr_m = cfg.filter.wifi_bias_corr_m;
   o.tau_s = cfg.filter.wifi_bias_tau_s;
+  if (cfg.filter.wifi_use_radio_map) {
+    if (!cfg.filter.wifi_radio_map || cfg.filter.wifi_radio_map->access_points() != map->access_points().size())
+      return Status::FailedPrecondition("ekf_wifi_bias:radio_map: no radio map for the site map's access points");
+    o.radio_map = cfg.filter.wifi_radio_map;
+    o.corr_m = o.radio_map->pitch();
+  }
   std::unique_ptr<EkfWifi> init_f(static_cast<EkfWifi*>(init.release()));
   return std::unique_ptr<Estimator>(new EkfWifiBias(std::move(map), cfg.imu, o, std::move(init_f)));
 }
@@ -135,9 +142,17 @@ void EkfWifiBias::DoReset() {
   rejected_scans_ = 0;
 }
 
-double EkfWifiBias::BiasVar(ApIndex ap) const { return opts_.bias_fraction * map_->access_point(ap).r_db2; }
+double EkfWifiBias::BiasVar(ApIndex ap) const {
+  return opts_.radio_map ? opts_.radio_map->correlated_var(ap) : opts_.bias_fraction * map_->access_point(ap).r_db2;
+}
 double EkfWifiBias::WhiteVar(ApIndex ap) const {
-  return (1.0 - opts_.bias_fraction) * map_->access_point(ap).r_db2;
+  return opts_.radio_map ? opts_.radio_map->white_var(ap) : (1.0 - opts_.bias_fraction) * map_->access_point(ap).r_db2;
+}
+double EkfWifiBias::Predicted(ApIndex ap, const Vec2& p) const {
+  return opts_.radio_map ? opts_.radio_map->h(ap, p) : RssiModel::h(map_->access_point(ap), p);  // R1 / eq. 4
+}
+Vec2 EkfWifiBias::Jacobian(ApIndex ap, const Vec2& p) const {
+  return opts_.radio_map ? opts_.radio_map->H(ap, p) : RssiModel::H(map_->access_point(ap), p);  // R2 / eq. 13
 }
 
 int EkfWifiBias::SlotOf(ApIndex ap) const {
@@ -363,14 +378,13 @@ Status EkfWifiBias::CorrectBatch(double t, const WifiReading* readings, int m, S
   int n = 0;
   for (int i = 0; i < m; ++i) {
     const ApIndex ap = readings[i].ap;
-    const AccessPoint& a = map_->access_point(ap);
-    const Vec2 Hp = RssiModel::H(a, p0);
+    const Vec2 Hp = Jacobian(ap, p0);
     const int j = slot_of(ap);
     const double b = j >= 0 ? (*x)(5 + j) : 0.0;
     double s = Hp.dot(Sigma->block<2, 2>(0, 0) * Hp) + WhiteVar(ap);
     if (j >= 0) s += 2.0 * Hp.dot(Sigma->block<2, 1>(0, 5 + j)) + (*Sigma)(5 + j, 5 + j);
     else s += BiasVar(ap);
-    const double nu = readings[i].rssi_dbm - RssiModel::h(a, p0) - b;
+    const double nu = readings[i].rssi_dbm - Predicted(ap, p0) - b;
     if (opts_.gate_chi2 > 0 && nu * nu > opts_.gate_chi2 * s) {
       ++*gated;
       continue;
@@ -406,12 +420,11 @@ Status EkfWifiBias::CorrectBatch(double t, const WifiReading* readings, int m, S
   HMat H = HMat::Zero(n, kN);
   MVec nu(n), R(n);
   for (int i = 0; i < n; ++i) {
-    const AccessPoint& a = map_->access_point(use[i].ap);
-    const Vec2 Hp = RssiModel::H(a, p0);  // eq. 13, corrected (seeds' errata)
+    const Vec2 Hp = Jacobian(use[i].ap, p0);  // eq. 13 corrected (seeds' errata), or R2
     H(i, 0) = Hp.x();
     H(i, 1) = Hp.y();
     H(i, 5 + slot[i]) = 1.0;
-    nu(i) = use[i].rssi_dbm - RssiModel::h(a, p0) - (*x)(5 + slot[i]);  // (B1)
+    nu(i) = use[i].rssi_dbm - Predicted(use[i].ap, p0) - (*x)(5 + slot[i]);  // (B1)
     R(i) = WhiteVar(use[i].ap);
   }
   const HMat HS = H * (*Sigma);
@@ -438,7 +451,19 @@ Status EkfWifiBias::Correct(double t, const WifiScan& z) {
     LOCD_RETURN_IF_ERROR(init_->Apply(e));
     t_update_ = t;
     if (init_->status() == TrackStatus::kTracking) {
-      StartTracking(t, init_->state(), init_->covariance(), init_->estimate().reason);
+      EkfWifi::State x5 = init_->state();
+      EkfWifi::StateCov S5 = init_->covariance();
+      std::string why = init_->estimate().reason;
+      if (opts_.radio_map) {
+        // The fingerprint field is rough at the scale of its correlation length: start at the
+        // best point of the map for this scan (a search over the nodes and cell centres,
+        // RadioMapModel::BestMatch) rather than at the path-loss fix, with the cell's
+        // uniform variance pitch²/12 plus the fix's covariance.
+        const Vec2 p = opts_.radio_map->BestMatch(z);
+        x5.head<2>() = p;
+        why += "; position from the radio map";
+      }
+      StartTracking(t, x5, S5, why);
       init_->Reset();
     } else if (status_ == TrackStatus::kInitializing) {
       reason_ = init_->estimate().reason;

@@ -83,12 +83,16 @@ class EkfWifiBias : public Estimator {
     double bias_fraction = 0.8;               // f of (B1), [0, 1)
     double corr_m = 5.0;                      // L of (B3), > 0
     double tau_s = std::numeric_limits<double>::infinity();  // τ of (B3), > 0
+    // Fingerprint model instead of eq. 4 (null: path loss). Then h_i, dh_i/dr are (R1)-(R2),
+    // the white variance is (R3), σ_j² of (B2) is (R4) and L is the map's pitch.
+    std::shared_ptr<const RadioMapModel> radio_map;
   };
 
   // The filter for `map` with the noise of cfg.imu and the options of cfg.filter
   // (speed_constraint, wifi_gate_chi2 (default kDefaultWifiBiasGate), wifi_bias_fraction,
-  // wifi_bias_corr_m, wifi_bias_tau_s; checked by ValidateWifiFilterConfig). Errors as
-  // EkfWifi::Create.
+  // wifi_bias_corr_m, wifi_bias_tau_s, wifi_use_radio_map + wifi_radio_map; checked by
+  // ValidateWifiFilterConfig). Errors as EkfWifi::Create; FAILED_PRECONDITION for
+  // wifi_use_radio_map without a radio map of the map's access points.
   static StatusOr<std::unique_ptr<Estimator>> Create(std::shared_ptr<const SiteMap> map,
                                                      const DeviceConfig& cfg);
 
@@ -130,9 +134,12 @@ class EkfWifiBias : public Estimator {
   EkfWifiBias(const EkfWifiBias& o);
   EkfWifiBias& operator=(const EkfWifiBias& o);
 
-  // σ_j² of (B2) and the white variance (1 - f) R_i of (B1) for access point `ap`.
+  // σ_j² of (B2) and the white variance (1 - f) R_i of (B1) for access point `ap` (with a
+  // radio map: (R4) and (R3)); the measurement model h_i and dh_i/dr (eq. 4 or R1-R2).
   double BiasVar(ApIndex ap) const;
   double WhiteVar(ApIndex ap) const;
+  double Predicted(ApIndex ap, const Vec2& p) const;
+  Vec2 Jacobian(ApIndex ap, const Vec2& p) const;
   // Puts slot j into its empty state (b = 0, unit variance, no correlation, no AP).
   static void ClearSlot(int j, State* x, StateCov* Sigma);
   // Correction (B1) with readings[0..m) (m <= kSlots, distinct APs) into x, Σ, slots.

@@ -63,6 +63,8 @@ StatusOr<FilterSpec> ParseFilterSpec(std::string_view spec) {
       const std::string_view opt = rest.substr(0, next);
       if (opt == "unconstrained" || opt == "constrained") {
         out.speed_constraint = opt == "constrained";
+      } else if (opt == "radio_map" && kind == "ekf_wifi_bias") {
+        out.wifi_use_radio_map = true;
       } else if (opt.substr(0, kGate.size()) == kGate) {
         const std::string_view num = opt.substr(kGate.size());
         double g = -1;
@@ -89,6 +91,7 @@ Status ParseFilterSpec(std::string_view spec, FilterConfig* out) {
   if (s.speed_constraint) out->speed_constraint = *s.speed_constraint;
   if (s.miss_reads) out->miss_reads = *s.miss_reads;
   if (s.wifi_gate_chi2) out->wifi_gate_chi2 = *s.wifi_gate_chi2;
+  if (s.wifi_use_radio_map) out->wifi_use_radio_map = *s.wifi_use_radio_map;
   return Status::Ok();
 }
 

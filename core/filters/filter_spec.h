@@ -7,7 +7,8 @@
 //   - for "ekf_wifi", "ekf_wifi_mh" and "ekf_wifi_bias": one or more of "constrained" or
 //     "unconstrained" (the storage-area speed constraint) and "gate=X" (the χ² innovation
 //     gate FilterConfig::wifi_gate_chi2, X >= 0, 0 = off), separated by ':', e.g.
-//     "ekf_wifi_bias:unconstrained:gate=9";
+//     "ekf_wifi_bias:unconstrained:gate=9"; "ekf_wifi_bias" also takes "radio_map"
+//     (FilterConfig::wifi_use_radio_map);
 //   - for "cekf" and "cekf_ht": "miss_reads=N", N a decimal integer in [1, kMaxMissReads]
 //     (FilterConfig::miss_reads);
 // no other kind takes an option. Case-sensitive, no white space.
@@ -48,6 +49,7 @@ struct FilterSpec {
   std::optional<bool> speed_constraint;  // "ekf_wifi:constrained" / ":unconstrained"
   std::optional<int> miss_reads;         // "cekf:miss_reads=3"
   std::optional<double> wifi_gate_chi2;  // "ekf_wifi:gate=10.83"
+  std::optional<bool> wifi_use_radio_map;  // "ekf_wifi_bias:radio_map"
 };
 
 // Parses a spec. INVALID_ARGUMENT naming the spec, e.g.

@@ -121,6 +121,9 @@ StatusOr<FilterRunResult> RunFilter(const std::vector<ReplayStep>& steps, const 
   if (res.measurement_events)
     res.measurement_us = std::max(0.0, meas_ns / static_cast<double>(res.measurement_events) - oh) * 1e-3;
   res.metrics = scorer.Finish();
+  res.gated_readings = est->gated_readings();
+  for (const ReplayStep& s : steps)
+    if (const auto* w = std::get_if<WifiScan>(&s.event.payload); w && !s.is_truth) res.ignored_readings += w->ignored_readings;
   return res;
 }
 
@@ -135,6 +138,8 @@ std::vector<FilterSummary> Summarize(const std::vector<std::string>& specs,
       const FilterRunResult& r = run[f];
       ++s.runs;
       s.apply_errors += r.apply_errors;
+      s.gated_readings += r.gated_readings;
+      s.ignored_readings += r.ignored_readings;
       if (s.first_error.empty()) s.first_error = r.first_error;
       mot.push_back(r.motion_us);
       meas.push_back(r.measurement_us);
@@ -170,6 +175,30 @@ std::vector<FilterSummary> Summarize(const std::vector<std::string>& specs,
   return out;
 }
 
+Status ParallelRuns(int runs, int threads, const std::function<Status(int)>& run) {
+  std::atomic<int> next{0};
+  std::mutex mu;
+  Status first_error;  // protected by mu
+  auto worker = [&] {
+    while (true) {
+      const int r = next.fetch_add(1);
+      if (r >= runs) return;
+      const Status st = run(r);
+      if (!st.ok()) {
+        std::lock_guard<std::mutex> l(mu);
+        if (first_error.ok()) first_error = st;
+        return;
+      }
+    }
+  };
+  const int n = std::clamp(threads, 1, std::max(runs, 1));
+  std::vector<std::thread> pool;
+  for (int i = 1; i < n; ++i) pool.emplace_back(worker);
+  worker();
+  for (auto& t : pool) t.join();
+  return first_error;
+}
+
 StatusOr<Evaluation> Evaluate(const Scenario& sc, const std::vector<std::string>& specs, int runs,
                               uint64_t seed, int threads) {
   if (runs < 1) return Status::InvalidArgument("runs must be >= 1");
@@ -191,37 +220,22 @@ StatusOr<Evaluation> Evaluate(const Scenario& sc, const std::vector<std::string>
   ev.score_heading = sc.scoring.heading;
   ev.specs = specs;
   ev.per_run.resize(runs);
-  std::atomic<int> next{0};
-  std::mutex mu;
-  Status first_error;  // protected by mu
-  auto worker = [&] {
-    while (true) {
-      const int r = next.fetch_add(1);
-      if (r >= runs) return;
-      const uint64_t run_seed = seed + static_cast<uint64_t>(r);
-      auto fail = [&](const Status& st) {
-        std::lock_guard<std::mutex> l(mu);
-        if (first_error.ok()) first_error = st.WithPrefix("run " + std::to_string(r) + " (seed " + std::to_string(run_seed) + ")");
-      };
-      auto log = Simulate(sc, run_seed);
-      if (!log.ok()) return fail(log.status());
-      auto steps = PrepareReplay(*log, *setup.map, sc.device_id, sc.name);
-      if (!steps.ok()) return fail(steps.status());
-      std::vector<FilterRunResult> results;
-      for (const std::string& spec : specs) {
-        auto res = RunFilter(*steps, setup, spec, run_seed);
-        if (!res.ok()) return fail(res.status());
-        results.push_back(std::move(res).value());
-      }
-      ev.per_run[r] = std::move(results);
+  LOCD_RETURN_IF_ERROR(ParallelRuns(runs, threads, [&](int r) -> Status {
+    const uint64_t run_seed = seed + static_cast<uint64_t>(r);
+    const std::string what = "run " + std::to_string(r) + " (seed " + std::to_string(run_seed) + ")";
+    auto log = Simulate(sc, run_seed);
+    if (!log.ok()) return log.status().WithPrefix(what);
+    auto steps = PrepareReplay(*log, *setup.map, sc.device_id, sc.name);
+    if (!steps.ok()) return steps.status().WithPrefix(what);
+    std::vector<FilterRunResult> results;
+    for (const std::string& spec : specs) {
+      auto res = RunFilter(*steps, setup, spec, run_seed);
+      if (!res.ok()) return res.status().WithPrefix(what);
+      results.push_back(std::move(res).value());
     }
-  };
-  const int n = std::clamp(threads, 1, runs);
-  std::vector<std::thread> pool;
-  for (int i = 1; i < n; ++i) pool.emplace_back(worker);
-  worker();
-  for (auto& t : pool) t.join();
-  if (!first_error.ok()) return first_error;
+    ev.per_run[r] = std::move(results);
+    return Status::Ok();
+  }));
   ev.summary = Summarize(specs, ev.per_run);
   return ev;
 }
@@ -269,6 +283,8 @@ nlohmann::ordered_json EvaluationToJson(const Evaluation& e) {
     f["diverged_steps_fraction"] = SpreadJson(s.diverged_fraction);
     f["longest_silent_error_s"] = SpreadJson(s.longest_silent_error_s);  // error > 0.5 m while `tracking`
     f["apply_errors"] = s.apply_errors;
+    f["gated_readings"] = s.gated_readings;
+    f["ignored_readings"] = s.ignored_readings;
     if (!s.first_error.empty()) f["first_error"] = s.first_error;
     filters[s.spec] = std::move(f);
   }

@@ -61,6 +61,8 @@ struct FilterRunResult {
   // Longest stretch (s) of scored steps with a position error above kSilentError while the
   // filter reported `tracking`: a silent divergence (issue 9: 39 s more than 0.5 m off).
   double longest_silent_error_s = 0;
+  uint64_t gated_readings = 0;   // Estimator::gated_readings() at the end of the run
+  uint64_t ignored_readings = 0;  // Wi-Fi readings of APs not in the map (WifiScan::ignored_readings)
 };
 
 // Position error above which a step that reports `tracking` counts as silently diverged (RFID
@@ -92,6 +94,7 @@ struct FilterSummary {
   Spread longest_silent_error_s;  // FilterRunResult::longest_silent_error_s
   size_t apply_errors = 0;
   std::string first_error;
+  uint64_t gated_readings = 0, ignored_readings = 0;  // sums over the runs
 };
 
 struct Evaluation {
@@ -112,6 +115,10 @@ std::vector<FilterSummary> Summarize(const std::vector<std::string>& specs,
 // seed+r`) and seeds the particle filters with the same number.
 StatusOr<Evaluation> Evaluate(const Scenario& scenario, const std::vector<std::string>& specs, int runs,
                               uint64_t seed, int threads);
+
+// Calls run(0) .. run(runs - 1) on up to `threads` threads; returns the first error (a
+// worker stops at its first error, the others finish their runs).
+Status ParallelRuns(int runs, int threads, const std::function<Status(int)>& run);
 
 nlohmann::ordered_json EvaluationToJson(const Evaluation& e);
 // The human table (errors in mm, heading in degrees, costs in us).

@@ -360,7 +360,7 @@ void ParseSensors(const JsonNode& s, Scenario* sc) {
 Scenario ParseOrThrow(const nlohmann::json& j, const std::string& base_dir) {
   JsonNode root(j, "");
   root.CheckKeys({"name", "description", "map", "device", "filters", "trajectory", "labyrinth",
-                  "sensors", "scoring"});
+                  "sensors", "scoring", "survey"});
   Scenario s;
   s.name = root.Get("name").String();
   if (s.name.empty()) root.Get("name").Fail("must not be empty");
@@ -391,6 +391,18 @@ Scenario ParseOrThrow(const nlohmann::json& j, const std::string& base_dir) {
     sc->CheckKeys({"heading", "truth_period_s"});
     s.scoring.heading = sc->BoolOr("heading", true);
     if (auto p = sc->Find("truth_period_s")) s.scoring.truth_period_ns = Nanos(*p, true);
+  }
+  if (auto sv = root.Find("survey")) {
+    sv->CheckKeys({"pitch_m", "scans_per_point", "area"});
+    if (auto p = sv->Find("pitch_m")) s.survey.pitch_m = Positive(*p);
+    if (auto p = sv->Find("scans_per_point")) s.survey.scans_per_point = IntIn(*p, 1, 1000);
+    if (auto a = sv->Find("area")) {
+      if (a->size() != 4) a->Fail("expected [xmin, ymin, xmax, ymax]");
+      std::array<double, 4> v;
+      for (size_t i = 0; i < 4; ++i) v[i] = a->At(i).Number();
+      if (!(v[2] > v[0]) || !(v[3] > v[1])) a->Fail("needs xmax > xmin and ymax > ymin");
+      s.survey.area = v;
+    }
   }
   // Cross-field checks.
   if (s.use_labyrinth && !s.odometry.enabled)

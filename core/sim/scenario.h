@@ -6,6 +6,7 @@
 // Thread safety: value type.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -139,6 +140,15 @@ struct WifiSimSpec {
   std::vector<MovedApSpec> moved_aps;  // "moved_aps"
 };
 
+// A radio survey of the site (`locsim survey`, `locsim static`): scans_per_point scans at
+// every point of a grid with the given pitch over `area` (default: the bounding box of the
+// access points), taken one Wi-Fi period apart, with the run's spatial shadowing field.
+struct SurveySpec {
+  double pitch_m = 2.0;
+  int scans_per_point = 4;
+  std::optional<std::array<double, 4>> area;  // xmin, ymin, xmax, ymax
+};
+
 struct InitialPose {
   Vec3 pose = Vec3::Zero();
   Mat3 cov = Mat3::Identity();
@@ -168,6 +178,7 @@ struct Scenario {
   ImuSimSpec imu;
   WifiSimSpec wifi;
   ScoringSpec scoring;
+  SurveySpec survey;
 };
 
 // Parses a scenario tree. `base_dir` resolves relative data paths. Errors name the JSON

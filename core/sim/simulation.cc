@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <memory>
 #include <tuple>
 
@@ -170,6 +171,44 @@ StatusOr<EventLog> Simulate(const Scenario& sc, uint64_t seed) {
     log.records.push_back(std::move(r));
   }
   return log;
+}
+
+StatusOr<std::array<double, 4>> SurveyArea(const Scenario& sc) {
+  if (sc.survey.area) return *sc.survey.area;
+  if (sc.map.access_points.empty()) return Status::InvalidArgument("survey: the map has no access points");
+  std::array<double, 4> a{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity(),
+                          -std::numeric_limits<double>::infinity(), -std::numeric_limits<double>::infinity()};
+  for (const AccessPoint& ap : sc.map.access_points) {
+    a[0] = std::min(a[0], ap.pos.x());
+    a[1] = std::min(a[1], ap.pos.y());
+    a[2] = std::max(a[2], ap.pos.x());
+    a[3] = std::max(a[3], ap.pos.y());
+  }
+  if (!(a[2] > a[0]) || !(a[3] > a[1]))
+    return Status::InvalidArgument("survey: the access points span no area; give survey.area");
+  return a;
+}
+
+StatusOr<std::vector<SurveyReading>> SimulateSurvey(const Scenario& sc, uint64_t seed) {
+  auto map_or = SiteMap::Create(sc.map);
+  if (!map_or.ok()) return map_or.status().WithPrefix("map");
+  LOCD_ASSIGN_OR_RETURN(const auto a, SurveyArea(sc));
+  const double pitch = sc.survey.pitch_m;
+  const int64_t nx = 1 + static_cast<int64_t>(std::floor((a[2] - a[0]) / pitch + 1e-9));
+  const int64_t ny = 1 + static_cast<int64_t>(std::floor((a[3] - a[1]) / pitch + 1e-9));
+  if (nx * ny * sc.survey.scans_per_point > 1'000'000)
+    return Status::ResourceExhausted("survey: more than 1e6 scans (pitch too small for the area)");
+  WifiSimulator wifi = WifiSimulator::ForSurvey(*map_or, sc.wifi, seed);
+  const double period = SecondsFromNanos(sc.wifi.period_ns);
+  std::vector<SurveyReading> out;
+  int64_t k = 0;
+  for (int64_t iy = 0; iy < ny; ++iy)
+    for (int64_t ix = 0; ix < nx; ++ix) {
+      const Vec2 p(a[0] + ix * pitch, a[1] + iy * pitch);
+      for (int r = 0; r < sc.survey.scans_per_point; ++r, ++k)
+        for (const WifiReadingEvent& w : wifi.Scan(p, k * period).readings) out.push_back({p, w.ap_id, w.rssi_dbm});
+    }
+  return out;
 }
 
 }  // namespace locd::sim

@@ -9,7 +9,10 @@
 // Thread safety: free function; safe to call concurrently.
 #pragma once
 
+#include <array>
 #include <cstdint>
+#include <string>
+#include <vector>
 
 #include "core/common/status.h"
 #include "core/sim/event_log.h"
@@ -18,5 +21,20 @@
 namespace locd::sim {
 
 StatusOr<EventLog> Simulate(const Scenario& scenario, uint64_t seed);
+
+// One reading of a survey: where, which AP, what RSSI.
+struct SurveyReading {
+  Vec2 pos;
+  std::string ap_id;
+  double rssi_dbm = 0;
+};
+
+// The survey area of `scenario` (SurveySpec::area or the bounding box of its APs):
+// xmin, ymin, xmax, ymax. INVALID_ARGUMENT for a degenerate box.
+StatusOr<std::array<double, 4>> SurveyArea(const Scenario& scenario);
+
+// The survey of run `seed` (SurveySpec; WifiSimulator::ForSurvey: the same spatial field as
+// Simulate(scenario, seed)), readings in scan order. RESOURCE_EXHAUSTED above 1e6 scans.
+StatusOr<std::vector<SurveyReading>> SimulateSurvey(const Scenario& scenario, uint64_t seed);
 
 }  // namespace locd::sim
