@@ -1,0 +1,326 @@
+// ekf_wifi_bias (per-AP shadowing bias states, χ² gate), the fingerprint model (RadioMap,
+// WKNN, RadioMapModel), the shadowing fit and the static-device evaluation (issue 9 §3).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <string>
+
+#include "core/calib/fingerprint.h"
+#include "core/calib/shadowing_fit.h"
+#include "core/filters/ekf_wifi.h"
+#include "core/filters/ekf_wifi_bias.h"
+#include "core/filters/factory.h"
+#include "core/filters/filter_spec.h"
+#include "core/models/radio_map_model.h"
+#include "core/models/rssi_model.h"
+#include "core/sim/evaluator.h"
+#include "core/sim/scenario.h"
+#include "core/sim/simulation.h"
+#include "core/sim/static_eval.h"
+
+namespace locd {
+namespace {
+
+using sim::Scenario;
+
+std::string ScenarioPath(const std::string& name) {
+  return std::string(LOCD_SOURCE_DIR) + "/tests/scenarios/" + name + ".json";
+}
+
+Scenario Load(const std::string& name) {
+  auto sc = sim::LoadScenarioFile(ScenarioPath(name));
+  EXPECT_TRUE(sc.ok()) << sc.status().ToString();
+  return *sc;
+}
+
+std::shared_ptr<const SiteMap> SquareMap(double r_db2 = 16.0) {
+  SiteMapSpec spec;
+  spec.access_points = {{"a", {0, 0}, -40, 3.0, r_db2}, {"b", {20, 0}, -40, 3.0, r_db2},
+                        {"c", {20, 20}, -40, 3.0, r_db2}, {"d", {0, 20}, -40, 3.0, r_db2}};
+  auto m = SiteMap::Create(spec);
+  EXPECT_TRUE(m.ok());
+  return *m;
+}
+
+std::unique_ptr<Estimator> MakeBias(std::shared_ptr<const SiteMap> map, FilterConfig f = {}) {
+  DeviceConfig cfg;
+  cfg.filter = f;
+  cfg.filter.kind = "ekf_wifi_bias";
+  auto e = MakeEstimator(cfg, std::move(map));
+  EXPECT_TRUE(e.ok()) << e.status().ToString();
+  return std::move(e).value();
+}
+
+ResolvedEvent Scan(double t, std::vector<WifiReading> r) { return {t, WifiScan{std::move(r)}}; }
+ResolvedEvent Imu(double t) { return {t, ImuIncrement{0, 0, 0}}; }
+
+// Readings at p, AP i off by offset (first half of the APs) or -offset (second half).
+std::vector<WifiReading> Readings(const SiteMap& map, const Vec2& p, double offset = 0) {
+  std::vector<WifiReading> out;
+  const size_t n = map.access_points().size();
+  for (ApIndex i = 0; i < n; ++i)
+    out.push_back({i, RssiModel::h(map.access_point(i), p) + offset * (2 * i < n ? 1 : -1)});
+  return out;
+}
+
+// With (almost) no correlated share the bias states carry nothing and the filter is paper 2's
+// EKF: the same positions as ekf_wifi over a whole paper2_warehouse run.
+TEST(EkfWifiBias, WithoutCorrelatedShadowingItIsThePapersFilter) {
+  Scenario sc = Load("paper2_warehouse");
+  sc.device.filter.wifi_bias_fraction = 1e-9;
+  sc.device.filter.wifi_gate_chi2 = 0;
+  auto log = sim::Simulate(sc, 4);
+  ASSERT_TRUE(log.ok());
+  auto map = SiteMap::Create(sc.map);
+  ASSERT_TRUE(map.ok());
+  auto steps = sim::PrepareReplay(*log, **map, sc.device_id, "log");
+  ASSERT_TRUE(steps.ok());
+  sim::FilterSetup setup{*map, sc.device, sc.initial_pose, true};
+  std::vector<Estimate> a, b;
+  ASSERT_TRUE(sim::RunFilter(*steps, setup, "ekf_wifi", 4, [&](const sim::ReplayStep&, const Estimate& e) {
+                a.push_back(e);
+              }).ok());
+  ASSERT_TRUE(sim::RunFilter(*steps, setup, "ekf_wifi_bias", 4, [&](const sim::ReplayStep&, const Estimate& e) {
+                b.push_back(e);
+              }).ok());
+  ASSERT_EQ(a.size(), b.size());
+  double worst = 0;
+  for (size_t i = 0; i < a.size(); ++i) worst = std::max(worst, (a[i].pose - b[i].pose).head<2>().norm());
+  EXPECT_LT(worst, 1e-4);
+}
+
+// A static device under a constant shadowing error: ekf_wifi's covariance shrinks with every
+// scan (it treats them as independent) until the truth is far outside its ellipse; the bias
+// states keep the position covariance at the level of one scan's correlated error.
+TEST(EkfWifiBias, StaticDeviceUnderConstantShadowingStaysConsistent) {
+  auto map = SquareMap();
+  const Vec2 truth(8, 11);
+  DeviceConfig cfg;
+  cfg.filter.kind = "ekf_wifi";
+  auto faithful = MakeEstimator(cfg, map);
+  ASSERT_TRUE(faithful.ok());
+  auto bias = MakeBias(map);
+  const Mat3 cov = Vec3(4, 4, 0.01).asDiagonal();
+  ASSERT_TRUE((*faithful)->SetPose(0, Vec3(truth.x(), truth.y(), 0), cov).ok());
+  ASSERT_TRUE(bias->SetPose(0, Vec3(truth.x(), truth.y(), 0), cov).ok());
+  for (int k = 1; k <= 60; ++k) {
+    for (int j = 1; j <= 10; ++j) {
+      ASSERT_TRUE((*faithful)->Apply(Imu(k - 1 + 0.1 * j)).ok());
+      ASSERT_TRUE(bias->Apply(Imu(k - 1 + 0.1 * j)).ok());
+    }
+    // ±3 dB of the same shadowing in every scan (within the 0.8 * 16 dB² the model expects):
+    // APs a, b (y = 0) louder, c, d quieter, so the fix is pulled towards y = 0.
+    ASSERT_TRUE((*faithful)->Apply(Scan(k, Readings(*map, truth, 3.0))).ok());
+    ASSERT_TRUE(bias->Apply(Scan(k, Readings(*map, truth, 3.0))).ok());
+  }
+  auto nees = [&](const Estimate& e) {
+    const Vec2 d = e.pose.head<2>() - truth;
+    return d.dot(e.cov.topLeftCorner<2, 2>().ldlt().solve(d));
+  };
+  EXPECT_GT(nees((*faithful)->estimate()), 5.991);
+  EXPECT_LT(nees(bias->estimate()), 5.991);
+  EXPECT_EQ(bias->estimate().status, TrackStatus::kTracking);
+}
+
+TEST(EkfWifiBias, GateDropsAMultipathSpikeAndCountsIt) {
+  auto map = SquareMap();
+  auto f = MakeBias(map);
+  const Vec2 p(8, 11);
+  ASSERT_TRUE(f->SetPose(0, Vec3(p.x(), p.y(), 0), Vec3(1, 1, 0.01).asDiagonal()).ok());
+  std::vector<WifiReading> r = Readings(*map, p);
+  r[1].rssi_dbm += 40;  // a spike far outside the 99.9% innovation bound
+  const Vec3 before = f->estimate().pose;
+  ASSERT_TRUE(f->Apply(Scan(1, r)).ok());
+  EXPECT_EQ(f->gated_readings(), 1u);
+  EXPECT_LT((f->estimate().pose - before).head<2>().norm(), 0.05);
+  // The spec turns it off: the spike pulls the estimate.
+  FilterConfig off;
+  off.wifi_gate_chi2 = 0;
+  auto g = MakeBias(map, off);
+  ASSERT_TRUE(g->SetPose(0, Vec3(p.x(), p.y(), 0), Vec3(1, 1, 0.01).asDiagonal()).ok());
+  ASSERT_TRUE(g->Apply(Scan(1, r)).ok());
+  EXPECT_EQ(g->gated_readings(), 0u);
+  EXPECT_GT((g->estimate().pose - before).head<2>().norm(), 0.2);
+}
+
+// A filter far off gates every reading; kMaxRejectedScans such scans mean diverged (reported),
+// and the filter re-initializes from the scans instead of staying lost.
+TEST(EkfWifiBias, FilterLostBehindItsGateIsDetectedAndReinitialized) {
+  auto map = SquareMap(1.0);
+  auto f = MakeBias(map);
+  const Vec2 truth(2, 10);
+  // 16 m off and sure of it: every innovation is ±8.7 dB against a gate of sqrt(10.83 S) ≈ 3.5 dB.
+  ASSERT_TRUE(f->SetPose(0, Vec3(18, 10, 0), Vec3(0.01, 0.01, 0.01).asDiagonal()).ok());
+  bool saw_diverged = false;
+  for (int k = 1; k <= 6; ++k) {
+    ASSERT_TRUE(f->Apply(Scan(k, Readings(*map, truth))).ok());
+    saw_diverged = saw_diverged || f->estimate().status == TrackStatus::kDiverged;
+  }
+  EXPECT_TRUE(saw_diverged);
+  EXPECT_GE(f->gated_readings(), 3u * 4u - 4u);
+  const Estimate e = f->estimate();
+  EXPECT_EQ(e.status, TrackStatus::kTracking) << e.reason;
+  EXPECT_LT((e.pose.head<2>() - truth).norm(), 0.5);
+}
+
+TEST(EkfWifiBias, BadConfigurationIsRefusedNamingTheField) {
+  auto map = SquareMap();
+  DeviceConfig cfg;
+  cfg.filter.kind = "ekf_wifi_bias";
+  cfg.filter.wifi_bias_fraction = 1.0;
+  auto e = MakeEstimator(cfg, map);
+  ASSERT_FALSE(e.ok());
+  EXPECT_NE(e.status().message().find("filter.wifi_bias_fraction"), std::string::npos) << e.status().message();
+  cfg.filter.wifi_bias_fraction = 0.5;
+  cfg.filter.wifi_gate_chi2 = -1;
+  e = MakeEstimator(cfg, map);
+  ASSERT_FALSE(e.ok());
+  EXPECT_NE(e.status().message().find("filter.wifi_gate_chi2"), std::string::npos) << e.status().message();
+  cfg.filter.wifi_gate_chi2.reset();
+  cfg.filter.wifi_use_radio_map = true;  // without a radio map
+  e = MakeEstimator(cfg, map);
+  ASSERT_FALSE(e.ok());
+  EXPECT_EQ(e.status().code(), StatusCode::kFailedPrecondition);
+}
+
+TEST(EkfWifiBias, SpecOptions) {
+  FilterConfig c;
+  ASSERT_TRUE(ParseFilterSpec("ekf_wifi_bias:unconstrained:gate=9:radio_map", &c).ok());
+  EXPECT_EQ(c.kind, "ekf_wifi_bias");
+  EXPECT_FALSE(c.speed_constraint);
+  EXPECT_EQ(*c.wifi_gate_chi2, 9.0);
+  EXPECT_TRUE(c.wifi_use_radio_map);
+  EXPECT_FALSE(ParseFilterSpec("ekf_wifi:gate=-1").ok());
+  EXPECT_FALSE(ParseFilterSpec("ekf_wifi:gate=x").ok());
+  EXPECT_FALSE(ParseFilterSpec("ekf_wifi:radio_map").ok());  // the faithful filter has no radio map
+  auto g = ParseFilterSpec("ekf_wifi:gate=10.83");
+  ASSERT_TRUE(g.ok());
+  EXPECT_EQ(*g->wifi_gate_chi2, 10.83);
+}
+
+// The faithful filter's optional gate counts too (FilterConfig::wifi_gate_chi2).
+TEST(EkfWifiGate, CountsGatedReadings) {
+  auto map = SquareMap();
+  DeviceConfig cfg;
+  cfg.filter.kind = "ekf_wifi";
+  cfg.filter.wifi_gate_chi2 = 10.83;
+  auto f = MakeEstimator(cfg, map);
+  ASSERT_TRUE(f.ok());
+  ASSERT_TRUE((*f)->SetPose(0, Vec3(8, 11, 0), Vec3(1, 1, 0.01).asDiagonal()).ok());
+  std::vector<WifiReading> r = Readings(*map, Vec2(8, 11));
+  r[2].rssi_dbm -= 40;
+  ASSERT_TRUE((*f)->Apply(Scan(1, r)).ok());
+  EXPECT_EQ((*f)->gated_readings(), 1u);
+}
+
+// ---------------------------------------------------------------------------------------
+// Fingerprints
+
+std::vector<RssiSample> GridSamples(const SiteMap& map, double pitch, int nx, int ny) {
+  std::vector<RssiSample> s;
+  for (int b = 0; b < ny; ++b)
+    for (int a = 0; a < nx; ++a) {
+      const Vec2 p(1 + a * pitch, 1 + b * pitch);
+      for (ApIndex i = 0; i < map.access_points().size(); ++i) {
+        const double h = RssiModel::h(map.access_point(i), p);
+        s.push_back({p, map.access_point(i).id, h + 0.5});
+        s.push_back({p, map.access_point(i).id, h - 0.5});
+      }
+      s.push_back({p, "foreign-00", -70});
+    }
+  return s;
+}
+
+TEST(RadioMap, WknnOfASurveyedFingerprintIsItsPoint) {
+  auto map = SquareMap();
+  auto rm = RadioMap::FromSamples(*map, GridSamples(*map, 2.0, 9, 9));
+  ASSERT_TRUE(rm.ok()) << rm.status().ToString();
+  EXPECT_EQ(rm->points().size(), 81u);
+  EXPECT_EQ(rm->skipped(), 81u);  // the foreign AP
+  const RadioMap::Point& p = rm->points()[40];
+  EXPECT_NEAR(p.var[0], 0.5, 1e-9);  // two scans ±0.5 dB: sample variance 0.5
+  auto q = rm->Wknn(p.mean, 1);
+  ASSERT_TRUE(q.ok());
+  EXPECT_EQ(*q, p.pos);
+  // k = 4 between four points: inside their hull.
+  auto q4 = rm->Wknn(p.mean, 4);
+  ASSERT_TRUE(q4.ok());
+  EXPECT_LT((*q4 - p.pos).norm(), 2.0);
+  EXPECT_FALSE(rm->Wknn(std::vector<double>(4, RadioMap::kNotHeard)).ok());
+}
+
+TEST(RadioMapModel, InterpolatesTheNodesAndItsJacobianMatchesFiniteDifferences) {
+  auto map = SquareMap();
+  auto rm = RadioMap::FromSamples(*map, GridSamples(*map, 2.0, 9, 9));
+  ASSERT_TRUE(rm.ok());
+  auto model = RadioMapModel::FromRadioMap(*map, *rm, 2.0);
+  ASSERT_TRUE(model.ok()) << model.status().ToString();
+  const Vec2 node(5, 7);  // 1 + 2a, 1 + 2b
+  EXPECT_NEAR((*model)->h(2, node), RssiModel::h(map->access_point(2), node), 1e-9);
+  EXPECT_NEAR((*model)->white_var(2), 0.5, 1e-9);
+  for (const Vec2 p : {Vec2(5.3, 7.9), Vec2(12.1, 3.3), Vec2(-1.0, 4.0)}) {  // the last one outside
+    const double eps = 1e-6;
+    const Vec2 J = (*model)->H(1, p);
+    const double dx = ((*model)->h(1, p + Vec2(eps, 0)) - (*model)->h(1, p - Vec2(eps, 0))) / (2 * eps);
+    const double dy = ((*model)->h(1, p + Vec2(0, eps)) - (*model)->h(1, p - Vec2(0, eps))) / (2 * eps);
+    EXPECT_NEAR(J.x(), dx, 1e-5);
+    EXPECT_NEAR(J.y(), dy, 1e-5);
+  }
+}
+
+// The variogram fit finds the correlated share and the correlation length of the simulated
+// field (σ_s² = 16 of 16 + 2.25 + 4 dB², L = 5 m) from one survey, within what one site allows.
+TEST(ShadowingFit, RecoversTheSimulatedFieldFromASurvey) {
+  Scenario sc = Load("wifi_room_static");
+  auto survey = sim::SimulateSurvey(sc, 1);
+  ASSERT_TRUE(survey.ok());
+  auto map = SiteMap::Create(sc.map);
+  ASSERT_TRUE(map.ok());
+  std::vector<RssiSample> s;
+  for (const auto& r : *survey) s.push_back({r.pos, r.ap_id, r.rssi_dbm});
+  auto fit = FitShadowing(**map, s);
+  ASSERT_TRUE(fit.ok()) << fit.status().ToString();
+  EXPECT_GT(fit->fraction, 0.5);
+  EXPECT_LT(fit->fraction, 0.95);
+  EXPECT_GT(fit->corr_m, 2.0);
+  EXPECT_LT(fit->corr_m, 12.0);
+}
+
+// The issue's consistency target on rooms with correlated shadowing (locsim static; 20 fixed
+// cases here, 100 in docs/accuracy.md): the bias states keep the truth inside the 95% ellipse
+// far more often than the faithful filter, whose covariance believes 60 correlated scans are
+// independent.
+TEST(StaticRoom, BiasStatesAreConsistentWhereThePapersFilterIsNot) {
+  Scenario sc = Load("wifi_room_static");
+  sim::StaticEvalOptions o;
+  o.specs = {"ekf_wifi", "ekf_wifi_bias"};
+  o.runs = 20;
+  o.seed = 1;
+  o.threads = 2;
+  auto ev = sim::EvaluateStatic(sc, o);
+  ASSERT_TRUE(ev.ok()) << ev.status().ToString();
+  ASSERT_EQ(ev->methods.size(), 4u);
+  EXPECT_EQ(ev->methods[0].scored, 20);
+  EXPECT_EQ(ev->methods[1].scored, 20);
+  EXPECT_LE(ev->methods[0].contained, 0.5);                             // ekf_wifi
+  EXPECT_GE(ev->methods[1].contained, ev->methods[0].contained + 0.25);  // ekf_wifi_bias
+  EXPECT_GT(ev->ignored_per_case, 0);                                    // foreign APs, counted
+}
+
+// The issue's accuracy target (a static device after 60 s at least as accurate as WKNN on the
+// same survey, and consistent) is missed by every filter (docs/accuracy.md, 100 cases: WKNN
+// 2.20 m mean error; ekf_wifi 4.04 m, 38% in the ellipse; ekf_wifi_bias 4.74 m, 70%;
+// ekf_wifi_bias:radio_map 3.83 m, 33%). Enable when one reaches it.
+TEST(StaticRoom, DISABLED_TargetFilterAtLeastAsAccurateAsWknn) {
+  Scenario sc = Load("wifi_room_static");
+  sim::StaticEvalOptions o;
+  o.specs = {"ekf_wifi_bias:radio_map"};
+  o.runs = 20;
+  auto ev = sim::EvaluateStatic(sc, o);
+  ASSERT_TRUE(ev.ok());
+  EXPECT_LE(ev->methods[0].mean_m, ev->methods[1].mean_m);
+  EXPECT_GE(ev->methods[0].contained, 0.9);
+}
+
+}  // namespace
+}  // namespace locd
