@@ -85,8 +85,7 @@ EkfWifiBias::EkfWifiBias(const EkfWifiBias& o)
       constraint_pending_(o.constraint_pending_),
       t_motion_(o.t_motion_),
       t_update_(o.t_update_),
-      gated_(o.gated_),
-      rejected_scans_(o.rejected_scans_) {}
+      gated_(o.gated_) {}
 
 EkfWifiBias& EkfWifiBias::operator=(const EkfWifiBias& o) {
   if (this == &o) return *this;
@@ -108,7 +107,6 @@ EkfWifiBias& EkfWifiBias::operator=(const EkfWifiBias& o) {
   t_motion_ = copy.t_motion_;
   t_update_ = copy.t_update_;
   gated_ = copy.gated_;
-  rejected_scans_ = copy.rejected_scans_;
   return *this;
 }
 
@@ -139,7 +137,6 @@ void EkfWifiBias::DoReset() {
   t_motion_ = -std::numeric_limits<double>::infinity();
   t_update_ = -std::numeric_limits<double>::infinity();
   gated_ = 0;
-  rejected_scans_ = 0;
 }
 
 double EkfWifiBias::BiasVar(ApIndex ap) const {
@@ -175,7 +172,6 @@ void EkfWifiBias::StartTracking(double t, const EkfWifi::State& x5, const EkfWif
   status_ = TrackStatus::kTracking;
   reason_ = std::move(reason);
   constraint_pending_ = false;
-  rejected_scans_ = 0;
   t_motion_ = t;
   t_update_ = t;
 }
@@ -214,7 +210,6 @@ void EkfWifiBias::DoSaveState(ByteWriter& w) const {
   w.F64(t_motion_);
   w.F64(t_update_);
   w.I64(static_cast<int64_t>(gated_));
-  w.U32(static_cast<uint32_t>(rejected_scans_));
   std::string rec;
   init_->SaveState(&rec);
   w.Str(rec);
@@ -239,10 +234,6 @@ Status EkfWifiBias::DoLoadState(ByteReader& r) {
   int64_t gated = 0;
   ReadCounter(r, &gated, "gated readings");
   gated_ = static_cast<uint64_t>(gated);
-  uint32_t rejected = 0;
-  if (r.U32(&rejected) && rejected >= static_cast<uint32_t>(kMaxRejectedScans))
-    return Status::InvalidArgument("rejected scans: " + std::to_string(rejected) + " is not below the limit");
-  rejected_scans_ = static_cast<int>(rejected);
   std::string rec;
   if (!r.Str(&rec)) return r.status();
   LOCD_RETURN_IF_ERROR(r.status());
@@ -373,9 +364,12 @@ Status EkfWifiBias::CorrectBatch(double t, const WifiReading* readings, int m, S
       if ((*slots)[j].ap == ap) return j;
     return -1;
   };
-  // Gate at x^- (a new AP's bias has its prior (B2), uncorrelated with the rest).
-  WifiReading use[kS];
-  int n = 0;
+  // Gate at x^- (a new AP's bias has its prior (B2), uncorrelated with the rest). The gate
+  // drops a minority of the readings only: when most of a scan fails it, the scan says that the
+  // estimate is wrong, not the readings, and all of them are used (so a filter that is far
+  // off is not kept off by its own gate).
+  bool fails[kS];
+  int n_fail = 0;
   for (int i = 0; i < m; ++i) {
     const ApIndex ap = readings[i].ap;
     const Vec2 Hp = Jacobian(ap, p0);
@@ -385,7 +379,14 @@ Status EkfWifiBias::CorrectBatch(double t, const WifiReading* readings, int m, S
     if (j >= 0) s += 2.0 * Hp.dot(Sigma->block<2, 1>(0, 5 + j)) + (*Sigma)(5 + j, 5 + j);
     else s += BiasVar(ap);
     const double nu = readings[i].rssi_dbm - Predicted(ap, p0) - b;
-    if (opts_.gate_chi2 > 0 && nu * nu > opts_.gate_chi2 * s) {
+    fails[i] = opts_.gate_chi2 > 0 && nu * nu > opts_.gate_chi2 * s;
+    n_fail += fails[i];
+  }
+  const bool gate = 2 * n_fail < m;  // a strict minority
+  WifiReading use[kS];
+  int n = 0;
+  for (int i = 0; i < m; ++i) {
+    if (gate && fails[i]) {
       ++*gated;
       continue;
     }
@@ -488,21 +489,6 @@ Status EkfWifiBias::Correct(double t, const WifiScan& z) {
   }
   LOCD_RETURN_IF_ERROR(CheckHealth(x, Sigma, "Wi-Fi correction"));
   gated_ += gated;
-  // A filter that is far off gates everything and would never come back: a scan of which the
-  // gate dropped more than half the readings counts as rejected; kMaxRejectedScans in a row
-  // mean diverged, and this scan starts the re-initialization from scans.
-  rejected_scans_ = 2 * gated > static_cast<uint64_t>(m) ? rejected_scans_ + 1 : 0;
-  if (rejected_scans_ >= kMaxRejectedScans) {
-    status_ = TrackStatus::kDiverged;
-    reason_ = "the innovation gate rejected most readings of " + std::to_string(rejected_scans_) +
-              " consecutive scans; re-initializing from Wi-Fi scans";
-    rejected_scans_ = 0;
-    init_->Reset();
-    ResolvedEvent e;
-    e.t = t;
-    e.payload = z;
-    return init_->Apply(e);
-  }
   x_ = x;
   Sigma_ = Sigma;
   slots_ = slots;

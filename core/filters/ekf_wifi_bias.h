@@ -26,7 +26,8 @@
 //                 EkfWifi), (B3) on the bias slots
 //   correction    eqs. 9-11 (Joseph form) with H_i = [dh_i/dr, 0, 0, 0, e_j(i)]
 //   gate          a reading with ν_i² / S_ii > gate (χ² with 1 dof; S_ii = H_i Σ H_i^T +
-//                 (1 - f) R_i at x^-) is dropped and counted (gated_readings()); default
+//                 (1 - f) R_i at x^-) is dropped and counted (gated_readings()), if such
+//                 readings are a strict minority of the scan (below); default
 //                 kDefaultWifiBiasGate = χ²₁(0.999) = 10.83, FilterConfig::wifi_gate_chi2
 //   constraint    eqs. 14-18 (the speed constraint of paper 2 as a scalar Kalman update on the
 //                 full state, so that the bias cross covariances follow), at most once per
@@ -42,9 +43,9 @@
 // scan), then the bias slots start empty; or SetPose. Heading after a fix from scans: θ = 0
 // with Σ0's variance, as EkfWifi (no heading-hypothesis bank: see EkfWifiMh).
 //
-// Lost: kMaxRejectedScans consecutive scans of which the gate dropped more than half the
-// readings: status diverged ("the innovation gate rejected ..."), re-initialization from
-// scans starting with that scan (a gate alone would keep a lost filter lost for ever).
+// Gate, majority rule: the gate drops a strict minority of a batch's readings only; when at
+// least half of them fail it, all are used (a filter that is far off would otherwise gate
+// every reading and stay lost; with 1 or 2 readings nothing is gated).
 // Health: finite state and CheckCovariance(Σ) after every update; on failure the previous
 // state is kept, INTERNAL, status diverged with the reason, re-initialization from scans.
 // Bad input: as EkfWifi (INVALID_ARGUMENT naming the field, state unchanged).
@@ -71,9 +72,6 @@ class EkfWifiBias : public Estimator {
  public:
   static constexpr int kSlots = 16;  // bias states; also the readings per batched correction
   static constexpr int kN = 5 + kSlots;
-  // Consecutive scans of which the gate dropped more than half the readings that mean the
-  // filter is lost: status diverged, re-initialization from scans.
-  static constexpr int kMaxRejectedScans = 3;
   using State = Eigen::Matrix<double, kN, 1>;
   using StateCov = Eigen::Matrix<double, kN, kN>;
 
@@ -169,7 +167,6 @@ class EkfWifiBias : public Estimator {
   double t_motion_ = -std::numeric_limits<double>::infinity();
   double t_update_ = -std::numeric_limits<double>::infinity();
   uint64_t gated_ = 0;
-  int rejected_scans_ = 0;  // consecutive scans whose readings the gate mostly dropped
 };
 
 }  // namespace locd

@@ -7,6 +7,7 @@
 #include <tuple>
 
 #include "core/models/imu_model.h"
+#include "core/models/rssi_model.h"
 #include "core/sim/imu_simulator.h"
 #include "core/sim/labyrinth.h"
 #include "core/sim/odometry_simulator.h"
@@ -206,7 +207,12 @@ StatusOr<std::vector<SurveyReading>> SimulateSurvey(const Scenario& sc, uint64_t
     for (int64_t ix = 0; ix < nx; ++ix) {
       const Vec2 p(a[0] + ix * pitch, a[1] + iy * pitch);
       for (int r = 0; r < sc.survey.scans_per_point; ++r, ++k)
-        for (const WifiReadingEvent& w : wifi.Scan(p, k * period).readings) out.push_back({p, w.ap_id, w.rssi_dbm});
+        for (const WifiReadingEvent& w : wifi.Scan(p, k * period).readings) {
+          // A reading under its AP (closer than eq. 4's floor distance) is no survey sample.
+          const auto ap = (*map_or)->FindAp(w.ap_id);
+          if (ap && (p - (*map_or)->access_point(*ap).pos).norm() < RssiModel::kMinDistance) continue;
+          out.push_back({p, w.ap_id, w.rssi_dbm});
+        }
     }
   return out;
 }

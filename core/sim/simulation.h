@@ -34,7 +34,8 @@ struct SurveyReading {
 StatusOr<std::array<double, 4>> SurveyArea(const Scenario& scenario);
 
 // The survey of run `seed` (SurveySpec; WifiSimulator::ForSurvey: the same spatial field as
-// Simulate(scenario, seed)), readings in scan order. RESOURCE_EXHAUSTED above 1e6 scans.
+// Simulate(scenario, seed)), readings in scan order; readings closer to their AP than
+// RssiModel::kMinDistance are left out. RESOURCE_EXHAUSTED above 1e6 scans.
 StatusOr<std::vector<SurveyReading>> SimulateSurvey(const Scenario& scenario, uint64_t seed);
 
 }  // namespace locd::sim

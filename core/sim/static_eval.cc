@@ -10,7 +10,6 @@
 #include "core/calib/shadowing_fit.h"
 #include "core/filters/factory.h"
 #include "core/models/radio_map_model.h"
-#include "core/models/rssi_model.h"
 #include "core/sim/evaluator.h"
 #include "core/sim/metrics.h"
 #include "core/sim/rng.h"
@@ -56,16 +55,11 @@ StatusOr<CaseResult> RunCase(const Scenario& sc, const StaticEvalOptions& o, uin
   CaseResult res;
   // 1. Survey.
   LOCD_ASSIGN_OR_RETURN(std::vector<SurveyReading> survey, SimulateSurvey(sc, seed));
-  // 2. Calibration of the filters' map and shadowing model from the survey (a survey point
-  // under an AP, closer than the model's floor distance, is left out of the calibration).
+  // 2. Calibration of the filters' map and shadowing model from the survey.
   LOCD_ASSIGN_OR_RETURN(std::shared_ptr<const SiteMap> true_map, SiteMap::Create(sc.map));
   std::vector<RssiSample> samples;
   samples.reserve(survey.size());
-  for (const SurveyReading& r : survey) {
-    const auto ap = true_map->FindAp(r.ap_id);
-    if (ap && (r.pos - true_map->access_point(*ap).pos).norm() < RssiModel::kMinDistance) continue;
-    samples.push_back({r.pos, r.ap_id, r.rssi_dbm});
-  }
+  for (const SurveyReading& r : survey) samples.push_back({r.pos, r.ap_id, r.rssi_dbm});
   LOCD_ASSIGN_OR_RETURN(RssiCalibrationResult cal, CalibrateRssi(*true_map, samples, PathLossMode::kSharedN));
   SiteMapSpec spec = sc.map;
   LOCD_RETURN_IF_ERROR(ApplyCalibration(cal, /*use_pooled_r=*/false, &spec));
