@@ -224,13 +224,7 @@ Estimate EkfWifi::estimate() const {
   StateCov S;
   Finalized(&x, &S);
   e.t = std::isfinite(last_time()) ? last_time() : 0.0;
-  e.pose = Vec3(x(0), x(1), WrapAngle(x(4)));
-  constexpr int idx[3] = {0, 1, 4};
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) e.cov(i, j) = S(idx[i], idx[j]);
-  e.has_velocity = true;
-  e.velocity = Vec2(x(2), x(3));
-  e.velocity_cov = S.block<2, 2>(2, 2);
+  ToEstimate(x, S, &e);
   e.status = status_;
   e.reason = reason_;
   return e;

@@ -173,6 +173,20 @@ class EkfWifi : public Estimator {
   };
   StatusOr<Fix> SolveFix(const std::vector<WifiReading>& readings) const;
 
+  // Pose (x, y, θ) = state indices (0, 1, 4), its covariance, and the velocity (2, 3) of a
+  // Wi-Fi state x (EkfWifi's, or one that starts with the same 5 states) into *e; t, status
+  // and reason are the caller's.
+  template <typename X, typename S>
+  static void ToEstimate(const X& x, const S& Sigma, Estimate* e) {
+    e->pose = Vec3(x(0), x(1), WrapAngle(x(4)));
+    constexpr int idx[3] = {0, 1, 4};
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) e->cov(i, j) = Sigma(idx[i], idx[j]);
+    e->has_velocity = true;
+    e->velocity = Vec2(x(2), x(3));
+    e->velocity_cov = Sigma.template block<2, 2>(2, 2);
+  }
+
   // OK iff every reading of `z` names an access point of `map`, has a finite RSSI and no AP
   // appears twice; else INVALID_ARGUMENT naming the reading ("wifi.readings[2].rssi_dbm: ...").
   static Status ValidateScan(const SiteMap& map, const WifiScan& z);

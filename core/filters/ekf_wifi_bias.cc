@@ -87,29 +87,6 @@ EkfWifiBias::EkfWifiBias(const EkfWifiBias& o)
       t_update_(o.t_update_),
       gated_(o.gated_) {}
 
-EkfWifiBias& EkfWifiBias::operator=(const EkfWifiBias& o) {
-  if (this == &o) return *this;
-  EkfWifiBias copy(o);
-  Estimator::operator=(copy);
-  map_ = copy.map_;
-  P_diag_ = copy.P_diag_;
-  Q_diag_ = copy.Q_diag_;
-  sigma0_diag_ = copy.sigma0_diag_;
-  nominal_dt_ = copy.nominal_dt_;
-  opts_ = copy.opts_;
-  init_ = std::move(copy.init_);
-  status_ = copy.status_;
-  reason_ = std::move(copy.reason_);
-  x_ = copy.x_;
-  Sigma_ = copy.Sigma_;
-  slots_ = copy.slots_;
-  constraint_pending_ = copy.constraint_pending_;
-  t_motion_ = copy.t_motion_;
-  t_update_ = copy.t_update_;
-  gated_ = copy.gated_;
-  return *this;
-}
-
 std::unique_ptr<Estimator> EkfWifiBias::Clone() const { return std::unique_ptr<Estimator>(new EkfWifiBias(*this)); }
 
 size_t EkfWifiBias::MemoryBytes() const {
@@ -243,7 +220,7 @@ Status EkfWifiBias::DoLoadState(ByteReader& r) {
 
 Status EkfWifiBias::AdoptState(Estimator& loaded) {
   LOCD_RETURN_IF_ERROR(CheckAdoptable(typeid(EkfWifiBias), loaded));
-  *this = static_cast<EkfWifiBias&>(loaded);
+  *this = std::move(static_cast<EkfWifiBias&>(loaded));
   return Status::Ok();
 }
 
@@ -282,13 +259,7 @@ Estimate EkfWifiBias::estimate() const {
   StateCov S;
   Finalized(&x, &S);
   e.t = std::isfinite(last_time()) ? last_time() : 0.0;
-  e.pose = Vec3(x(0), x(1), WrapAngle(x(4)));
-  constexpr int idx[3] = {0, 1, 4};
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) e.cov(i, j) = S(idx[i], idx[j]);
-  e.has_velocity = true;
-  e.velocity = Vec2(x(2), x(3));
-  e.velocity_cov = S.block<2, 2>(2, 2);
+  EkfWifi::ToEstimate(x, S, &e);
   e.status = status_;
   e.reason = reason_;
   return e;

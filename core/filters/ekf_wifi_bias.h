@@ -130,7 +130,7 @@ class EkfWifiBias : public Estimator {
   EkfWifiBias(std::shared_ptr<const SiteMap> map, const ImuNoiseConfig& noise, const Options& opts,
               std::unique_ptr<EkfWifi> init);
   EkfWifiBias(const EkfWifiBias& o);
-  EkfWifiBias& operator=(const EkfWifiBias& o);
+  EkfWifiBias& operator=(EkfWifiBias&&) = default;
 
   // σ_j² of (B2) and the white variance (1 - f) R_i of (B1) for access point `ap` (with a
   // radio map: (R4) and (R3)); the measurement model h_i and dh_i/dr (eq. 4 or R1-R2).

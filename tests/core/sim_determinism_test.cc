@@ -2,6 +2,8 @@
 // different seeds differ.
 #include <gtest/gtest.h>
 
+#include "tests/core/sim_test_util.h"
+
 #include <sstream>
 #include <string>
 
@@ -13,19 +15,8 @@
 namespace locd::sim {
 namespace {
 
-std::string ScenarioPath(const std::string& name) {
-  return std::string(LOCD_SOURCE_DIR) + "/tests/scenarios/" + name + ".json";
-}
-
-std::string Record(const Scenario& sc, uint64_t seed) {
-  auto log = Simulate(sc, seed);
-  EXPECT_TRUE(log.ok()) << log.status().ToString();
-  std::ostringstream out;
-  EventLogWriter w(&out);
-  w.WriteHeader(log->header);
-  for (const auto& r : log->records) w.Write(r);
-  return out.str();
-}
+using testing::Record;
+using testing::ScenarioPath;
 
 class Determinism : public ::testing::TestWithParam<const char*> {};
 

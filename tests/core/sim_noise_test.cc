@@ -2,6 +2,8 @@
 // reproduced exactly by the models' f(), and the shipped scenarios' parameters are consistent.
 #include <gtest/gtest.h>
 
+#include "tests/core/sim_test_util.h"
+
 #include <cmath>
 #include <memory>
 #include <numbers>
@@ -21,15 +23,8 @@
 namespace locd::sim {
 namespace {
 
-std::string ScenarioPath(const std::string& name) {
-  return std::string(LOCD_SOURCE_DIR) + "/tests/scenarios/" + name + ".json";
-}
-
-Scenario Load(const std::string& name) {
-  auto sc = LoadScenarioFile(ScenarioPath(name));
-  EXPECT_TRUE(sc.ok()) << sc.status().ToString();
-  return *sc;
-}
+using testing::Load;
+using testing::ScenarioPath;
 
 struct Moments {
   double sum = 0, sum2 = 0;

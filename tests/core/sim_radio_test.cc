@@ -4,6 +4,8 @@
 // opt in produces the log it produced before.
 #include <gtest/gtest.h>
 
+#include "tests/core/sim_test_util.h"
+
 #include <cmath>
 #include <sstream>
 #include <string>
@@ -19,25 +21,8 @@
 namespace locd::sim {
 namespace {
 
-std::string ScenarioPath(const std::string& name) {
-  return std::string(LOCD_SOURCE_DIR) + "/tests/scenarios/" + name + ".json";
-}
-
-Scenario Load(const std::string& name) {
-  auto sc = LoadScenarioFile(ScenarioPath(name));
-  EXPECT_TRUE(sc.ok()) << sc.status().ToString();
-  return *sc;
-}
-
-std::string Record(const Scenario& sc, uint64_t seed) {
-  auto log = Simulate(sc, seed);
-  EXPECT_TRUE(log.ok()) << log.status().ToString();
-  std::ostringstream out;
-  EventLogWriter w(&out);
-  w.WriteHeader(log->header);
-  for (const auto& r : log->records) w.Write(r);
-  return out.str();
-}
+using testing::Load;
+using testing::Record;
 
 // Correlation of the field at lags 0, L/2, L, 2L over many independent fields: exp(-d/L).
 TEST(ShadowingField, HasTheExponentialCovarianceOfEqS1) {

@@ -2,6 +2,8 @@
 // WKNN, RadioMapModel), the shadowing fit and the static-device evaluation (issue 9 §3).
 #include <gtest/gtest.h>
 
+#include "tests/core/sim_test_util.h"
+
 #include <cmath>
 #include <string>
 
@@ -23,15 +25,7 @@ namespace {
 
 using sim::Scenario;
 
-std::string ScenarioPath(const std::string& name) {
-  return std::string(LOCD_SOURCE_DIR) + "/tests/scenarios/" + name + ".json";
-}
-
-Scenario Load(const std::string& name) {
-  auto sc = sim::LoadScenarioFile(ScenarioPath(name));
-  EXPECT_TRUE(sc.ok()) << sc.status().ToString();
-  return *sc;
-}
+using sim::testing::Load;
 
 std::shared_ptr<const SiteMap> SquareMap(double r_db2 = 16.0) {
   SiteMapSpec spec;
