@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "core/filters/ekf_wifi.h"
+#include "core/filters/ekf_wifi_bias.h"
 #include "core/filters/ekf_wifi_mh.h"
 #include "core/models/rssi_model.h"
 
@@ -97,6 +98,29 @@ void BM_MhStep(benchmark::State& state) {
   state.counters["bytes"] = static_cast<double>(f->MemoryBytes());
 }
 BENCHMARK(BM_MhStep);
+
+// One IMU prediction + one 6-AP correction per iteration, inside a storage area: ekf_wifi
+// (arg 0) and ekf_wifi_bias (arg 1, 5 + 16 states: per-AP shadowing bias slots), same inputs.
+void BM_Step(benchmark::State& state) {
+  auto map = BenchMap();
+  DeviceConfig cfg;
+  cfg.filter.kind = state.range(0) == 0 ? "ekf_wifi" : "ekf_wifi_bias";
+  auto f = std::move((state.range(0) == 0 ? EkfWifi::Create(map, cfg) : EkfWifiBias::Create(map, cfg)).value());
+  (void)f->SetPose(0.0, Vec3(20, 50, 0.3), Vec3(1.0, 1.0, 0.1).asDiagonal());
+  std::vector<WifiReading> rs;
+  for (int i = 0; i < 6; ++i) rs.push_back({static_cast<ApIndex>(i), RssiModel::h(map->access_point(i), {20.5, 50.5})});
+  double t = 0;
+  for (auto _ : state) {
+    t += 0.1;
+    Status a = f->Apply({t, ImuIncrement{0.001, -0.0005, 0.0001}});
+    Status b = f->Apply({t + 0.01, WifiScan{rs}});
+    benchmark::DoNotOptimize(a);
+    benchmark::DoNotOptimize(b);
+  }
+  state.SetLabel(cfg.filter.kind);
+  state.counters["bytes"] = static_cast<double>(f->MemoryBytes());
+}
+BENCHMARK(BM_Step)->Arg(0)->Arg(1);
 
 // The constraint update alone, on a fixed SPD Σ^+ (restored each iteration in both).
 EkfWifi::StateCov BenchCov() {
