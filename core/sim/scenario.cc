@@ -319,6 +319,9 @@ void ParseSensors(const JsonNode& s, Scenario* sc) {
       if (auto p = c->Find("temporal_sigma_db")) cs.temporal_sigma_db = NonNegative(*p);
       if (auto p = c->Find("temporal_tau_s")) cs.temporal_tau_s = Positive(*p);
       if (auto p = c->Find("components")) cs.components = IntIn(*p, 1, 4096);
+      // Bounded memory: components x APs sinusoids of 24 bytes.
+      if (static_cast<double>(cs.components) * static_cast<double>(sc->map.access_points.size()) > 4e6)
+        c->Fail("components x access points must be <= 4e6");
     }
     if (auto f = w->Find("foreign_aps")) {
       f->CheckKeys({"count", "probability", "rssi_dbm"});
