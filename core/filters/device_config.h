@@ -4,12 +4,17 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <limits>
+#include <memory>
 #include <optional>
 #include <string>
 
 #include "core/common/geometry.h"
+#include "core/common/status.h"
 
 namespace locd {
+
+class RadioMapModel;  // core/models/radio_map_model.h
 
 enum class DetectionShape { kCircle, kRectangle };
 
@@ -56,7 +61,31 @@ struct FilterConfig {
   // detected (case 3 / the chord exit); in [1, kMaxMissReads]. 1 is the paper's.
   int miss_reads = 1;
   uint64_t seed = 1;             // pf: per-device RNG seed (replays are reproducible)
+  // Wi-Fi kinds: per-reading χ² innovation gate, a reading is dropped (and counted, see
+  // Estimator::gated_readings) when ν²/S_ii > wifi_gate_chi2; 0 = off (paper 2 has none).
+  // 10.83 = χ²₁(0.999). ekf_wifi_bias's default is kDefaultWifiBiasGate.
+  std::optional<double> wifi_gate_chi2;
+  // ekf_wifi_bias (core/filters/ekf_wifi_bias.h): the shadowing model of the filter.
+  //   wifi_bias_fraction  share of each AP's R_i (r_db2) that is spatially correlated
+  //                       shadowing (a bias state), in [0, 1); the rest is white
+  //   wifi_bias_corr_m    correlation length L of that shadowing, m (> 0)
+  //   wifi_bias_tau_s     its temporal time constant τ, s (> 0; +inf: static radio)
+  double wifi_bias_fraction = 0.8;
+  double wifi_bias_corr_m = 5.0;
+  double wifi_bias_tau_s = std::numeric_limits<double>::infinity();
+  // ekf_wifi_bias: use the fingerprint measurement model (spec "ekf_wifi_bias:radio_map")
+  // instead of the path-loss model of eq. 4; needs wifi_radio_map, the site's radio map for
+  // the map's access points. Offline tools only (locsim static): the daemon has no API to
+  // upload a radio map yet, so it never sets it.
+  bool wifi_use_radio_map = false;
+  std::shared_ptr<const RadioMapModel> wifi_radio_map;
 };
+
+inline constexpr double kDefaultWifiBiasGate = 10.83;  // χ²₁(0.999)
+
+// The one validator of the filter part of a DeviceConfig's Wi-Fi options: INVALID_ARGUMENT
+// naming the field ("filter.wifi_gate_chi2: must be finite and >= 0, got -1").
+Status ValidateWifiFilterConfig(const FilterConfig& f);
 
 struct DeviceConfig {
   RfidReaderConfig reader;
