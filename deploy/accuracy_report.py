@@ -1,4 +1,4 @@
-#!/usr/bin/env python3
+#!/usr/bin/python3
 """Runs locsim on the shipped scenarios and prints the accuracy tables of docs/accuracy.md.
 
 Usage: deploy/accuracy_report.py [--locsim build/clients/locsim] [--runs 100] [--seed 1]

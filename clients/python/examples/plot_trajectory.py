@@ -1,4 +1,4 @@
-#!/usr/bin/env python3
+#!/usr/bin/python3
 """Plots a device's recorded trajectory with its 95 % position covariance ellipses.
 
     # a running locd, e.g. the demo fleet:
