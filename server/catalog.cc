@@ -25,14 +25,6 @@ std::shared_ptr<const SiteMap> EmptyMap() {
   return empty;
 }
 
-Status Positive(double v, const std::string& field) {
-  if (!std::isfinite(v) || !(v > 0)) return Status::InvalidArgument(field + ": must be finite and > 0");
-  return Status::Ok();
-}
-Status NonNegative(double v, const std::string& field) {
-  if (!std::isfinite(v) || v < 0) return Status::InvalidArgument(field + ": must be finite and >= 0");
-  return Status::Ok();
-}
 
 bool SameConfig(const DeviceSpec& a, const DeviceSpec& b) {
   const DeviceConfig& x = a.config;
@@ -110,56 +102,10 @@ std::string Catalog::DeviceKey(const std::string& t, const std::string& s, const
 }
 std::string Catalog::KeyKey(const std::string& hash) { return "k/" + hash; }
 
-Status ValidateDeviceConfig(const DeviceConfig& cfg) {
-  // Magnitudes bound what one event can cost (a reader of 1e5 m radius, or a prior of 1e12,
-  // makes every tag of the map a candidate) and what one device can hold in memory.
-  const auto& r = cfg.reader;
-  auto at_most = [](double v, double max, const std::string& field) -> Status {
-    if (v > max) return Status::InvalidArgument(field + ": must be <= " + FormatNumber(max));
-    return Status::Ok();
-  };
-  if (!std::isfinite(r.antenna.x) || !std::isfinite(r.antenna.y) || !std::isfinite(r.antenna.theta))
-    return Status::InvalidArgument("rfid_reader.antenna: not finite");
-  if (std::hypot(r.antenna.x, r.antenna.y) > kMaxAntennaOffset)
-    return Status::InvalidArgument("rfid_reader.antenna: offset from the vehicle origin must be <= " +
-                                   FormatNumber(kMaxAntennaOffset) + " m");
-  if (r.shape == DetectionShape::kCircle) {
-    LOCD_RETURN_IF_ERROR(Positive(r.radius, "rfid_reader.radius"));
-    LOCD_RETURN_IF_ERROR(at_most(r.radius, kMaxReaderSize, "rfid_reader.radius"));
-  } else {
-    LOCD_RETURN_IF_ERROR(Positive(r.width, "rfid_reader.width"));
-    LOCD_RETURN_IF_ERROR(Positive(r.height, "rfid_reader.height"));
-    LOCD_RETURN_IF_ERROR(at_most(r.width, kMaxReaderSize, "rfid_reader.width"));
-    LOCD_RETURN_IF_ERROR(at_most(r.height, kMaxReaderSize, "rfid_reader.height"));
-  }
-  if (!r.R.allFinite() || std::fabs(r.R(0, 1) - r.R(1, 0)) > 1e-12 * (1 + r.R.cwiseAbs().maxCoeff()) ||
-      Eigen::LLT<Mat2>(r.R).info() != Eigen::Success)
-    return Status::InvalidArgument("rfid_reader.measurement_covariance: must be symmetric positive definite");
-  LOCD_RETURN_IF_ERROR(at_most(r.R.diagonal().maxCoeff(), kMaxVariance, "rfid_reader.measurement_covariance"));
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 4; ++j) {
-      const std::string f = "odometry_noise.alpha[" + std::to_string(i * 4 + j) + "]";
-      LOCD_RETURN_IF_ERROR(NonNegative(cfg.odometry.alpha(i, j), f));
-      LOCD_RETURN_IF_ERROR(at_most(cfg.odometry.alpha(i, j), kMaxVariance, f));
-    }
-  for (int i = 0; i < 3; ++i) {
-    const std::string f = "imu_noise.p_diag[" + std::to_string(i) + "]";
-    LOCD_RETURN_IF_ERROR(NonNegative(cfg.imu.P_diag(i), f));
-    LOCD_RETURN_IF_ERROR(at_most(cfg.imu.P_diag(i), kMaxVariance, f));
-  }
-  for (int i = 0; i < 5; ++i) {
-    const std::string q = "imu_noise.q_diag[" + std::to_string(i) + "]";
-    LOCD_RETURN_IF_ERROR(NonNegative(cfg.imu.Q_diag(i), q));
-    LOCD_RETURN_IF_ERROR(at_most(cfg.imu.Q_diag(i), kMaxVariance, q));
-    const std::string s0 = "imu_noise.sigma0_diag[" + std::to_string(i) + "]";
-    LOCD_RETURN_IF_ERROR(Positive(cfg.imu.sigma0_diag(i), s0));
-    LOCD_RETURN_IF_ERROR(at_most(cfg.imu.sigma0_diag(i), kMaxVariance, s0));
-  }
-  LOCD_RETURN_IF_ERROR(Positive(cfg.imu.nominal_dt, "imu_noise.nominal_dt"));
-  LOCD_RETURN_IF_ERROR(at_most(cfg.imu.nominal_dt, 10, "imu_noise.nominal_dt"));
-  if (cfg.filter.particles <= 0) return Status::InvalidArgument("filter.particles: must be > 0");
-  if (cfg.filter.particles > kMaxParticles)
-    return Status::InvalidArgument("filter.particles: must be <= " + std::to_string(kMaxParticles));
+Status ValidateServerDeviceConfig(const DeviceConfig& cfg) {
+  LOCD_RETURN_IF_ERROR(ValidateDeviceConfig(cfg));
+  if (cfg.filter.particles > kMaxDeviceParticles)
+    return Status::InvalidArgument("filter.particles: must be <= " + std::to_string(kMaxDeviceParticles));
   return Status::Ok();
 }
 
@@ -491,7 +437,7 @@ StatusOr<MapInfo> Catalog::UpdateAccessPoints(const std::string& tenant, const s
 
 Status Catalog::NormalizeSpec(DeviceSpec* spec) const {
   if (spec->config.filter.kind.empty()) spec->config.filter.kind = DefaultFilterKind(spec->kind);
-  return ValidateDeviceConfig(spec->config);
+  return ValidateServerDeviceConfig(spec->config);
 }
 
 StatusOr<DeviceInfo> Catalog::CreateDevice(const std::string& tenant, const std::string& site_id,

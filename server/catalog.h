@@ -188,15 +188,12 @@ class Catalog {
   std::map<std::string, Tenant> tenants_;
 };
 
-// Bounds of a device configuration (docs/api.md): a floor reader is centimetres wide, a
-// variance of (1 km)^2 is already "unknown", and a particle costs ~120 bytes.
-inline constexpr double kMaxReaderSize = 10;       // m: radius, width, height
-inline constexpr double kMaxAntennaOffset = 100;   // m from the vehicle origin
-inline constexpr double kMaxVariance = 1e6;        // any variance or noise factor of the config
-inline constexpr int kMaxParticles = 100'000;      // a tenant's quota may be lower
+// Server policy on top of core's limits (core/filters/device_config.h): a particle costs ~120
+// bytes, so one device holds at most this many (a tenant's quota may be lower).
+inline constexpr int kMaxDeviceParticles = 100'000;
 
-// Returns OK iff the configuration's numbers are usable (finite, positive where needed, within
-// the bounds above), naming the field (e.g. "rfid_reader.radius: must be > 0").
-Status ValidateDeviceConfig(const DeviceConfig& cfg);
+// The daemon's check of a device configuration: core's ValidateDeviceConfig (the one set of
+// rules every filter applies) plus the server's per-device particle cap.
+Status ValidateServerDeviceConfig(const DeviceConfig& cfg);
 
 }  // namespace locd::server

@@ -15,3 +15,8 @@ locd_add_test(clients_demo_cli_test SOURCES clients/demo_cli_test.cc LIBS locd_c
 target_compile_definitions(clients_demo_cli_test PRIVATE
   LOCD_BIN="$<TARGET_FILE:locd>" LOCCTL_BIN="$<TARGET_FILE:locctl>")
 add_dependencies(clients_demo_cli_test locd locctl)
+
+locd_add_test(clients_locctl_manage_test SOURCES clients/locctl_manage_test.cc LIBS locd_client nlohmann_json::nlohmann_json)
+target_compile_definitions(clients_locctl_manage_test PRIVATE
+  LOCD_BIN="$<TARGET_FILE:locd>" LOCCTL_BIN="$<TARGET_FILE:locctl>")
+add_dependencies(clients_locctl_manage_test locd locctl)

@@ -6,7 +6,9 @@
 
 #include <cmath>
 #include <fstream>
+#include <functional>
 #include <initializer_list>
+#include <set>
 #include <sstream>
 #include <string_view>
 
@@ -537,6 +539,96 @@ Status Apply(const Connection* connp, const ApplySpec& spec, bool dry_run,
       if (!s.ok()) return fail("device " + dname, s);
       actions->push_back({"device", dname, "updated", dout.effective_filter()});
     }
+  }
+  return Status::Ok();
+}
+
+namespace {
+
+// Every page of a List call: `call(token, &next)` fetches one page and appends its names.
+Status ListAllNames(const std::function<grpc::Status(const std::string&, std::string*)>& call, const std::string& what) {
+  std::string token;
+  do {
+    std::string next;
+    grpc::Status s = call(token, &next);
+    if (!s.ok()) {
+      Status st = FromGrpc(s);
+      return Status(st.code(), what + ": " + st.message());
+    }
+    token = next;
+  } while (!token.empty());
+  return Status::Ok();
+}
+
+}  // namespace
+
+Status Prune(const Connection* connp, const ApplySpec& spec, bool dry_run, std::vector<ApplyAction>* actions) {
+  if (!connp) return Status::InvalidArgument("apply --prune: no connection (pruning reads the server)");
+  const Connection& conn = *connp;
+  std::set<std::string> declared_sites;
+  for (const ApplySite& site : spec.sites) declared_sites.insert(site.name());
+  std::vector<std::pair<std::string, std::string>> doomed;  // (kind, name), in deletion order
+  for (const ApplySite& site : spec.sites) {
+    std::set<std::string> declared;
+    for (const ApplyDevice& d : site.devices) declared.insert(DeviceName(site.name(), d.id));
+    LOCD_RETURN_IF_ERROR(ListAllNames(
+        [&](const std::string& token, std::string* next) {
+          v1::ListDevicesRequest req;
+          req.set_parent(site.name());
+          req.set_page_size(1000);
+          req.set_page_token(token);
+          v1::ListDevicesResponse resp;
+          auto ctx = conn.NewContext(site.name(), 30);
+          grpc::Status s = conn.admin().ListDevices(ctx.get(), req, &resp);
+          for (const auto& d : resp.devices())
+            if (!declared.count(d.name())) doomed.push_back({"device", d.name()});
+          *next = resp.next_page_token();
+          return s;
+        },
+        "prune: ListDevices " + site.name()));
+  }
+  for (const ApplyTenant& t : spec.tenants) {
+    const std::string parent = "tenants/" + t.id;
+    LOCD_RETURN_IF_ERROR(ListAllNames(
+        [&](const std::string& token, std::string* next) {
+          v1::ListSitesRequest req;
+          req.set_parent(parent);
+          req.set_page_size(1000);
+          req.set_page_token(token);
+          v1::ListSitesResponse resp;
+          auto ctx = conn.NewContext(parent, 30);
+          grpc::Status s = conn.admin().ListSites(ctx.get(), req, &resp);
+          for (const auto& site : resp.sites())
+            if (!declared_sites.count(site.name()))
+              doomed.push_back({"site", site.name()});
+          *next = resp.next_page_token();
+          return s;
+        },
+        "prune: ListSites " + parent));
+  }
+  for (const auto& [kind, name] : doomed) {
+    if (dry_run) {
+      actions->push_back({kind, name, "would delete", "not in the file"});
+      continue;
+    }
+    grpc::Status s;
+    v1::DeleteResponse out;
+    auto ctx = conn.NewContext(name, 60);
+    if (kind == "device") {
+      v1::DeleteDeviceRequest req;
+      req.set_name(name);
+      s = conn.admin().DeleteDevice(ctx.get(), req, &out);
+    } else {
+      v1::DeleteSiteRequest req;
+      req.set_name(name);
+      s = conn.admin().DeleteSite(ctx.get(), req, &out);
+    }
+    // Gone meanwhile (another client, or its site went first): what prune wanted.
+    if (!s.ok() && s.error_code() != grpc::NOT_FOUND) {
+      Status st = FromGrpc(s);
+      return Status(st.code(), "prune: delete " + kind + " " + name + ": " + st.message());
+    }
+    actions->push_back({kind, name, "deleted", "not in the file"});
   }
   return Status::Ok();
 }

@@ -69,4 +69,13 @@ struct ApplyAction {
 Status Apply(const Connection* conn, const ApplySpec& spec, bool dry_run,
              std::vector<ApplyAction>* actions);
 
+// `locctl apply --prune`: deletes what lies in the file's scope but is not declared in it, so
+// that the server matches the file. The scope is what the file declares, nothing wider:
+//  - in every site the file declares, the devices the file does not list;
+//  - in every tenant of the file's `tenants:` section, the sites the file does not declare (a
+//    site deletion takes its devices and ends its streams).
+// Tenants and API keys are never pruned. dry_run: lists them as "would delete" (the server is
+// still read, so conn is required). Run after Apply. Stops at the first error.
+Status Prune(const Connection* conn, const ApplySpec& spec, bool dry_run, std::vector<ApplyAction>* actions);
+
 }  // namespace locd::client

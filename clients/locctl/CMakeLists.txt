@@ -1,9 +1,11 @@
-# locctl: the CLI (apply, get, list, watch, set-pose, history, replay, simulate). `replay`
+# locctl: the CLI (apply, get, list, watch, top, set-pose, history, delete, replay, simulate, ...). `replay`
 # reads locsim event logs with core/sim's reader (locd_sim_base).
 add_executable(locctl)
 target_sources(locctl PRIVATE
   main.cc
   commands.cc
+  manage.cc
+  progress.cc
   replay.cc
   simulate.cc
 )

@@ -15,6 +15,7 @@
 
 #include "clients/client/apply_file.h"
 #include "clients/client/convert.h"
+#include "clients/locctl/cli_util.h"
 
 namespace locd::locctl {
 
@@ -28,29 +29,6 @@ int Report(const Status& s) {
 }
 
 namespace {
-
-StatusOr<std::unique_ptr<Connection>> Connect(const GlobalFlags& g) {
-  return Connection::Create(g.conn);
-}
-
-Status Rpc(const std::string& what, const grpc::Status& s) {
-  if (s.ok()) return Status::Ok();
-  Status st = client::FromGrpc(s);
-  if (s.error_code() == grpc::UNAVAILABLE && s.error_message().find("connect") != std::string::npos)
-    return Status(st.code(), what + ": " + st.message() + " (is locd running at the --server address?)");
-  return Status(st.code(), what + ": " + st.message());
-}
-
-std::string Short(const std::string& device_name) {
-  const size_t p = device_name.rfind('/');
-  return p == std::string::npos ? device_name : device_name.substr(p + 1);
-}
-
-std::string Zones(const v1::Pose& p) {
-  std::string z;
-  for (const auto& s : p.zones()) z += (z.empty() ? "" : ",") + s;
-  return z.empty() ? "-" : z;
-}
 
 void PrintPoseHeader(std::ostream& o) {
   char buf[256];
@@ -78,14 +56,6 @@ void PrintPoseRow(std::ostream& o, const v1::Pose& p) {
   o << buf;
 }
 
-// Counts the '/'-separated segments of a resource name.
-int Segments(const std::string& name) {
-  if (name.empty()) return 0;
-  int n = 1;
-  for (char c : name) n += c == '/';
-  return n;
-}
-
 StatusOr<v1::Pose> GetPose(const Connection& c, const GlobalFlags& g, const std::string& name) {
   v1::GetPoseRequest req;
   req.set_device(name);
@@ -102,12 +72,15 @@ int RunApply(const GlobalFlags& g, const ApplyFlags& f) {
   if (!spec.ok()) return Report(spec.status());
   std::vector<client::ApplyAction> actions;
   Status st;
-  if (f.dry_run) {
+  if (f.dry_run && !f.prune) {
     st = client::Apply(nullptr, *spec, true, &actions);
   } else {
     auto c = Connect(g);
     if (!c.ok()) return Report(c.status());
-    st = client::Apply(c->get(), *spec, false, &actions);
+    st = client::Apply(c->get(), *spec, f.dry_run, &actions);
+    // Pruning deletes; after an apply that failed half-way it would act on a server that does
+    // not match the file yet, so it runs only after a complete apply.
+    if (st.ok() && f.prune) st = client::Prune(c->get(), *spec, f.dry_run, &actions);
   }
   if (g.json) {
     std::cout << "{\"actions\":[";

@@ -24,6 +24,7 @@ int Report(const Status& s);
 struct ApplyFlags {
   std::string file;
   bool dry_run = false;
+  bool prune = false;  // also delete what the file's scope holds but the file does not declare
 };
 int RunApply(const GlobalFlags& g, const ApplyFlags& f);
 
@@ -82,6 +83,7 @@ struct ReplayFlags {
   double speed = 1.0;
   size_t batch_events = 1000;
   bool no_flush = false;
+  bool progress = false;  // the progress line also when stderr is not a terminal / with --json
 };
 int RunReplay(const GlobalFlags& g, const ReplayFlags& f);
 
@@ -117,7 +119,30 @@ struct SimulateFlags {
   bool extra_watchers_read = false;  // they read (a live client) instead of never reading
   uint64_t seed = 1;
   double noise = 1.0;
+  bool progress = false;  // the progress line also when stderr is not a terminal / with --json
 };
 int RunSimulate(const GlobalFlags& g, const SimulateFlags& f);
+
+// locctl delete NAME...: deletes devices, sites (with their devices), tenants (with everything
+// in them) and API keys. A site or tenant deletion names what it takes and needs --yes (or a
+// "yes" typed on a terminal); without it nothing is deleted.
+struct DeleteFlags {
+  std::vector<std::string> names;
+  bool yes = false;
+};
+int RunDelete(const GlobalFlags& g, const DeleteFlags& f);
+
+// locctl top SITE: a live table of the site's devices, redrawn in place: status, pose,
+// deviation range, applied events per second (from the seq advance between refreshes), age of
+// the latest update, zones; a summary line (devices by status, total rate). --count N stops
+// after N refreshes; --json prints one JSON object per refresh.
+struct TopFlags {
+  std::string site;
+  double interval_s = 1.0;
+  int64_t count = 0;  // refreshes (0 = until Ctrl-C)
+  std::string sort = "name";  // name, rate, age, dev, status
+  int rows = 0;       // 0 = fit the terminal (all rows when not a terminal)
+};
+int RunTop(const GlobalFlags& g, const TopFlags& f);
 
 }  // namespace locd::locctl

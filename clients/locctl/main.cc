@@ -1,6 +1,7 @@
 // locctl: the command-line client of locd.
 //   locctl --server HOST:PORT --key KEY <verb> ...   (or LOCD_SERVER, LOCD_KEY)
-// Verbs: apply, get, list, watch, set-pose, history, replay, simulate. --json on every verb.
+// Verbs: apply, get, list, watch, top, set-pose, history, delete, backup, health, replay, simulate.
+// --json on every verb.
 // docs/clients.md is the manual.
 #include <CLI/CLI.hpp>
 
@@ -30,7 +31,10 @@ int main(int argc, char** argv) {
   ApplyFlags af;
   auto* apply = app.add_subcommand("apply", "create or update tenants, sites, maps and devices from a YAML/JSON file");
   apply->add_option("file", af.file, "the file (docs/clients.md, deploy/examples/warehouse.yaml)")->required();
-  apply->add_flag("--dry-run", af.dry_run, "parse and list what would be applied");
+  apply->add_flag("--dry-run", af.dry_run, "parse and list what would be applied (and, with --prune, deleted)");
+  apply->add_flag("--prune", af.prune,
+                  "also delete the devices of the file's sites and the sites of its tenants that the file does not "
+                  "declare");
 
   GetFlags gf;
   auto* get = app.add_subcommand("get", "show a device's pose (or config/stats), a site, a map or a tenant");
@@ -58,6 +62,20 @@ int main(int argc, char** argv) {
   watch->add_option("--count", wf.count, "stop after N messages");
   watch->add_option("--duration", wf.duration_s, "stop after S seconds");
   watch->add_flag("--lines", wf.lines, "one line per update instead of the live table");
+
+  TopFlags tf;
+  auto* top = app.add_subcommand("top", "a live table of a site's devices: status, pose, events/s, age");
+  top->add_option("site", tf.site, "tenants/t/sites/s")->required();
+  top->add_option("--interval", tf.interval_s, "seconds between refreshes")->capture_default_str();
+  top->add_option("--count", tf.count, "stop after N refreshes");
+  top->add_option("--sort", tf.sort, "name, rate, age, dev or status")->capture_default_str();
+  top->add_option("--rows", tf.rows, "at most N rows (default: fit the terminal)");
+
+  DeleteFlags df;
+  auto* del = app.add_subcommand("delete", "delete devices, sites, tenants or API keys");
+  del->add_option("names", df.names, "resource names (tenants/t, tenants/t/sites/s, .../devices/d, tenants/t/apiKeys/k)")
+      ->required();
+  del->add_flag("--yes,-y", df.yes, "confirm deleting a site or tenant with everything in it");
 
   SetPoseFlags sf;
   auto* setpose = app.add_subcommand("set-pose", "set a device's pose (like VDA 5050 initPosition)");
@@ -95,6 +113,7 @@ int main(int argc, char** argv) {
   replay->add_option("--speed", rf.speed, "with --realtime: speed factor")->capture_default_str();
   replay->add_option("--batch-events", rf.batch_events, "events per batch")->capture_default_str();
   replay->add_flag("--no-flush", rf.no_flush, "do not ask the server to flush its reorder buffers at the end");
+  replay->add_flag("--progress", rf.progress, "progress line on stderr also when it is not a terminal or with --json");
 
   SimulateFlags mf;
   auto* sim = app.add_subcommand("simulate", "load generator: a simulated fleet at the sensors' native rates");
@@ -118,6 +137,7 @@ int main(int argc, char** argv) {
   sim->add_flag("--extra-watchers-read", mf.extra_watchers_read, "the extra watchers read every update");
   sim->add_option("--seed", mf.seed, "route and noise seed")->capture_default_str();
   sim->add_option("--noise", mf.noise, "sensor noise scale (0 = noiseless)")->capture_default_str();
+  sim->add_flag("--progress", mf.progress, "progress line on stderr also when it is not a terminal or with --json");
 
   try {
     app.parse(argc, argv);
@@ -128,6 +148,8 @@ int main(int argc, char** argv) {
   if (get->parsed()) return RunGet(g, gf);
   if (list->parsed()) return RunList(g, lf);
   if (watch->parsed()) return RunWatch(g, wf);
+  if (top->parsed()) return RunTop(g, tf);
+  if (del->parsed()) return RunDelete(g, df);
   if (setpose->parsed()) return RunSetPose(g, sf);
   if (history->parsed()) return RunHistory(g, hf);
   if (replay->parsed()) return RunReplay(g, rf);

@@ -4,6 +4,7 @@
 // `locsim replay` rounds it), so the daemon's poses equal the offline replay's. Truth lines
 // are skipped. With --realtime the events are paced by their timestamps.
 #include <chrono>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <map>
@@ -14,6 +15,7 @@
 #include "clients/client/convert.h"
 #include "clients/client/ingest_session.h"
 #include "clients/locctl/commands.h"
+#include "clients/locctl/progress.h"
 #include "core/sim/event_log.h"
 
 namespace locd::locctl {
@@ -42,6 +44,19 @@ int RunReplay(const GlobalFlags& g, const ReplayFlags& f) {
   opts.site = f.site;
   opts.max_batch_events = std::max<size_t>(1, f.batch_events);
   client::IngestSession session(conn->get(), opts);
+
+  // Progress by the share of the file read (the event count is not known before the end).
+  std::error_code size_error;
+  const double file_bytes = static_cast<double>(std::filesystem::file_size(f.log, size_error));
+  Progress progress(Progress::ModeFor(g.json, f.progress), "replay", "events");
+  auto acked = [&session] {
+    const client::IngestStats s = session.stats();
+    return "acked " + Progress::Human(static_cast<double>(s.events_accepted + s.duplicates + s.events_refused));
+  };
+  auto fraction = [&] {
+    const auto pos = in.tellg();
+    return size_error || file_bytes <= 0 || pos < 0 ? -1.0 : static_cast<double>(pos) / file_bytes;
+  };
 
   const auto wall0 = std::chrono::steady_clock::now();
   bool have_t0 = false;
@@ -75,9 +90,11 @@ int RunReplay(const GlobalFlags& g, const ReplayFlags& f) {
     if (!st.ok()) return Report(st);
     last_seq[device] = r.seq;
     ++events;
+    if ((events & 255) == 0) progress.Update(fraction(), events, acked());
   }
   st = session.Flush(/*server_flush=*/!f.no_flush);
   if (st.ok()) st = session.Close(120);
+  progress.Finish(1.0, events, acked());
   const double elapsed =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
   const client::IngestStats s = session.stats();

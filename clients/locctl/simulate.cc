@@ -26,7 +26,9 @@
 #include "clients/client/convert.h"
 #include "clients/client/ingest_session.h"
 #include "clients/client/synthetic_fleet.h"
+#include "clients/locctl/cli_util.h"
 #include "clients/locctl/commands.h"
+#include "clients/locctl/progress.h"
 
 namespace locd::locctl {
 
@@ -101,13 +103,10 @@ struct Worker {
   std::thread thread;
   double max_lag_s = 0;
   Status status;
+  std::atomic<bool> done{false};       // the generator thread has ended
+  std::atomic<int64_t> max_lag_us{0};  // max_lag_s, for the progress line while running
 };
 
-Status Rpc(const std::string& what, const grpc::Status& s) {
-  if (s.ok()) return Status::Ok();
-  Status st = client::FromGrpc(s);
-  return Status(st.code(), what + ": " + st.message());
-}
 
 // Sets the filter of `device` from a --vehicle-filter / --handheld-filter value (a filter spec,
 // core/filters/filter_spec.h); an empty value leaves the server's default.
@@ -305,6 +304,10 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
   const auto end = steady0 + std::chrono::microseconds(static_cast<int64_t>(f.duration_s * 1e6));
   for (Worker& w : workers) {
     w.thread = std::thread([&w, &f, steady0, interval, end, t_start] {
+      struct MarkDone {
+        std::atomic<bool>* done;
+        ~MarkDone() { done->store(true); }
+      } mark_done{&w.done};
       // Stagger the workers over the interval.
       auto next = steady0 + interval;
       for (;;) {
@@ -312,6 +315,7 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
         const auto now = std::chrono::steady_clock::now();
         if (now >= end + interval) break;
         w.max_lag_s = std::max(w.max_lag_s, std::chrono::duration<double>(now - next).count());
+        w.max_lag_us.store(static_cast<int64_t>(w.max_lag_s * 1e6), std::memory_order_relaxed);
         const int64_t until =
             t_start + std::chrono::duration_cast<std::chrono::nanoseconds>(std::min(now, end) - steady0).count();
         for (SimDevice* d : w.devices) {
@@ -331,6 +335,42 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
         if (next < now) next = now;  // behind schedule: catch up with the next chunk
       }
     });
+  }
+  {
+    // Progress by the share of --duration streamed; the tail shows what was acknowledged and
+    // how far the generator lags behind its schedule.
+    Progress progress(Progress::ModeFor(g.json, f.progress), "simulate", "events");
+    auto state = [&](uint64_t* sent) {
+      uint64_t acked = 0;
+      double lag = 0;
+      *sent = 0;
+      for (Worker& w : workers) {
+        const client::IngestStats s = w.session->stats();
+        *sent += s.events_sent;
+        acked += s.events_accepted + s.duplicates + s.events_refused;
+        lag = std::max(lag, w.max_lag_us.load(std::memory_order_relaxed) * 1e-6);
+      }
+      char buf[96];
+      std::snprintf(buf, sizeof buf, "acked %s  max lag %.0f ms", Progress::Human(static_cast<double>(acked)).c_str(),
+                    lag * 1e3);
+      return std::string(buf);
+    };
+    auto all_done = [&] {
+      for (const Worker& w : workers)
+        if (!w.done.load()) return false;
+      return true;
+    };
+    while (!all_done()) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      const double frac = std::chrono::duration<double>(std::chrono::steady_clock::now() - steady0).count() /
+                          std::max(1e-9, f.duration_s);
+      uint64_t sent = 0;
+      const std::string tail = state(&sent);
+      progress.Update(std::min(1.0, frac), sent, tail);
+    }
+    uint64_t sent = 0;
+    const std::string tail = state(&sent);
+    progress.Finish(1.0, sent, tail);
   }
   for (Worker& w : workers) w.thread.join();
   const double gen_elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - steady0).count();

@@ -11,9 +11,7 @@
 namespace locd {
 
 StatusOr<Cekf::Options> Cekf::OptionsFrom(const DeviceConfig& cfg) {
-  if (cfg.filter.miss_reads < 1 || cfg.filter.miss_reads > kMaxMissReads)
-    return Status::InvalidArgument("filter.miss_reads: must be in [1, " + std::to_string(kMaxMissReads) + "], got " +
-                                   std::to_string(cfg.filter.miss_reads));
+  // cfg.filter.miss_reads is checked with the whole config (ValidateDeviceConfig) by Create.
   Options o;
   o.miss_reads = cfg.filter.miss_reads;
   return o;

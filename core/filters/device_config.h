@@ -83,6 +83,12 @@ struct FilterConfig {
 
 inline constexpr double kDefaultWifiBiasGate = 10.83;  // χ²₁(0.999)
 
+// Magnitude limits of a DeviceConfig. They bound what one event can cost (a reader of 1e5 m
+// radius, or a prior of 1e12, makes every tag of the map a candidate) and what one device holds.
+inline constexpr double kMaxReaderSize = 10;      // m: radius, width, height
+inline constexpr double kMaxAntennaOffset = 100;  // m from the vehicle origin
+inline constexpr double kMaxVariance = 1e6;       // any variance or noise factor of the config
+
 // The one validator of the filter part of a DeviceConfig's Wi-Fi options: INVALID_ARGUMENT
 // naming the field ("filter.wifi_gate_chi2: must be finite and >= 0, got -1").
 Status ValidateWifiFilterConfig(const FilterConfig& f);
@@ -93,5 +99,16 @@ struct DeviceConfig {
   ImuNoiseConfig imu;
   FilterConfig filter;
 };
+
+// The one validator of a DeviceConfig: every filter's Create, the daemon's catalog (before a
+// device is created or changed) and the offline tools apply the same rules. INVALID_ARGUMENT
+// naming the field with the API's names ("rfid_reader.radius: must be finite and > 0",
+// "imu_noise.q_diag[4]: ..."). Rules: finite everywhere; reader size in (0, kMaxReaderSize],
+// antenna offset <= kMaxAntennaOffset; measurement covariance symmetric positive definite;
+// odometry alpha >= 0; IMU and model noise (p_diag, q_diag, sigma0_diag) > 0; every variance
+// <= kMaxVariance; nominal_dt in (0, 10] s; particles in [1, kMaxParticles]; miss_reads in
+// [1, kMaxMissReads]; the Wi-Fi options (ValidateWifiFilterConfig). A server may add tighter
+// policy on top (the per-device particle cap, tenant quotas) but never looser rules.
+Status ValidateDeviceConfig(const DeviceConfig& cfg);
 
 }  // namespace locd

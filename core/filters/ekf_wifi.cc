@@ -25,15 +25,6 @@ int AxisIndex(ConstrainedVelocity a) { return a == ConstrainedVelocity::kVx ? 2 
 
 void Symmetrize(EkfWifi::StateCov* Sigma) { *Sigma = (0.5 * (*Sigma + Sigma->transpose())).eval(); }
 
-template <typename V>
-Status CheckPositive(const V& v, const char* name) {
-  for (Eigen::Index i = 0; i < v.size(); ++i)
-    if (!std::isfinite(v(i)) || !(v(i) > 0))
-      return Status::InvalidArgument(std::string(name) + "[" + std::to_string(i) +
-                                     "] must be finite and > 0, got " + std::to_string(v(i)));
-  return Status::Ok();
-}
-
 // Bounded-size matrices for one batched correction: no heap allocation.
 constexpr int kB = EkfWifi::kMaxBatch;
 using HMat = Eigen::Matrix<double, Eigen::Dynamic, 5, Eigen::ColMajor, kB, 5>;
@@ -57,14 +48,9 @@ StatusOr<std::unique_ptr<Estimator>> EkfWifi::Create(std::shared_ptr<const SiteM
 StatusOr<std::unique_ptr<Estimator>> EkfWifi::Create(std::shared_ptr<const SiteMap> map,
                                                      const DeviceConfig& cfg, const Options& opts) {
   if (!map) return Status::InvalidArgument("ekf_wifi: site map is null");
-  LOCD_RETURN_IF_ERROR(ValidateWifiFilterConfig(cfg.filter));
+  LOCD_RETURN_IF_ERROR(ValidateDeviceConfig(cfg));
   if (map->access_points().empty())
     return Status::FailedPrecondition("site map has no Wi-Fi access points");
-  LOCD_RETURN_IF_ERROR(CheckPositive(cfg.imu.P_diag, "imu.P_diag"));
-  LOCD_RETURN_IF_ERROR(CheckPositive(cfg.imu.Q_diag, "imu.Q_diag"));
-  LOCD_RETURN_IF_ERROR(CheckPositive(cfg.imu.sigma0_diag, "imu.sigma0_diag"));
-  if (!std::isfinite(cfg.imu.nominal_dt) || !(cfg.imu.nominal_dt > 0))
-    return Status::InvalidArgument("imu.nominal_dt must be finite and > 0");
   if (!std::isfinite(opts.init_window) || !(opts.init_window > 0))
     return Status::InvalidArgument("ekf_wifi options: init_window must be finite and > 0");
   if (opts.init_min_aps < 3)

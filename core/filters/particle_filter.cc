@@ -84,10 +84,7 @@ size_t ParticleFilter::Particles::Bytes() const {
 
 StatusOr<std::unique_ptr<Estimator>> ParticleFilter::Create(std::shared_ptr<const SiteMap> map,
                                                             const DeviceConfig& cfg) {
-  LOCD_RETURN_IF_ERROR(ValidateRfidSetup(map.get(), cfg));
-  if (cfg.filter.particles < 1 || cfg.filter.particles > kMaxParticles)
-    return Status::InvalidArgument("filter.particles: must be in [1, " + std::to_string(kMaxParticles) + "], got " +
-                                   std::to_string(cfg.filter.particles));
+  LOCD_RETURN_IF_ERROR(ValidateRfidSetup(map.get(), cfg));  // with the particle count
   LOCD_ASSIGN_OR_RETURN(DetectionRegion region, DetectionRegion::Create(cfg.reader));
   return std::unique_ptr<Estimator>(new ParticleFilter(std::move(map), cfg, region));
 }

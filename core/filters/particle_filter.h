@@ -69,6 +69,7 @@
 #include "core/common/geometry.h"
 #include "core/filters/device_config.h"
 #include "core/filters/estimator.h"
+#include "core/filters/filter_spec.h"
 #include "core/filters/global_localization.h"
 #include "core/filters/innovation_monitor.h"
 #include "core/filters/pf_random.h"
@@ -86,7 +87,7 @@ class ParticleFilter final : public Estimator {
     int64_t reinits = 0;          // re-initializations in a detection region
     int64_t ignored_negative = 0; // cycles whose "seen nothing" factors were dropped
   };
-  static constexpr int kMaxParticles = 1'000'000;
+  static constexpr int kMaxParticles = locd::kMaxParticles;  // core/filters/filter_spec.h
   // Tags around the cloud past which a "seen nothing" update is skipped (see Correct).
   static constexpr size_t kMaxNegativeTags = 256;
 

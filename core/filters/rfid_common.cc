@@ -1,32 +1,20 @@
 #include "core/filters/rfid_common.h"
 
-#include <Eigen/Cholesky>
+#include <algorithm>
 #include <cmath>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "core/models/detection_region.h"
 
 namespace locd {
 
 Status ValidateRfidSetup(const SiteMap* map, const DeviceConfig& cfg) {
+  LOCD_RETURN_IF_ERROR(ValidateDeviceConfig(cfg));
   if (map == nullptr) return Status::FailedPrecondition("no site map");
   if (map->tags().empty()) return Status::FailedPrecondition("site map has no RFID tags");
-  auto region = DetectionRegion::Create(cfg.reader);
-  if (!region.ok()) return region.status();
-  const Mat2& R = cfg.reader.R;
-  if (!R.allFinite()) return Status::InvalidArgument("reader.R: not finite");
-  if (std::fabs(R(0, 1) - R(1, 0)) > 1e-12 * (1.0 + R.cwiseAbs().maxCoeff()))
-    return Status::InvalidArgument("reader.R: not symmetric");
-  Eigen::LLT<Mat2> llt(R);
-  if (llt.info() != Eigen::Success || !(R(0, 0) > 0) || !(R(1, 1) > 0))
-    return Status::InvalidArgument("reader.R: not positive definite");
-  const auto& a = cfg.odometry.alpha;
-  for (int r = 0; r < a.rows(); ++r)
-    for (int c = 0; c < a.cols(); ++c)
-      if (!std::isfinite(a(r, c)) || a(r, c) < 0)
-        return Status::InvalidArgument("odometry.alpha(" + std::to_string(r) + "," + std::to_string(c) +
-                                       "): must be finite and >= 0");
-  return Status::Ok();
+  return DetectionRegion::Create(cfg.reader).status();
 }
 
 Status ValidateIncrement(const OdometryIncrement& u) {
@@ -38,16 +26,34 @@ Status ValidateIncrement(const OdometryIncrement& u) {
 }
 
 Status ValidateScan(const RfidScan& z, size_t num_tags) {
+  auto duplicate = [&](size_t k) {
+    return Status::InvalidArgument("rfid.tags[" + std::to_string(k) + "]: duplicate tag index " +
+                                   std::to_string(z.tags[k]));
+  };
   for (size_t k = 0; k < z.tags.size(); ++k) {
     if (z.tags[k] >= num_tags)
       return Status::InvalidArgument("rfid.tags[" + std::to_string(k) + "]: tag index " +
                                      std::to_string(z.tags[k]) + " out of range (map has " +
                                      std::to_string(num_tags) + " tags)");
-    for (size_t j = 0; j < k; ++j)
-      if (z.tags[j] == z.tags[k])
-        return Status::InvalidArgument("rfid.tags[" + std::to_string(k) + "]: duplicate tag index " +
-                                       std::to_string(z.tags[k]));
   }
+  // A scan holds one to a few tags: pairwise below 16, sorted (n log n) above, so a scan of
+  // kMaxTagsPerScan tags costs microseconds, not a quadratic half million comparisons.
+  constexpr size_t kPairwise = 16;
+  if (z.tags.size() <= kPairwise) {
+    for (size_t k = 1; k < z.tags.size(); ++k)
+      for (size_t j = 0; j < k; ++j)
+        if (z.tags[j] == z.tags[k]) return duplicate(k);
+    return Status::Ok();
+  }
+  std::vector<std::pair<size_t, size_t>> sorted;  // (tag, position)
+  sorted.reserve(z.tags.size());
+  for (size_t k = 0; k < z.tags.size(); ++k) sorted.emplace_back(z.tags[k], k);
+  std::sort(sorted.begin(), sorted.end());
+  size_t first_dup = z.tags.size();
+  for (size_t i = 1; i < sorted.size(); ++i)
+    if (sorted[i].first == sorted[i - 1].first) first_dup = std::min(first_dup, sorted[i].second);
+  // The same index as the pairwise check reports: the first position that repeats an earlier tag.
+  if (first_dup < z.tags.size()) return duplicate(first_dup);
   return Status::Ok();
 }
 

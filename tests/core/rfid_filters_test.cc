@@ -79,7 +79,7 @@ TEST_P(RfidFilters, CreateChecksMapAndConfig) {
   c.reader.R << 1e-4, 0, 0, -1e-4;  // not positive definite
   auto bad_r = k.create(map_, c);
   EXPECT_EQ(bad_r.status().code(), StatusCode::kInvalidArgument);
-  EXPECT_NE(bad_r.status().message().find("reader.R"), std::string::npos);
+  EXPECT_NE(bad_r.status().message().find("rfid_reader.measurement_covariance"), std::string::npos);
   c = Cfg(k.name);
   c.reader.R << 1e-4, 1e-5, 0, 1e-4;  // not symmetric
   EXPECT_EQ(k.create(map_, c).status().code(), StatusCode::kInvalidArgument);

@@ -2,7 +2,7 @@
 // recovery decodes the log tail (server/recovery.cc Recover, step 3), without the store:
 // - a batch: every event through convert::EventFromProto, then Resolve() against the site's
 //   map (what the device pipeline does with a replayed batch);
-// - Install / Rebind: convert::DeviceSpecFromProto, the catalog's ValidateDeviceConfig and the
+// - Install / Rebind: convert::DeviceSpecFromProto, the catalog's ValidateServerDeviceConfig and the
 //   estimator factory over the map (what recovery builds for the device);
 // A record that does not decode must give an error, never a crash.
 //
@@ -33,7 +33,7 @@ void DecodeSpec(const v1::Device& proto, const std::shared_ptr<const SiteMap>& m
   auto back = convert::DeviceSpecFromProto(again);
   FUZZ_CHECK(back.ok(), "re-encoded spec does not decode: " + back.status().ToString());
   FUZZ_CHECK(SpecBytes(*back) == SpecBytes(*spec), "spec round trip differs");
-  if (!server::ValidateDeviceConfig(spec->config).ok()) return;
+  if (!server::ValidateServerDeviceConfig(spec->config).ok()) return;
   if (spec->config.filter.particles > kMaxParticles) return;
   auto est = MakeEstimator(spec->config, map);
   if (est.ok()) FUZZ_CHECK(*est != nullptr, "null estimator");
