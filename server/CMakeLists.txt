@@ -9,6 +9,9 @@ find_package(RocksDB REQUIRED)
 find_package(prometheus-cpp CONFIG REQUIRED)
 find_package(civetweb CONFIG REQUIRED)
 
+# The web map's static files, embedded (server/web/).
+add_subdirectory(web)
+
 add_library(locd_server STATIC)
 target_sources(locd_server PRIVATE
   names.cc
@@ -41,5 +44,5 @@ target_include_directories(locd_server PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_features(locd_server PUBLIC cxx_std_20)
 target_link_libraries(locd_server
   PUBLIC locd_core locd_filters locd_proto locd_convert gRPC::grpc++ spdlog::spdlog Threads::Threads
-  PRIVATE gRPC::grpc++_reflection OpenSSL::Crypto yaml-cpp RocksDB::rocksdb prometheus-cpp::core civetweb::civetweb
+  PRIVATE gRPC::grpc++_reflection OpenSSL::Crypto yaml-cpp RocksDB::rocksdb prometheus-cpp::core civetweb::civetweb locd_web_assets
           locd_warnings)

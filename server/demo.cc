@@ -1,5 +1,6 @@
 #include "server/demo.h"
 
+#include <cctype>
 #include <random>
 
 #include "server/auth.h"
@@ -60,6 +61,13 @@ StatusOr<DemoSetup> ProvisionDemo(LocdServer& server, const DemoOptions& o) {
   s.site = o.site;
   s.site_name = SiteResource(o.tenant, o.site);
   s.map = DemoMap();
+  if (server.http_port() > 0) {
+    // The host of --http-listen with the bound port (port 0 picks one); a wildcard host is
+    // reached on loopback.
+    std::string host = server.options().http_listen.substr(0, server.options().http_listen.rfind(':'));
+    if (host == "0.0.0.0" || host == "[::]" || host == "*") host = "127.0.0.1";
+    s.http_address = host + ":" + std::to_string(server.http_port());
+  }
   Catalog& cat = server.catalog();
   // With a data dir the demo's state persists: a restart finds it and reuses it.
   auto exists = [](const Status& st) { return st.ok() || st.code() == StatusCode::kAlreadyExists; };
@@ -98,6 +106,31 @@ StatusOr<DemoSetup> ProvisionDemo(LocdServer& server, const DemoOptions& o) {
   return s;
 }
 
+namespace {
+
+// RFC 3986 percent-encoding of everything but the unreserved characters.
+std::string PercentEncode(const std::string& in) {
+  static const char* kHex = "0123456789ABCDEF";
+  std::string out;
+  for (const unsigned char c : in) {
+    if (std::isalnum(c) || c == '-' || c == '_' || c == '.' || c == '~') {
+      out += static_cast<char>(c);
+    } else {
+      out += '%';
+      out += kHex[c >> 4];
+      out += kHex[c & 15];
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+std::string DemoMapUrl(const DemoSetup& s) {
+  if (s.http_address.empty()) return "";
+  return "http://" + s.http_address + "/#key=" + PercentEncode(s.key) + "&site=" + PercentEncode(s.site);
+}
+
 std::string DemoBanner(const DemoSetup& s) {
   std::string first_vehicle = "agv-1";
   for (const auto& d : s.devices)
@@ -110,6 +143,10 @@ std::string DemoBanner(const DemoSetup& s) {
   out += "  address: " + s.address + "\n";
   out += "  key:     " + s.key + "\n";
   out += "  site:    " + s.site_name + " (" + std::to_string(s.devices.size()) + " devices)\n";
+  if (!s.http_address.empty())
+    out += "  map:     " + DemoMapUrl(s) + "   (open in a browser: the live web map)\n";
+  else
+    out += "  map:     not served (start with --http-listen 127.0.0.1:9464 for the live web map)\n";
   out += "try:\n";
   out += "  locctl --server " + s.address + " --key " + s.key + " list " + s.site_name + "\n";
   out += "  locctl --server " + s.address + " --key " + s.key + " watch " + s.site_name + "\n";

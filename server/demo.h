@@ -41,6 +41,7 @@ struct DemoSetup {
   std::string site;       // "warehouse"
   std::string site_name;  // "tenants/demo/sites/warehouse"
   std::string key;        // admin key of the demo tenant (admin role: ingest + read + admin)
+  std::string http_address;  // "HOST:PORT" of the web map (--http-listen, real port); "" without it
   SiteMapSpec map;        // the map the fleet must simulate on (40 m x 30 m floor)
   std::vector<DemoDevice> devices;
 };
@@ -53,7 +54,13 @@ StatusOr<DemoSetup> ProvisionDemo(LocdServer& server, const DemoOptions& options
 // (storage areas constraining v_x), zones "dock", "aisle-1".."aisle-3", "charging".
 SiteMapSpec DemoMap();
 
-// The text `locd --demo` prints: address, key and three locctl commands to try.
+// The web map's URL for `setup`: "http://HOST:PORT/#key=KEY&site=SITE" (key and site
+// percent-encoded); "" when setup.http_address is empty.
+std::string DemoMapUrl(const DemoSetup& setup);
+
+// The text `locd --demo` prints: address, key, the web map's ready-to-open URL (with
+// --http-listen: http://HOST:PORT/#key=...&site=..., the key in the fragment, which the browser
+// never sends) and three locctl commands to try.
 std::string DemoBanner(const DemoSetup& setup);
 
 }  // namespace locd::server

@@ -17,6 +17,7 @@
 #include "server/fair_executor.h"
 #include "server/stream_registry.h"
 #include "server/watch_hub.h"
+#include "server/web/web_assets.h"
 
 #include "core/filters/factory.h"
 
@@ -212,6 +213,12 @@ Status LocdServer::Start() {
       return HttpResponse{200, "text/plain; version=0.0.4; charset=utf-8",
                           metrics_->RenderText(*catalog_, store_.get(), ready_.load(std::memory_order_acquire))};
     });
+    // The web map: its embedded static files ("/", "/app.js", "/app.css"; server/web/). They
+    // hold no secret; the page asks for the API key and sends it as a bearer header.
+    for (const web::WebAsset& a : web::WebAssets())
+      http_->Handle(std::string(a.path), [&a](const HttpRequest&) {
+        return HttpResponse{200, std::string(a.content_type), std::string(a.body)};
+      });
     Status hs = http_->Start();
     if (!hs.ok()) {
       http_.reset();

@@ -25,3 +25,8 @@ locd_add_test(server_bad_input_test SOURCES server/server_bad_input_test.cc LIBS
 locd_add_test(server_metrics_test SOURCES server/server_metrics_test.cc LIBS locd_server locd_client nlohmann_json::nlohmann_json)
 target_compile_definitions(server_metrics_test PRIVATE LOCD_BIN="$<TARGET_FILE:locd>" LOCCTL_BIN="$<TARGET_FILE:locctl>")
 add_dependencies(server_metrics_test locd locctl)
+# The web map's embedded assets served by the real `locd` (curl) and the --demo map URL; the page
+# in a real browser is tests/web.cmake.
+locd_add_test(web_assets_test SOURCES server/web_assets_test.cc LIBS locd_server locd_client locd_web_assets)
+target_compile_definitions(web_assets_test PRIVATE LOCD_BIN="$<TARGET_FILE:locd>")
+add_dependencies(web_assets_test locd)

@@ -97,7 +97,7 @@ int main(int argc, char** argv) {
                server.port(), cfg.server.tls_cert_pem.empty() ? "plaintext" : "TLS", cfg.server.engine.workers,
                cfg.server.engine.pipeline.reorder_window_ns / 1'000'000, Join(AvailableFilterKinds()));
   if (!cfg.server.http_listen.empty())
-    spdlog::info("metrics on http://{}/metrics (port {})", cfg.server.http_listen, server.http_port());
+    spdlog::info("HTTP on {} (port {}): /metrics, the web map at /", cfg.server.http_listen, server.http_port());
 
   std::unique_ptr<locd::demo::DemoFleetRunner> fleet;
   if (cfg.demo) {

@@ -1,0 +1,204 @@
+#!/usr/bin/env node
+// web_map_browser_test: the live web map in a real browser. Starts the real `locd --demo
+// --http-listen 127.0.0.1:0`, opens the URL its banner prints in headless Debian chromium
+// (puppeteer-core) and asserts from the rendered page (window.__locdMap: what the renderer drew)
+// that every demo device is drawn on the canvas and moves, that the key left the address bar
+// and never appeared in a request URL, that a click shows a device's details with its stats,
+// that the history slider shows every device at a past time and "live" returns, and that a
+// wrong key shows the login box (and the right key typed into it opens the map). Writes a
+// screenshot (--screenshot; docs/web_map.png is one).
+//
+//   node tests/web/map_test.js --locd build/server/locd --screenshot build/web_map.png
+'use strict';
+const { spawn } = require('child_process');
+const fs = require('fs');
+const path = require('path');
+const { launch, waitFor } = require('./browser');
+
+function args() {
+  const a = { locd: '', screenshot: '', log: '' };
+  for (let i = 2; i < process.argv.length; i++) {
+    const k = process.argv[i].replace(/^--/, '');
+    if (!(k in a) || i + 1 >= process.argv.length) throw new Error(`usage: map_test.js --locd PATH [--screenshot FILE] [--log FILE] (bad '${process.argv[i]}')`);
+    a[k] = process.argv[++i];
+  }
+  if (!a.locd) throw new Error('--locd PATH is required');
+  return a;
+}
+
+const failures = [];
+function check(cond, what) {
+  console.log(`${cond ? 'ok  ' : 'FAIL'} ${what}`);
+  if (!cond) failures.push(what);
+}
+
+// Starts locd --demo and resolves with {proc, url, devices} once the banner is printed.
+function startLocd(bin, logFile) {
+  const adminKey = 'locd_admin_' + Math.random().toString(16).slice(2).padEnd(16, '0');
+  const proc = spawn(bin, ['--demo', '--listen', '127.0.0.1:0', '--http-listen', '127.0.0.1:0', '--admin-key', adminKey, '--log-level', 'warn'], {
+    stdio: ['ignore', 'pipe', 'pipe'],
+  });
+  const log = logFile ? fs.createWriteStream(logFile) : null;
+  let out = '';
+  return new Promise((resolve, reject) => {
+    const timer = setTimeout(() => reject(new Error(`locd printed no map URL within 60 s; output:\n${out}`)), 60000);
+    const onData = (d) => {
+      out += d.toString();
+      if (log) log.write(d);
+      const m = /map:\s+(http:\/\/\S+)/.exec(out);
+      const n = /site:\s+\S+ \((\d+) devices\)/.exec(out);
+      if (m && n) {
+        clearTimeout(timer);
+        resolve({ proc, url: m[1], deviceCount: Number(n[1]) });
+      }
+    };
+    proc.stdout.on('data', onData);
+    proc.stderr.on('data', onData);
+    proc.on('exit', (code) => { clearTimeout(timer); reject(new Error(`locd exited (${code}) before its banner; output:\n${out}`)); });
+  });
+}
+
+function stopLocd(proc) {
+  return new Promise((resolve) => {
+    if (proc.exitCode !== null) return resolve(proc.exitCode);
+    const kill = setTimeout(() => proc.kill('SIGKILL'), 20000);
+    proc.removeAllListeners('exit');
+    proc.on('exit', (code) => { clearTimeout(kill); resolve(code); });
+    proc.kill('SIGTERM');
+  });
+}
+
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+async function main() {
+  const a = args();
+  const { proc, url, deviceCount } = await startLocd(a.locd, a.log);
+  let browser;
+  try {
+    const u = new URL(url);
+    const frag = new URLSearchParams(u.hash.slice(1));
+    const key = frag.get('key');
+    const site = frag.get('site');
+    check(!!key && !!site, `the banner prints the map URL with key and site in the fragment: ${u.origin}/#key=…&site=${site}`);
+    // The expected devices, from the API itself (the same key).
+    const principal = await (await fetch(`${u.origin}/v1/principal`, { headers: { Authorization: `Bearer ${key}` } })).json();
+    const devRes = await (await fetch(`${u.origin}/v1/tenants/${principal.tenant}/sites/${site}/devices`, { headers: { Authorization: `Bearer ${key}` } })).json();
+    const expected = (devRes.devices || []).map((d) => d.name.split('/').pop()).sort();
+    check(expected.length === deviceCount && deviceCount > 0, `the API lists the ${deviceCount} demo devices: ${expected.join(', ')}`);
+
+    browser = await launch();
+    const page = await browser.newPage();
+    const pageErrors = [];
+    const requests = [];
+    page.on('pageerror', (e) => pageErrors.push(e.message));
+    page.on('console', (m) => { if (m.type() === 'error') pageErrors.push(`console: ${m.text()}`); });
+    page.on('request', (r) => requests.push({ url: r.url(), auth: r.headers().authorization || '' }));
+    await page.goto(url, { waitUntil: 'load' });
+    await waitFor('the map to go live', () => page.evaluate(() => window.__locdMap && window.__locdMap.phase === 'live'), 30000);
+
+    const loc = await page.evaluate(() => location.href);
+    check(!loc.includes(key) && !loc.includes('key='), `the key is removed from the address bar (now ${loc})`);
+    const apiReqs = requests.filter((r) => new URL(r.url).pathname.startsWith('/v1/'));
+    check(requests.every((r) => !r.url.includes(key)), `no request URL carries the key (${requests.length} requests)`);
+    check(apiReqs.length > 0 && apiReqs.every((r) => r.auth === `Bearer ${key}`), `every API request sends it as a bearer header (${apiReqs.length})`);
+
+    // Every device drawn on the canvas, tracking.
+    const drawnAll = await waitFor('every demo device drawn and tracking', async () => {
+      const s = await page.evaluate(() => ({ d: window.__locdMap.devices(), v: window.__locdMap.view(), f: window.__locdMap.frame }));
+      const byId = new Map(s.d.map((d) => [d.id, d]));
+      const ok = expected.every((id) => {
+        const d = byId.get(id);
+        return d && d.status === 'TRACK_STATUS_TRACKING' && d.drawnFrame > 0 && d.sx >= 0 && d.sx <= s.v.w && d.sy >= 0 && d.sy <= s.v.h;
+      });
+      return ok ? s : null;
+    }, 90000, 250);
+    check(true, `every demo device is drawn inside the canvas while tracking (frame ${drawnAll.f})`);
+    const start = new Map(drawnAll.d.map((d) => [d.id, d]));
+
+    // ... and moves: its drawn position changes (bounded wait).
+    const moved = await waitFor('every demo device to move on the canvas', async () => {
+      const d = await page.evaluate(() => window.__locdMap.devices());
+      const dist = new Map(d.map((x) => {
+        const s = start.get(x.id);
+        return [x.id, s ? Math.hypot(x.drawnX - s.drawnX, x.drawnY - s.drawnY) : 0];
+      }));
+      return expected.every((id) => dist.get(id) > 0.1) ? dist : null;
+    }, 60000, 250);
+    check(true, `every demo device moved on the canvas: ${expected.map((id) => `${id} ${moved.get(id).toFixed(2)} m`).join(', ')}`);
+    const rows = await page.$$eval('#dev-list .row', (r) => r.map((x) => x.dataset.id));
+    check(expected.every((id) => rows.includes(id)), `the device list shows every device (${rows.length} rows)`);
+
+    // A click on a device opens its details with covariance and stats.
+    const target = expected[0];
+    const box = await page.$eval('#map', (c) => { const r = c.getBoundingClientRect(); return { x: r.left, y: r.top }; });
+    const pos = await page.evaluate((id) => window.__locdMap.devices().find((d) => d.id === id), target);
+    await page.mouse.click(box.x + pos.sx, box.y + pos.sy);
+    await waitFor(`the details of ${target}`, async () => {
+      const s = await page.evaluate(() => ({
+        sel: window.__locdMap.selected,
+        hidden: document.getElementById('details').hidden,
+        body: document.getElementById('d-body').textContent,
+        title: document.getElementById('d-title').textContent,
+      }));
+      return s.sel && !s.hidden && s.title.includes(s.sel) && s.body.includes('covariance') && s.body.includes('events applied') ? s : null;
+    }, 15000);
+    const sel = await page.evaluate(() => window.__locdMap.selected);
+    check(!!sel, `a click on the canvas selects ${sel} and shows its details (covariance, stats)`);
+    await sleep(1500); // a little trail behind every device for the picture
+    if (a.screenshot) {
+      fs.mkdirSync(path.dirname(path.resolve(a.screenshot)), { recursive: true });
+      await page.screenshot({ path: a.screenshot });
+      check(fs.statSync(a.screenshot).size > 10000, `screenshot written: ${a.screenshot}`);
+    }
+
+    // History: the slider shows every device at a past time (poses?time=), "live" returns.
+    await sleep(3000); // some history to look back on
+    await page.evaluate(() => {
+      const s = document.getElementById('hist-slider');
+      s.value = '995';
+      s.dispatchEvent(new Event('input', { bubbles: true }));
+    });
+    const hist = await waitFor('the history view', async () => {
+      const s = await page.evaluate(() => ({ mode: window.__locdMap.mode, d: window.__locdMap.devices(), label: document.getElementById('hist-label').textContent }));
+      return s.mode === 'history' && s.d.length > 0 && !s.label.endsWith('…') && s.d.every((d) => d.drawnFrame > 0) ? s : null;
+    }, 20000);
+    const histIds = hist.d.map((d) => d.id).sort();
+    check(expected.every((id) => histIds.includes(id)), `the history slider draws every device at a past time (${hist.label})`);
+    await page.click('#live-btn');
+    await waitFor('live again', () => page.evaluate(() => window.__locdMap.mode === 'live' && window.__locdMap.phase === 'live'), 5000);
+    check(true, 'the live button returns to the live view');
+    check(pageErrors.length === 0, `no page errors${pageErrors.length ? ': ' + pageErrors.join(' | ') : ''}`);
+
+    // A wrong key shows the login box; the right key typed into it opens the map.
+    const page2 = await browser.newPage();
+    const errors2 = [];
+    page2.on('pageerror', (e) => errors2.push(e.message));
+    await page2.goto(`${u.origin}/#key=locd_wrong_key_0123456789&site=${site}`, { waitUntil: 'load' });
+    const login = await waitFor('the login box', () => page2.evaluate(() => {
+      const l = document.getElementById('login');
+      return window.__locdMap && window.__locdMap.phase === 'login' && !l.hidden && getComputedStyle(l).display !== 'none'
+        ? { error: document.getElementById('login-error').textContent, href: location.href } : null;
+    }), 15000);
+    check(/refused/.test(login.error), `a wrong key shows the login box: "${login.error}"`);
+    check(!login.href.includes('wrong'), `the wrong key is removed from the address bar too (${login.href})`);
+    await page2.type('#login-key', key);
+    await page2.click('#login-form button[type=submit]');
+    await waitFor('the map after logging in', () => page2.evaluate(() => window.__locdMap.phase === 'live' && window.__locdMap.devices().length > 0), 30000);
+    check(true, 'the right key typed into the login box opens the map');
+    check(errors2.length === 0, `no page errors on the login page${errors2.length ? ': ' + errors2.join(' | ') : ''}`);
+  } finally {
+    if (browser) await browser.close().catch(() => {});
+    const code = await stopLocd(proc);
+    check(code === 0, `locd stopped cleanly on SIGTERM (exit ${code})`);
+  }
+  if (failures.length) {
+    console.log(`\n${failures.length} check(s) failed`);
+    process.exit(1);
+  }
+  console.log('\nweb map browser test passed');
+}
+
+main().catch((e) => {
+  console.error(`FAIL ${e.stack || e.message}`);
+  process.exit(1);
+});
