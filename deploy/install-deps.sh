@@ -12,7 +12,8 @@ test=(libgtest-dev libgmock-dev libbenchmark-dev
       clang-14 libclang-rt-14-dev  # clang: tests/fuzz (libFuzzer), tests/thread_safety_check.sh
       curl                         # tests/server/server_metrics_test.cc scrapes /metrics with it
       python3-yaml                 # tests/deploy/k8s_manifests_test.py
-      nginx)                       # deploy/scale-out-test.sh: the tenant-routing proxy (grpc_pass)
+      nginx                        # deploy/scale-out-test.sh: the tenant-routing proxy (grpc_pass)
+      chromium fonts-dejavu-core)  # tests/web: the web map in headless chromium (web_map_browser_test)
 case "${LOCD_DEPS:-all}" in
   build) pkgs=("${build[@]}") ;;
   all) pkgs=("${build[@]}" "${test[@]}") ;;
@@ -22,6 +23,12 @@ missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
+# tests/web/run.sh: node and npm (npm ci installs puppeteer-core, which drives chromium). By
+# command, not by package: a node from elsewhere (e.g. with its own npm) is kept as it is.
+if [ "${LOCD_DEPS:-all}" = all ]; then
+  command -v node >/dev/null || missing+=(nodejs)
+  command -v npm >/dev/null || missing+=(npm)
+fi
 if ((${#missing[@]})); then
   echo "install-deps: installing ${missing[*]}" >&2
   SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
