@@ -1385,7 +1385,9 @@
       return [...shown().values()].map((d) => ({
         id: d.id, x: d.x, y: d.y, theta: d.theta, status: d.status, kind: d.kind, stale: isStale(d),
         sx: d.sx, sy: d.sy, drawnFrame: d.drawnFrame, drawnX: d.drawnX, drawnY: d.drawnY, updates: d.updates,
-        ellipse: d.ell,
+        ellipse: d.ell, trailPoints: d.trailN || 0,
+        // The server's own 95 % radius of the same covariance (VDA 5050 deviationRange).
+        deviationRange: d.pose && d.pose.vda5050 ? num(d.pose.vda5050.deviationRange) : null,
       }));
     },
     view() { return { cx: V.cx, cy: V.cy, scale: V.scale, w: V.w, h: V.h }; },

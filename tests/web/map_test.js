@@ -125,6 +125,14 @@ async function main() {
       return expected.every((id) => dist.get(id) > 0.1) ? dist : null;
     }, 60000, 250);
     check(true, `every demo device moved on the canvas: ${expected.map((id) => `${id} ${moved.get(id).toFixed(2)} m`).join(', ')}`);
+    // The drawn 95 % ellipse (chi-square 2 dof from the 2x2 position covariance) has the
+    // server's 95 % radius (VDA 5050 deviationRange = 2.4477 sqrt(largest eigenvalue)) as its
+    // major semi-axis; and every moving device trails its last positions.
+    const now = await page.evaluate(() => window.__locdMap.devices());
+    const ellOk = now.filter((d) => expected.includes(d.id)).every((d) =>
+      d.ellipse && d.deviationRange > 0 && Math.abs(d.ellipse.r1 - d.deviationRange) <= 1e-3 * Math.max(1, d.deviationRange) && d.ellipse.r2 <= d.ellipse.r1);
+    check(ellOk, `every device's ellipse matches the server's 95 % radius: ${now.map((d) => `${d.id} ${d.ellipse ? d.ellipse.r1.toFixed(3) : '-'}/${d.deviationRange}`).join(', ')}`);
+    check(now.filter((d) => expected.includes(d.id)).every((d) => d.trailPoints >= 2), `every device draws a trail (${now.map((d) => d.trailPoints).join(', ')} points)`);
     const rows = await page.$$eval('#dev-list .row', (r) => r.map((x) => x.dataset.id));
     check(expected.every((id) => rows.includes(id)), `the device list shows every device (${rows.length} rows)`);
 
@@ -144,6 +152,12 @@ async function main() {
     }, 15000);
     const sel = await page.evaluate(() => window.__locdMap.selected);
     check(!!sel, `a click on the canvas selects ${sel} and shows its details (covariance, stats)`);
+    // The zone-event feed: the demo's devices drive through the dock, the aisles and charging.
+    const feed = await waitFor('a zone event in the feed', async () => {
+      const f = await page.evaluate(() => ({ events: window.__locdMap.feed(), items: document.querySelectorAll('#feed li').length }));
+      return f.events.length > 0 && f.items === f.events.length ? f : null;
+    }, 90000, 500);
+    check(true, `the zone-event feed lists the stream's zone events (${feed.items}, e.g. ${feed.events[0].device} ${feed.events[0].enter ? 'entered' : 'left'} ${feed.events[0].zone})`);
     await sleep(1500); // a little trail behind every device for the picture
     if (a.screenshot) {
       fs.mkdirSync(path.dirname(path.resolve(a.screenshot)), { recursive: true });
