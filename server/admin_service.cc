@@ -12,6 +12,7 @@
 #include "server/names.h"
 #include "server/ordering.h"
 #include "server/raw_call.h"
+#include "server/reads.h"
 #include "server/services.h"
 
 #include "core/calib/rssi_calibration.h"
@@ -53,6 +54,88 @@ Status CheckFinite(double v, const char* field) {
   return Status::Ok();
 }
 
+}  // namespace
+
+namespace reads {
+
+Status GetTenant(const ServiceEnv& env, const Caller& caller, const v1::GetTenantRequest& req, v1::Tenant* resp) {
+  LOCD_ASSIGN_OR_RETURN(std::string t, ParseTenantName(req.name(), "name"));
+  LOCD_RETURN_IF_ERROR(Authorize(caller, t, Access::kRead));
+  LOCD_ASSIGN_OR_RETURN(TenantInfo info, env.catalog->GetTenant(t));
+  FillTenant(info, resp);
+  return Status::Ok();
+}
+
+Status ListTenants(const ServiceEnv& env, const Caller& caller, const v1::ListTenantsRequest& req,
+                     v1::ListTenantsResponse* resp) {
+  LOCD_ASSIGN_OR_RETURN(Principal p, caller.principal);
+  std::vector<TenantInfo> all = env.catalog->ListTenants();
+  if (!p.global) {
+    LOCD_RETURN_IF_ERROR(CheckAccess(p, p.tenant, Access::kRead));
+    std::erase_if(all, [&](const TenantInfo& t) { return t.id != p.tenant; });
+  }
+  std::string next;
+  LOCD_RETURN_IF_ERROR(Paginate(&all, req.page_size(), req.page_token(),
+                                [](const TenantInfo& t) { return t.id; }, &next));
+  for (const auto& t : all) FillTenant(t, resp->add_tenants());
+  resp->set_next_page_token(next);
+  return Status::Ok();
+}
+
+Status GetSite(const ServiceEnv& env, const Caller& caller, const v1::GetSiteRequest& req, v1::Site* resp) {
+  LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteName(req.name(), "name"));
+  LOCD_RETURN_IF_ERROR(Authorize(caller, n.tenant, Access::kRead));
+  LOCD_ASSIGN_OR_RETURN(auto site, env.catalog->FindSite(n.tenant, n.site));
+  FillSite(site->info(), resp);
+  return Status::Ok();
+}
+
+Status ListSites(const ServiceEnv& env, const Caller& caller, const v1::ListSitesRequest& req, v1::ListSitesResponse* resp) {
+  LOCD_ASSIGN_OR_RETURN(std::string t, ParseTenantName(req.parent(), "parent"));
+  LOCD_RETURN_IF_ERROR(Authorize(caller, t, Access::kRead));
+  LOCD_ASSIGN_OR_RETURN(std::vector<SiteInfo> sites, env.catalog->ListSites(t));
+  std::string next;
+  LOCD_RETURN_IF_ERROR(Paginate(&sites, req.page_size(), req.page_token(),
+                                [](const SiteInfo& s) { return s.id; }, &next));
+  for (const auto& s : sites) FillSite(s, resp->add_sites());
+  resp->set_next_page_token(next);
+  return Status::Ok();
+}
+
+Status GetSiteMap(const ServiceEnv& env, const Caller& caller, const v1::GetSiteMapRequest& req, v1::SiteMap* resp) {
+  LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteMapName(req.name(), "name"));
+  LOCD_RETURN_IF_ERROR(Authorize(caller, n.tenant, Access::kRead));
+  LOCD_ASSIGN_OR_RETURN(auto site, env.catalog->FindSite(n.tenant, n.site));
+  SiteMapToProto(n.tenant, n.site, site->map(), resp);
+  return Status::Ok();
+}
+
+Status GetDevice(const ServiceEnv& env, const Caller& caller, const v1::GetDeviceRequest& req, v1::Device* resp) {
+  LOCD_ASSIGN_OR_RETURN(auto dev, FindDevice(env, caller, req.name(), "name", Access::kRead));
+  DeviceToProto(*dev, dev->spec(), dev->update_ns(), resp);
+  return Status::Ok();
+}
+
+Status ListDevices(const ServiceEnv& env, const Caller& caller, const v1::ListDevicesRequest& req,
+                     v1::ListDevicesResponse* resp) {
+  LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteName(req.parent(), "parent"));
+  LOCD_RETURN_IF_ERROR(Authorize(caller, n.tenant, Access::kRead));
+  LOCD_ASSIGN_OR_RETURN(auto site, env.catalog->FindSite(n.tenant, n.site));
+  auto devices = site->Devices();
+  if (req.kind() != v1::DEVICE_KIND_UNSPECIFIED)
+    std::erase_if(devices, [&](const std::shared_ptr<Device>& d) { return convert::DeviceKindToProto(d->spec().kind) != req.kind(); });
+  std::string next;
+  LOCD_RETURN_IF_ERROR(Paginate(&devices, req.page_size(), req.page_token(),
+                                [](const std::shared_ptr<Device>& d) { return d->id; }, &next));
+  for (const auto& d : devices) DeviceToProto(*d, d->spec(), d->update_ns(), resp->add_devices());
+  resp->set_next_page_token(next);
+  return Status::Ok();
+}
+
+}  // namespace reads
+
+namespace {
+
 class AdminService final : public RawService<v1::Admin::CallbackService> {
  public:
   explicit AdminService(const ServiceEnv& env) : env_(env) {
@@ -66,20 +149,28 @@ class AdminService final : public RawService<v1::Admin::CallbackService> {
     if (!p.ok()) return c->Done(p.status());                                                             \
     RunAdmin(*p, [this, c] { c->Done(Do##Method(c->ctx(), c->req, &c->resp)); });                       \
   });
+    // The reads are shared with the HTTP API (server/reads.h).
+#define LOCD_READ_UNARY(Method, Req, Resp)                                                               \
+  RegisterRawUnary<Req, Resp>(this, "locd.v1.Admin", #Method, [this](UnaryCall<Req, Resp>* c) {          \
+    Caller caller = CallerOf(c->ctx(), env_);                                                            \
+    if (!caller.principal.ok()) return c->Done(caller.principal.status());                               \
+    const Principal p = *caller.principal;                                                               \
+    RunAdmin(p, [this, c, caller = std::move(caller)] { c->Done(reads::Method(env_, caller, c->req, &c->resp)); }); \
+  });
     LOCD_SYNC_UNARY(CreateTenant, v1::CreateTenantRequest, v1::Tenant)
-    LOCD_SYNC_UNARY(GetTenant, v1::GetTenantRequest, v1::Tenant)
-    LOCD_SYNC_UNARY(ListTenants, v1::ListTenantsRequest, v1::ListTenantsResponse)
+    LOCD_READ_UNARY(GetTenant, v1::GetTenantRequest, v1::Tenant)
+    LOCD_READ_UNARY(ListTenants, v1::ListTenantsRequest, v1::ListTenantsResponse)
     LOCD_SYNC_UNARY(DeleteTenant, v1::DeleteTenantRequest, v1::DeleteResponse)
     LOCD_SYNC_UNARY(SetTenantQuota, v1::SetTenantQuotaRequest, v1::Tenant)
     LOCD_SYNC_UNARY(CreateSite, v1::CreateSiteRequest, v1::Site)
-    LOCD_SYNC_UNARY(GetSite, v1::GetSiteRequest, v1::Site)
-    LOCD_SYNC_UNARY(ListSites, v1::ListSitesRequest, v1::ListSitesResponse)
+    LOCD_READ_UNARY(GetSite, v1::GetSiteRequest, v1::Site)
+    LOCD_READ_UNARY(ListSites, v1::ListSitesRequest, v1::ListSitesResponse)
     LOCD_SYNC_UNARY(DeleteSite, v1::DeleteSiteRequest, v1::DeleteResponse)
-    LOCD_SYNC_UNARY(GetSiteMap, v1::GetSiteMapRequest, v1::SiteMap)
+    LOCD_READ_UNARY(GetSiteMap, v1::GetSiteMapRequest, v1::SiteMap)
     LOCD_SYNC_UNARY(ReplaceSiteMap, v1::ReplaceSiteMapRequest, v1::SiteMap)
     LOCD_SYNC_UNARY(CreateDevice, v1::CreateDeviceRequest, v1::Device)
-    LOCD_SYNC_UNARY(GetDevice, v1::GetDeviceRequest, v1::Device)
-    LOCD_SYNC_UNARY(ListDevices, v1::ListDevicesRequest, v1::ListDevicesResponse)
+    LOCD_READ_UNARY(GetDevice, v1::GetDeviceRequest, v1::Device)
+    LOCD_READ_UNARY(ListDevices, v1::ListDevicesRequest, v1::ListDevicesResponse)
     LOCD_SYNC_UNARY(UpdateDevice, v1::UpdateDeviceRequest, v1::Device)
     LOCD_SYNC_UNARY(DeleteDevice, v1::DeleteDeviceRequest, v1::DeleteResponse)
     LOCD_SYNC_UNARY(CalibrateRssi, v1::CalibrateRssiRequest, v1::CalibrateRssiResponse)
@@ -88,6 +179,7 @@ class AdminService final : public RawService<v1::Admin::CallbackService> {
     LOCD_SYNC_UNARY(DeleteApiKey, v1::DeleteApiKeyRequest, v1::DeleteResponse)
     LOCD_SYNC_UNARY(Backup, v1::BackupRequest, v1::BackupResponse)
 #undef LOCD_SYNC_UNARY
+#undef LOCD_READ_UNARY
     RegisterRawUnary<v1::SetPoseRequest, v1::Pose>(this, "locd.v1.Admin", "SetPose",
                                                    [this](auto* c) { HandleSetPose(c); });
     RegisterRawUnary<v1::ResetDeviceRequest, v1::Pose>(this, "locd.v1.Admin", "ResetDevice",
@@ -160,9 +252,7 @@ class AdminService final : public RawService<v1::Admin::CallbackService> {
 
   StatusOr<std::shared_ptr<Device>> FindDevice(grpc::CallbackServerContext* ctx, const std::string& name,
                                                const char* field, Access access) {
-    LOCD_ASSIGN_OR_RETURN(DeviceName n, ParseDeviceName(name, field));
-    LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, access));
-    return env_.catalog->FindDevice(n.tenant, n.site, n.device);
+    return reads::FindDevice(env_, CallerOf(ctx, env_), name, field, access);
   }
 
   Status PrepareSetPose(grpc::CallbackServerContext* ctx, const v1::SetPoseRequest& req,
@@ -217,28 +307,6 @@ class AdminService final : public RawService<v1::Admin::CallbackService> {
     FillTenant(out, resp);
     return Status::Ok();
   }
-  Status DoGetTenant(grpc::CallbackServerContext* ctx, const v1::GetTenantRequest& req, v1::Tenant* resp) {
-    LOCD_ASSIGN_OR_RETURN(std::string t, ParseTenantName(req.name(), "name"));
-    LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, t, Access::kRead));
-    LOCD_ASSIGN_OR_RETURN(TenantInfo info, env_.catalog->GetTenant(t));
-    FillTenant(info, resp);
-    return Status::Ok();
-  }
-  Status DoListTenants(grpc::CallbackServerContext* ctx, const v1::ListTenantsRequest& req,
-                       v1::ListTenantsResponse* resp) {
-    LOCD_ASSIGN_OR_RETURN(Principal p, Authenticate(ctx, env_));
-    std::vector<TenantInfo> all = env_.catalog->ListTenants();
-    if (!p.global) {
-      LOCD_RETURN_IF_ERROR(CheckAccess(p, p.tenant, Access::kRead));
-      std::erase_if(all, [&](const TenantInfo& t) { return t.id != p.tenant; });
-    }
-    std::string next;
-    LOCD_RETURN_IF_ERROR(Paginate(&all, req.page_size(), req.page_token(),
-                                  [](const TenantInfo& t) { return t.id; }, &next));
-    for (const auto& t : all) FillTenant(t, resp->add_tenants());
-    resp->set_next_page_token(next);
-    return Status::Ok();
-  }
   Status DoDeleteTenant(grpc::CallbackServerContext* ctx, const v1::DeleteTenantRequest& req,
                         v1::DeleteResponse* resp) {
     LOCD_ASSIGN_OR_RETURN(std::string t, ParseTenantName(req.name(), "name"));
@@ -262,24 +330,6 @@ class AdminService final : public RawService<v1::Admin::CallbackService> {
     FillSite(info, resp);
     return Status::Ok();
   }
-  Status DoGetSite(grpc::CallbackServerContext* ctx, const v1::GetSiteRequest& req, v1::Site* resp) {
-    LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteName(req.name(), "name"));
-    LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kRead));
-    LOCD_ASSIGN_OR_RETURN(auto site, env_.catalog->FindSite(n.tenant, n.site));
-    FillSite(site->info(), resp);
-    return Status::Ok();
-  }
-  Status DoListSites(grpc::CallbackServerContext* ctx, const v1::ListSitesRequest& req, v1::ListSitesResponse* resp) {
-    LOCD_ASSIGN_OR_RETURN(std::string t, ParseTenantName(req.parent(), "parent"));
-    LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, t, Access::kRead));
-    LOCD_ASSIGN_OR_RETURN(std::vector<SiteInfo> sites, env_.catalog->ListSites(t));
-    std::string next;
-    LOCD_RETURN_IF_ERROR(Paginate(&sites, req.page_size(), req.page_token(),
-                                  [](const SiteInfo& s) { return s.id; }, &next));
-    for (const auto& s : sites) FillSite(s, resp->add_sites());
-    resp->set_next_page_token(next);
-    return Status::Ok();
-  }
   Status DoDeleteSite(grpc::CallbackServerContext* ctx, const v1::DeleteSiteRequest& req, v1::DeleteResponse* resp) {
     LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteName(req.name(), "name"));
     LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kAdmin));
@@ -289,13 +339,6 @@ class AdminService final : public RawService<v1::Admin::CallbackService> {
   }
 
   // --- maps ---
-  Status DoGetSiteMap(grpc::CallbackServerContext* ctx, const v1::GetSiteMapRequest& req, v1::SiteMap* resp) {
-    LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteMapName(req.name(), "name"));
-    LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kRead));
-    LOCD_ASSIGN_OR_RETURN(auto site, env_.catalog->FindSite(n.tenant, n.site));
-    SiteMapToProto(n.tenant, n.site, site->map(), resp);
-    return Status::Ok();
-  }
   Status DoReplaceSiteMap(grpc::CallbackServerContext* ctx, const v1::ReplaceSiteMapRequest& req,
                           v1::SiteMap* resp) {
     LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteMapName(req.map().name(), "map.name"));
@@ -313,26 +356,6 @@ class AdminService final : public RawService<v1::Admin::CallbackService> {
     LOCD_ASSIGN_OR_RETURN(DeviceSpec spec, convert::DeviceSpecFromProto(req.device()));
     LOCD_ASSIGN_OR_RETURN(DeviceInfo info, env_.catalog->CreateDevice(n.tenant, n.site, req.device_id(), spec));
     DeviceToProto(*info.device, info.spec, info.update_ns, resp);
-    return Status::Ok();
-  }
-  Status DoGetDevice(grpc::CallbackServerContext* ctx, const v1::GetDeviceRequest& req, v1::Device* resp) {
-    LOCD_ASSIGN_OR_RETURN(auto dev, FindDevice(ctx, req.name(), "name", Access::kRead));
-    DeviceToProto(*dev, dev->spec(), dev->update_ns(), resp);
-    return Status::Ok();
-  }
-  Status DoListDevices(grpc::CallbackServerContext* ctx, const v1::ListDevicesRequest& req,
-                       v1::ListDevicesResponse* resp) {
-    LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteName(req.parent(), "parent"));
-    LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kRead));
-    LOCD_ASSIGN_OR_RETURN(auto site, env_.catalog->FindSite(n.tenant, n.site));
-    auto devices = site->Devices();
-    if (req.kind() != v1::DEVICE_KIND_UNSPECIFIED)
-      std::erase_if(devices, [&](const std::shared_ptr<Device>& d) { return convert::DeviceKindToProto(d->spec().kind) != req.kind(); });
-    std::string next;
-    LOCD_RETURN_IF_ERROR(Paginate(&devices, req.page_size(), req.page_token(),
-                                  [](const std::shared_ptr<Device>& d) { return d->id; }, &next));
-    for (const auto& d : devices) DeviceToProto(*d, d->spec(), d->update_ns(), resp->add_devices());
-    resp->set_next_page_token(next);
     return Status::Ok();
   }
   Status DoUpdateDevice(grpc::CallbackServerContext* ctx, const v1::UpdateDeviceRequest& req, v1::Device* resp) {

@@ -117,7 +117,16 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
 
   app.add_option("--listen", s.listen, "HOST:PORT to listen on")->capture_default_str();
   app.add_option("--http-listen", s.http_listen,
-                 "HOST:PORT of the HTTP server (/metrics in the Prometheus text format); default: none");
+                 "HOST:PORT of the HTTP server (/metrics in the Prometheus text format, the JSON API /v1/... and its "
+                 "SSE streams); default: none");
+  app.add_option("--http-threads", s.http_threads, "HTTP worker threads for requests (/metrics, JSON API)")
+      ->check(CLI::Range(1, 256))
+      ->capture_default_str();
+  app.add_option("--http-max-streams", s.http_max_streams,
+                 "concurrent SSE streams (/v1/.../events) of the HTTP server, each holding one more worker thread; "
+                 "beyond it a stream is refused with 429 RESOURCE_EXHAUSTED")
+      ->check(CLI::Range(0, 4096))
+      ->capture_default_str();
   bool allow_plaintext = false;
   app.add_flag("--allow-plaintext", allow_plaintext,
                "serve without TLS on a non-loopback --listen or --http-listen (a mesh or ingress terminates TLS, "
@@ -349,8 +358,8 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
     }
     if (!IsLoopbackListen(s.http_listen) && !allow_plaintext) {
       *message = "locd: --http-listen '" + s.http_listen +
-                 "' is not a loopback address and /metrics has no key: add --allow-plaintext where a network policy "
-                 "keeps the port internal (e.g. to the Prometheus scraper)";
+                 "' is not a loopback address, the HTTP server has no TLS and its JSON API carries API keys: add "
+                 "--allow-plaintext where a mesh or ingress terminates TLS and a network policy keeps the port internal";
       return 2;
     }
   }

@@ -46,12 +46,29 @@ struct ServiceEnv {
   std::function<StatusOr<std::pair<uint64_t, uint64_t>>(const std::string&)> backup;
 };
 
-// Authenticates the caller from "authorization: Bearer <key>". Without a header:
+// Who is calling: the outcome of authenticating the request's "authorization: Bearer <key>"
+// and its optional "x-tenant" header. Built once per request from gRPC metadata (CallerOf) or
+// HTTP headers (CallerFromHeaders, server/http_api.cc); the read logic shared by both APIs
+// (server/reads.h) takes it. A failed authentication is kept, not returned at once, so that a
+// request's own field errors are reported in the same order by both APIs.
+struct Caller {
+  StatusOr<Principal> principal = Status::Unauthenticated("no credentials");
+  std::string x_tenant;  // "" = no header
+};
+
+// `authorization`: the header's value, null if the header is absent. Without a header:
 // UNAUTHENTICATED, unless insecure_dev (then a global principal). A presented key is always
-// checked, also in insecure-dev mode.
+// checked, also in insecure-dev mode. UNAVAILABLE while the server recovers its state.
+Caller CallerFromHeaders(const std::string* authorization, std::string x_tenant, const ServiceEnv& env);
+// The caller of a gRPC call (its metadata).
+Caller CallerOf(const grpc::CallbackServerContext* ctx, const ServiceEnv& env);
+
+// CallerOf(ctx, env).principal.
 StatusOr<Principal> Authenticate(const grpc::CallbackServerContext* ctx, const ServiceEnv& env);
 
-// Authenticate + the optional "x-tenant" header must match `tenant` + CheckAccess.
+// The caller is authenticated, its x-tenant header (if any) matches `tenant`, and CheckAccess.
+Status Authorize(const Caller& caller, const std::string& tenant, Access access, Principal* principal = nullptr);
+// Authorize(CallerOf(ctx, env), ...).
 Status Authorize(const grpc::CallbackServerContext* ctx, const ServiceEnv& env, const std::string& tenant,
                  Access access, Principal* principal = nullptr);
 

@@ -1,35 +1,127 @@
 #include "server/http_server.h"
 
 #include <civetweb.h>
+#include <netdb.h>
+#include <strings.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
+#include <chrono>
 #include <cstring>
 #include <string_view>
+#include <thread>
 
 namespace locd::server {
 
 namespace {
 
-const char* ReasonPhrase(int status) {
+std::string ExtraHeaders(const HttpResponse& r) {
+  std::string h;
+  for (const auto& [k, v] : r.headers) h += k + ": " + v + "\r\n";
+  return h;
+}
+
+void Send(mg_connection* conn, const HttpResponse& r, bool head, const std::string& extra_headers = "") {
+  mg_printf(conn,
+            "HTTP/1.1 %d %s\r\nContent-Type: %s\r\nContent-Length: %zu\r\nCache-Control: no-store\r\n%s%s"
+            "Connection: close\r\n\r\n",
+            r.status, HttpReasonPhrase(r.status), r.content_type.c_str(), r.body.size(), ExtraHeaders(r).c_str(),
+            extra_headers.c_str());
+  if (!head && !r.body.empty()) mg_write(conn, r.body.data(), r.body.size());
+}
+
+int HexValue(char c) {
+  if (c >= '0' && c <= '9') return c - '0';
+  if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+  if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+  return -1;
+}
+
+StatusOr<std::string> UrlDecode(std::string_view s, std::string_view what) {
+  std::string out;
+  out.reserve(s.size());
+  for (size_t i = 0; i < s.size(); ++i) {
+    if (s[i] == '+') {
+      out += ' ';
+    } else if (s[i] == '%') {
+      const int hi = i + 1 < s.size() ? HexValue(s[i + 1]) : -1;
+      const int lo = i + 2 < s.size() ? HexValue(s[i + 2]) : -1;
+      if (hi < 0 || lo < 0)
+        return Status::InvalidArgument("query parameter '" + std::string(what) + "': malformed %-escape");
+      out += static_cast<char>(hi * 16 + lo);
+      i += 2;
+    } else {
+      out += s[i];
+    }
+  }
+  return out;
+}
+
+// Connects to `listen`'s port once and closes (a wildcard host: its loopback). civetweb's
+// listener polls with a 2 s quantum; a connection wakes it up to see that it must stop.
+void Poke(const std::string& listen, int port) {
+  std::string host = listen.substr(0, listen.rfind(':'));
+  if (host.size() >= 2 && host.front() == '[') host = host.substr(1, host.size() - 2);
+  if (host == "0.0.0.0" || host.empty()) host = "127.0.0.1";
+  if (host == "::") host = "::1";
+  addrinfo hints{};
+  hints.ai_socktype = SOCK_STREAM;
+  addrinfo* res = nullptr;
+  if (getaddrinfo(host.c_str(), std::to_string(port).c_str(), &hints, &res) != 0 || res == nullptr) return;
+  const int fd = socket(res->ai_family, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  if (fd >= 0) {
+    (void)connect(fd, res->ai_addr, res->ai_addrlen);
+    close(fd);
+  }
+  freeaddrinfo(res);
+}
+
+}  // namespace
+
+const char* HttpReasonPhrase(int status) {
   switch (status) {
     case 200: return "OK";
     case 400: return "Bad Request";
+    case 401: return "Unauthorized";
+    case 403: return "Forbidden";
     case 404: return "Not Found";
     case 405: return "Method Not Allowed";
+    case 409: return "Conflict";
+    case 429: return "Too Many Requests";
+    case 499: return "Client Closed Request";
     case 500: return "Internal Server Error";
+    case 501: return "Not Implemented";
     case 503: return "Service Unavailable";
+    case 504: return "Gateway Timeout";
     default: return "";
   }
 }
 
-void Send(mg_connection* conn, const HttpResponse& r, bool head, const char* extra_headers = "") {
-  mg_printf(conn,
-            "HTTP/1.1 %d %s\r\nContent-Type: %s\r\nContent-Length: %zu\r\nCache-Control: no-store\r\n%s"
-            "Connection: close\r\n\r\n",
-            r.status, ReasonPhrase(r.status), r.content_type.c_str(), r.body.size(), extra_headers);
-  if (!head && !r.body.empty()) mg_write(conn, r.body.data(), r.body.size());
+const std::string* HttpRequest::Header(std::string_view name) const {
+  for (const auto& [k, v] : headers)
+    if (k.size() == name.size() && strncasecmp(k.data(), name.data(), name.size()) == 0) return &v;
+  return nullptr;
 }
 
-}  // namespace
+StatusOr<std::map<std::string, std::string>> ParseQuery(std::string_view query) {
+  std::map<std::string, std::string> out;
+  while (!query.empty()) {
+    const size_t amp = query.find('&');
+    const std::string_view part = query.substr(0, amp);
+    query = amp == std::string_view::npos ? std::string_view() : query.substr(amp + 1);
+    if (part.empty()) continue;
+    const size_t eq = part.find('=');
+    LOCD_ASSIGN_OR_RETURN(std::string key, UrlDecode(part.substr(0, eq), part.substr(0, eq)));
+    std::string value;
+    if (eq != std::string_view::npos) {
+      LOCD_ASSIGN_OR_RETURN(value, UrlDecode(part.substr(eq + 1), key));
+    }
+    if (key.empty()) return Status::InvalidArgument("query: a parameter without a name");
+    if (!out.emplace(key, std::move(value)).second)
+      return Status::InvalidArgument("query parameter '" + key + "': given more than once");
+  }
+  return out;
+}
 
 Status CheckHostPort(const std::string& listen, const std::string& flag) {
   const size_t colon = listen.rfind(':');
@@ -48,15 +140,63 @@ Status CheckHostPort(const std::string& listen, const std::string& flag) {
   return Status::Ok();
 }
 
+// The HttpStream of one connection: writes go straight to the socket; Close() (Stop, or a
+// failed write) makes every later write fail and runs the handler's OnClose callback.
+class HttpServer::Stream final : public HttpStream {
+ public:
+  explicit Stream(mg_connection* conn) : conn_(conn) {}
+
+  bool Write(std::string_view data) override {
+    if (closed_.load(std::memory_order_acquire)) return false;
+    if (data.empty()) return true;
+    if (mg_write(conn_, data.data(), data.size()) != static_cast<int>(data.size())) {
+      Close();
+      return false;
+    }
+    return true;
+  }
+  bool closed() const override { return closed_.load(std::memory_order_acquire); }
+  void OnClose(std::function<void()> fn) override {
+    {
+      MutexLock l(&mu_);
+      if (!closed_.load()) {
+        on_close_ = std::move(fn);
+        return;
+      }
+    }
+    fn();
+  }
+  void Close() {
+    std::function<void()> fn;
+    {
+      MutexLock l(&mu_);
+      if (closed_.exchange(true)) return;
+      fn = std::move(on_close_);
+    }
+    if (fn) fn();
+  }
+
+ private:
+  mg_connection* const conn_;
+  std::atomic<bool> closed_{false};
+  Mutex mu_;
+  std::function<void()> on_close_ LOCD_GUARDED_BY(mu_);
+};
+
 HttpServer::HttpServer(Options options) : options_(std::move(options)) {}
 
 HttpServer::~HttpServer() { Stop(); }
 
 void HttpServer::Handle(const std::string& path, HttpHandler handler) { routes_[path] = std::move(handler); }
 
+void HttpServer::HandlePrefix(const std::string& prefix, HttpHandler handler) {
+  prefixes_[prefix] = std::move(handler);
+}
+
 Status HttpServer::Start() {
   LOCD_RETURN_IF_ERROR(CheckHostPort(options_.listen, "--http-listen"));
-  const std::string threads = std::to_string(options_.threads);
+  // Streams hold a worker each: `threads` more stay for the requests.
+  const std::string threads = std::to_string(std::max(1, options_.threads) + std::max(0, options_.max_streams));
   const char* opts[] = {"listening_ports", options_.listen.c_str(), "num_threads", threads.c_str(),
                         "request_timeout_ms", "10000", "enable_keep_alive", "no", nullptr};
   mg_callbacks callbacks;
@@ -83,37 +223,106 @@ Status HttpServer::Start() {
 }
 
 void HttpServer::Stop() {
-  if (ctx_ != nullptr) {
-    mg_stop(ctx_);
-    ctx_ = nullptr;
+  if (ctx_ == nullptr) return;
+  {
+    MutexLock l(&mu_);
+    stopping_ = true;
+    for (Stream* s : streams_) s->Close();
   }
+  std::atomic<bool> stopped{false};
+  std::thread poker([&] {
+    while (!stopped.load()) {
+      Poke(options_.listen, port_);
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  });
+  mg_stop(ctx_);  // joins the workers: every stream handler has returned
+  stopped.store(true);
+  poker.join();
+  ctx_ = nullptr;
+}
+
+const HttpHandler* HttpServer::Route(const std::string& path) const {
+  auto it = routes_.find(path);
+  if (it != routes_.end()) return &it->second;
+  const HttpHandler* best = nullptr;
+  size_t best_len = 0;
+  for (const auto& [prefix, handler] : prefixes_)
+    if (path.compare(0, prefix.size(), prefix) == 0 && prefix.size() >= best_len) {
+      best = &handler;
+      best_len = prefix.size();
+    }
+  return best;
+}
+
+void HttpServer::RunStream(mg_connection* conn, const HttpResponse& resp, bool head) {
+  auto refuse = [&](int status, const std::string& message) {
+    HttpResponse r = options_.refuse_stream ? options_.refuse_stream(message)
+                                            : HttpResponse{status, "text/plain; charset=utf-8", message + "\n"};
+    Send(conn, r, head);
+  };
+  if (open_streams_.fetch_add(1) >= options_.max_streams) {
+    open_streams_.fetch_sub(1);
+    refuse(429, "too many open streams on this server: the limit is " + std::to_string(options_.max_streams) +
+                    " (--http-max-streams)");
+    return;
+  }
+  Stream stream(conn);
+  {
+    MutexLock l(&mu_);
+    if (stopping_) stream.Close();
+    streams_.insert(&stream);
+  }
+  mg_printf(conn, "HTTP/1.1 %d %s\r\nContent-Type: %s\r\nCache-Control: no-store\r\nX-Accel-Buffering: no\r\n%s"
+            "Connection: close\r\n\r\n",
+            resp.status, HttpReasonPhrase(resp.status), resp.content_type.c_str(), ExtraHeaders(resp).c_str());
+  if (!head && !stream.closed()) {
+    try {
+      resp.stream(stream);
+    } catch (const std::exception&) {
+      // The headers are out; the client sees the stream end.
+    }
+  }
+  {
+    MutexLock l(&mu_);
+    streams_.erase(&stream);
+  }
+  open_streams_.fetch_sub(1);
 }
 
 int HttpServer::Dispatch(mg_connection* conn, void* self_ptr) {
-  const HttpServer* self = static_cast<const HttpServer*>(self_ptr);
+  HttpServer* self = static_cast<HttpServer*>(self_ptr);
   const mg_request_info* ri = mg_get_request_info(conn);
   HttpRequest req;
   req.method = ri->request_method ? ri->request_method : "";
   req.path = ri->local_uri ? ri->local_uri : "";
   req.query = ri->query_string ? ri->query_string : "";
+  for (int i = 0; i < ri->num_headers; ++i)
+    req.headers.emplace_back(ri->http_headers[i].name ? ri->http_headers[i].name : "",
+                             ri->http_headers[i].value ? ri->http_headers[i].value : "");
   const bool head = req.method == "HEAD";
   if (req.method != "GET" && !head) {
     Send(conn, {405, "text/plain; charset=utf-8", "method " + req.method + " not allowed: only GET and HEAD\n"}, false,
          "Allow: GET, HEAD\r\n");
     return 405;
   }
-  auto it = self->routes_.find(req.path);
-  if (it == self->routes_.end()) {
+  const HttpHandler* handler = self->Route(req.path);
+  if (handler == nullptr) {
     std::string known;
     for (const auto& [p, h] : self->routes_) known += (known.empty() ? "" : ", ") + p;
+    for (const auto& [p, h] : self->prefixes_) known += (known.empty() ? "" : ", ") + p + "...";
     Send(conn, {404, "text/plain; charset=utf-8", "not found: " + req.path + " (served: " + known + ")\n"}, head);
     return 404;
   }
   HttpResponse resp;
   try {
-    resp = it->second(req);
+    resp = (*handler)(req);
   } catch (const std::exception& e) {
     resp = {500, "text/plain; charset=utf-8", std::string("internal error: ") + e.what() + "\n"};
+  }
+  if (resp.stream) {
+    self->RunStream(conn, resp, head);
+    return resp.status;
   }
   Send(conn, resp, head);
   return resp.status;

@@ -11,6 +11,7 @@
 
 #include "locd/store/v1/store.pb.h"
 #include "server/auth.h"
+#include "server/http_api.h"
 #include "server/http_server.h"
 #include "server/metrics.h"
 #include "server/services.h"
@@ -134,6 +135,8 @@ Status LocdServer::OpenState() {
 
 int LocdServer::http_port() const { return http_ ? http_->port() : 0; }
 
+int LocdServer::http_open_streams() const { return http_ ? http_->open_streams() : 0; }
+
 std::string LocdServer::loopback_address() const { return "127.0.0.1:" + std::to_string(port_); }
 
 Status LocdServer::Start() {
@@ -207,7 +210,14 @@ Status LocdServer::Start() {
     // /metrics answers during recovery too (locd_ready 0).
     HttpServer::Options ho;
     ho.listen = options_.http_listen;
+    ho.threads = options_.http_threads;
+    ho.max_streams = options_.http_max_streams;
+    ho.refuse_stream = [](const std::string& message) { return JsonError(Status::ResourceExhausted(message)); };
     http_ = std::make_unique<HttpServer>(ho);
+    // The read-side JSON API and its SSE stream (server/http_api.h), same keys as gRPC.
+    HttpApiOptions ao;
+    ao.keepalive = options_.http_keepalive;
+    RegisterHttpApi(http_.get(), env, ao);
     http_->Handle("/metrics", [this](const HttpRequest&) {
       return HttpResponse{200, "text/plain; version=0.0.4; charset=utf-8",
                           metrics_->RenderText(*catalog_, store_.get(), ready_.load(std::memory_order_acquire))};

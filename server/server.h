@@ -37,6 +37,9 @@ struct ServerOptions {
   std::string listen = "127.0.0.1:50051";  // HOST:PORT; port 0 picks a free port
   // HTTP server for /metrics (server/http_server.h); empty = none, and no metrics recorded.
   std::string http_listen;
+  int http_threads = 4;       // HTTP workers for requests (/metrics, JSON API)
+  int http_max_streams = 64;  // concurrent SSE streams (each holds one more HTTP worker)
+  std::chrono::milliseconds http_keepalive{15000};  // SSE keep-alive comment interval
   bool insecure_dev = false;             // allow calls without a key (as global admin)
   std::string admin_key;                 // bootstrap global admin key (required unless insecure_dev)
   // TLS: all three are PEM file contents (not paths). Empty cert = plaintext.
@@ -89,6 +92,8 @@ class LocdServer {
   int port() const { return port_; }
   // The bound HTTP port (after Start; 0 without http_listen).
   int http_port() const;
+  // SSE streams open on the HTTP server now (0 without http_listen).
+  int http_open_streams() const;
   // The metrics (null without http_listen).
   Metrics* metrics() { return metrics_.get(); }
   // "127.0.0.1:PORT" style address to reach this server on loopback.

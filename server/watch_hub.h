@@ -60,10 +60,18 @@ struct PoseUpdate {
     std::call_once(wire_once_, [&] { wire_ = encode(*pose); });
     return wire_;
   }
+  // The same for the HTTP API's JSON encoding (SSE, server/http_api.cc).
+  template <class Encode>
+  const std::string& Json(Encode&& encode) const {
+    std::call_once(json_once_, [&] { json_ = encode(*pose); });
+    return json_;
+  }
 
  private:
   mutable std::once_flag wire_once_;
   mutable std::string wire_;
+  mutable std::once_flag json_once_;
+  mutable std::string json_;
 };
 
 // One item to write.
@@ -76,7 +84,7 @@ struct WatchItem {
   uint64_t zone_events_dropped_total = 0;
 };
 
-// Implemented by the gRPC reactor.
+// Implemented by the gRPC reactor (server/watch_service.cc) and the SSE stream (server/http_api.cc).
 class WatchWriter {
  public:
   virtual ~WatchWriter() = default;

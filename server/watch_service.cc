@@ -11,6 +11,7 @@
 #include "server/metrics.h"
 #include "server/names.h"
 #include "server/ordering.h"
+#include "server/reads.h"
 #include "server/services.h"
 #include "server/watch_hub.h"
 
@@ -19,6 +20,64 @@ namespace {
 
 constexpr double kMinWatchRateHz = 0.01;  // a pose at least every 100 s
 constexpr double kMaxWatchRateHz = 1000;
+
+}  // namespace
+
+namespace reads {
+
+WatchRegistration::WatchRegistration(WatchHub* hub, std::shared_ptr<TenantUsage> usage)
+    : hub_(hub), usage_(std::move(usage)) {}
+
+WatchRegistration::~WatchRegistration() {
+  if (sub_) {
+    sub_->Detach();
+    hub_->Unsubscribe(sub_);
+  }
+  usage_->watchers.fetch_sub(1);
+}
+
+StatusOr<std::unique_ptr<WatchRegistration>> StartWatch(const ServiceEnv& env, const Caller& caller,
+                                                        const v1::WatchRequest& req) {
+  LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteName(req.site(), "site"));
+  LOCD_RETURN_IF_ERROR(Authorize(caller, n.tenant, Access::kRead));
+  if (env.shutting_down != nullptr && env.shutting_down->load()) return Status::Unavailable("server shutting down");
+  LOCD_ASSIGN_OR_RETURN(auto site, env.catalog->FindSite(n.tenant, n.site));
+  const int64_t max_watchers = site->usage->quota().max_watchers;
+  if (site->usage->watchers.fetch_add(1) >= max_watchers) {
+    site->usage->watchers.fetch_sub(1);
+    return QuotaExceeded(n.tenant, "max_watchers", max_watchers);
+  }
+  auto reg = std::make_unique<WatchRegistration>(env.hub, site->usage);  // gives the slot back
+  // 0 = every pose; otherwise at most one pose per device per 1/max_rate_hz, and the latest
+  // pose of a device always arrives within that interval.
+  if (req.max_rate_hz() != 0 && !(req.max_rate_hz() >= kMinWatchRateHz && req.max_rate_hz() <= kMaxWatchRateHz))
+    return Status::InvalidArgument("max_rate_hz: must be 0 (no limit) or within [0.01, 1000] Hz");
+  WatchFilter f;
+  for (int i = 0; i < req.devices_size(); ++i) {
+    LOCD_RETURN_IF_ERROR(ValidateId(req.devices(i), "devices[" + std::to_string(i) + "]"));
+    if (!site->FindDevice(req.devices(i)))
+      return Status::NotFound("devices[" + std::to_string(i) + "]: device '" + EscapeForMessage(req.devices(i)) +
+                              "' not found in site '" + site->name + "'");
+    f.devices.insert(req.devices(i));
+  }
+  const auto map = site->map().map;
+  for (int i = 0; i < req.zones_size(); ++i) {
+    if (map->FindZone(req.zones(i)) == nullptr)
+      return Status::NotFound("zones[" + std::to_string(i) + "]: zone '" + EscapeForMessage(req.zones(i)) +
+                              "' not in the map of '" + site->name + "'");
+    f.zones.insert(req.zones(i));
+  }
+  f.max_rate_hz = req.max_rate_hz();
+  f.zone_events_only = req.zone_events_only();
+  reg->sub_ = env.hub->Subscribe(site->name, std::move(f), site->usage);
+  if (req.send_initial())
+    for (const auto& d : site->Devices()) reg->sub_->Seed(d->latest());
+  return reg;
+}
+
+}  // namespace reads
+
+namespace {
 
 // The wire bytes of a WatchResponse holding only `pose` (field 1): computed once per published
 // pose and shared by every stream (PoseUpdate::Wire). Protobuf messages may be concatenated, so
@@ -67,63 +126,24 @@ class WatchStream final : public grpc::ServerWriteReactor<grpc::ByteBuffer>, pub
   void Finish(Status status) override { grpc::ServerWriteReactor<grpc::ByteBuffer>::Finish(ToGrpc(status)); }
   using grpc::ServerWriteReactor<grpc::ByteBuffer>::Finish;
 
-  void OnWriteDone(bool ok) override { sub_->OnWriteDone(ok); }
+  void OnWriteDone(bool ok) override { reg_->sub()->OnWriteDone(ok); }
   void OnCancel() override {
-    if (sub_) sub_->Close(Status::Aborted("cancelled by the client"));
+    if (reg_) reg_->sub()->Close(Status::Aborted("cancelled by the client"));
   }
   void OnDone() override {
-    if (sub_) {
-      sub_->Detach();
-      env_.hub->Unsubscribe(sub_);
-    }
-    if (usage_) usage_->watchers.fetch_sub(1);
+    reg_.reset();
     delete this;
   }
 
  private:
   Status Start(grpc::CallbackServerContext* ctx, const v1::WatchRequest& req) {
-    LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteName(req.site(), "site"));
-    LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kRead));
-    if (env_.shutting_down != nullptr && env_.shutting_down->load())
-      return Status::Unavailable("server shutting down");
-    LOCD_ASSIGN_OR_RETURN(auto site, env_.catalog->FindSite(n.tenant, n.site));
-    const int64_t max_watchers = site->usage->quota().max_watchers;
-    if (site->usage->watchers.fetch_add(1) >= max_watchers) {
-      site->usage->watchers.fetch_sub(1);
-      return QuotaExceeded(n.tenant, "max_watchers", max_watchers);
-    }
-    usage_ = site->usage;  // released in OnDone
-    // 0 = every pose; otherwise at most one pose per device per 1/max_rate_hz, and the latest
-    // pose of a device always arrives within that interval.
-    if (req.max_rate_hz() != 0 && !(req.max_rate_hz() >= kMinWatchRateHz && req.max_rate_hz() <= kMaxWatchRateHz))
-      return Status::InvalidArgument("max_rate_hz: must be 0 (no limit) or within [0.01, 1000] Hz");
-    WatchFilter f;
-    for (int i = 0; i < req.devices_size(); ++i) {
-      LOCD_RETURN_IF_ERROR(ValidateId(req.devices(i), "devices[" + std::to_string(i) + "]"));
-      if (!site->FindDevice(req.devices(i)))
-        return Status::NotFound("devices[" + std::to_string(i) + "]: device '" + EscapeForMessage(req.devices(i)) +
-                                "' not found in site '" + site->name + "'");
-      f.devices.insert(req.devices(i));
-    }
-    const auto map = site->map().map;
-    for (int i = 0; i < req.zones_size(); ++i) {
-      if (map->FindZone(req.zones(i)) == nullptr)
-        return Status::NotFound("zones[" + std::to_string(i) + "]: zone '" + EscapeForMessage(req.zones(i)) +
-                                "' not in the map of '" + site->name + "'");
-      f.zones.insert(req.zones(i));
-    }
-    f.max_rate_hz = req.max_rate_hz();
-    f.zone_events_only = req.zone_events_only();
-    sub_ = env_.hub->Subscribe(site->name, std::move(f), site->usage);
-    if (req.send_initial())
-      for (const auto& d : site->Devices()) sub_->Seed(d->latest());
-    sub_->Attach(this);
+    LOCD_ASSIGN_OR_RETURN(reg_, reads::StartWatch(env_, CallerOf(ctx, env_), req));
+    reg_->sub()->Attach(this);
     return Status::Ok();
   }
 
   const ServiceEnv env_;
-  std::shared_ptr<TenantUsage> usage_;  // counted in its watchers while this stream lives
-  std::shared_ptr<WatchSubscriber> sub_;
+  std::unique_ptr<reads::WatchRegistration> reg_;  // released in OnDone
   std::string tail_;        // the stream's own fields of the write in flight
   grpc::ByteBuffer buf_;    // the write buffer (one write in flight)
 };
