@@ -225,9 +225,17 @@ Status LocdServer::Start() {
     });
     // The web map: its embedded static files ("/", "/app.js", "/app.css"; server/web/). They
     // hold no secret; the page asks for the API key and sends it as a bearer header.
+    // The policy keeps the page to its own origin: its own scripts and styles, API calls to
+    // this server only, not framed by another site (the key is in its memory).
     for (const web::WebAsset& a : web::WebAssets())
       http_->Handle(std::string(a.path), [&a](const HttpRequest&) {
-        return HttpResponse{200, std::string(a.content_type), std::string(a.body)};
+        HttpResponse r{200, std::string(a.content_type), std::string(a.body)};
+        r.headers = {{"Content-Security-Policy",
+                      "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
+                      "connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'"},
+                     {"X-Content-Type-Options", "nosniff"},
+                     {"Referrer-Policy", "no-referrer"}};
+        return r;
       });
     Status hs = http_->Start();
     if (!hs.ok()) {

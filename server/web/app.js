@@ -230,7 +230,8 @@
       return showLogin(`Cannot ask locd who this key is: ${e.message}`);
     }
     S.principal = principal || {};
-    $('who').textContent = `${S.principal.keyName || 'key'} · ${String(S.principal.role || '').replace(/^ROLE_/, '').toLowerCase()}` +
+    $('who').title = S.principal.keyName || '';
+    $('who').textContent = `key ${lastSeg(S.principal.keyName) || '?'} · ${String(S.principal.role || '').replace(/^ROLE_/, '').toLowerCase()}` +
       (S.principal.tenant ? ` · tenant ${S.principal.tenant}` : ' · global');
     try {
       await loadSites();
@@ -953,7 +954,7 @@
   function drawScaleBar(c) {
     const m = niceStep(80);
     const px = m * V.scale;
-    const x = V.w - px - 16, y = V.h - 26;
+    const x = V.w - px - 16, y = 30; // top right: the axis labels run along the bottom
     c.strokeStyle = '#1d2430';
     c.lineWidth = 2;
     c.beginPath();

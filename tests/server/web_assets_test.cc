@@ -26,14 +26,24 @@ std::string ReadSource(const std::string& rel) {
 struct Fetched {
   int code = 0;
   std::string content_type;
+  std::string headers;  // the response header block
   std::string body;
 };
+
+std::string Slurp(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  std::remove(path.c_str());
+  return ss.str();
+}
 
 // GET (or HEAD) url with curl (bounded: 10 s).
 Fetched CurlGet(const std::string& url, bool head = false) {
   const std::string out = TempPath("web_assets.body");
+  const std::string hdr = TempPath("web_assets.headers");
   std::string meta;
-  std::vector<std::string> argv = {"/usr/bin/curl", "-sS", "--max-time", "10", "-o", out, "-w",
+  std::vector<std::string> argv = {"/usr/bin/curl", "-sS", "--max-time", "10", "-o", out, "-D", hdr, "-w",
                                    "%{http_code} %{content_type}", url};
   if (head) argv.insert(argv.begin() + 1, "-I");
   Fetched f;
@@ -45,11 +55,8 @@ Fetched CurlGet(const std::string& url, bool head = false) {
   const size_t sp = meta.find(' ');
   f.code = std::atoi(meta.substr(0, sp).c_str());
   if (sp != std::string::npos) f.content_type = meta.substr(sp + 1);
-  std::ifstream in(out, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  f.body = ss.str();
-  std::remove(out.c_str());
+  f.headers = Slurp(hdr);
+  f.body = Slurp(out);
   return f;
 }
 
@@ -84,6 +91,11 @@ TEST(WebAssetsTest, LocdServesTheMapWithContentTypes) {
     EXPECT_EQ(f.code, 200) << w.path;
     EXPECT_EQ(f.content_type, w.type) << w.path;
     EXPECT_EQ(f.body, ReadSource(w.file)) << w.path;
+    // Same-origin only, not framable, no sniffing.
+    EXPECT_NE(f.headers.find("Content-Security-Policy: default-src 'none'; script-src 'self'"), std::string::npos)
+        << f.headers;
+    EXPECT_NE(f.headers.find("frame-ancestors 'none'"), std::string::npos) << f.headers;
+    EXPECT_NE(f.headers.find("X-Content-Type-Options: nosniff"), std::string::npos) << f.headers;
   }
   // The page references exactly the assets that are served (no CDN, nothing else to fetch).
   const std::string html = ReadSource("server/web/index.html");

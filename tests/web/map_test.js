@@ -99,7 +99,10 @@ async function main() {
     const loc = await page.evaluate(() => location.href);
     check(!loc.includes(key) && !loc.includes('key='), `the key is removed from the address bar (now ${loc})`);
     const apiReqs = requests.filter((r) => new URL(r.url).pathname.startsWith('/v1/'));
-    check(requests.every((r) => !r.url.includes(key)), `no request URL carries the key (${requests.length} requests)`);
+    // What goes on the wire is the URL without its #fragment (the page's own navigation request
+    // is reported with it).
+    const wire = (r) => { const x = new URL(r.url); return x.origin + x.pathname + x.search; };
+    check(requests.every((r) => !wire(r).includes(key)), `no request URL carries the key (${requests.length} requests)`);
     check(apiReqs.length > 0 && apiReqs.every((r) => r.auth === `Bearer ${key}`), `every API request sends it as a bearer header (${apiReqs.length})`);
 
     // Every device drawn on the canvas, tracking.
@@ -178,8 +181,12 @@ async function main() {
     }, 20000);
     const histIds = hist.d.map((d) => d.id).sort();
     check(expected.every((id) => histIds.includes(id)), `the history slider draws every device at a past time (${hist.label})`);
-    await page.click('#live-btn');
-    await waitFor('live again', () => page.evaluate(() => window.__locdMap.mode === 'live' && window.__locdMap.phase === 'live'), 5000);
+    await page.$eval('#live-btn', (b) => b.click());
+    await waitFor('live again', () => page.evaluate(() => window.__locdMap.mode === 'live' && window.__locdMap.phase === 'live'), 5000)
+      .catch(async (e) => {
+        const st = await page.evaluate(() => ({ mode: window.__locdMap.mode, phase: window.__locdMap.phase, btn: document.getElementById('live-btn').disabled, label: document.getElementById('hist-label').textContent }));
+        throw new Error(`${e.message}: ${JSON.stringify(st)}`);
+      });
     check(true, 'the live button returns to the live view');
     check(pageErrors.length === 0, `no page errors${pageErrors.length ? ': ' + pageErrors.join(' | ') : ''}`);
 
