@@ -7,8 +7,9 @@
 #
 #   deploy/bench-webmap.sh                       # 1000 handhelds, 20 s
 #   HANDHELDS=500 VEHICLES=100 DURATION=30 deploy/bench-webmap.sh
+#   OPTIONS='{"trailWidth":1.5}' deploy/bench-webmap.sh   # renderer switches (app.js OPT)
 #
-# Environment: LOCD_BUILD_DIR (default build), HANDHELDS, VEHICLES, DURATION, WARMUP, OUT.
+# Environment: LOCD_BUILD_DIR (default build), HANDHELDS, VEHICLES, DURATION, WARMUP, OPTIONS, OUT.
 # Everything listens on 127.0.0.1 only and stops by itself. Headless chromium rasterizes in
 # software on the CPU the daemon and the load generator share: a pessimistic bound.
 set -euo pipefail
@@ -18,6 +19,7 @@ HANDHELDS=${HANDHELDS:-1000}
 VEHICLES=${VEHICLES:-0}
 DURATION=${DURATION:-20}
 WARMUP=${WARMUP:-5}
+OPTIONS=${OPTIONS:-"{}"}
 OUT=${OUT:-/tmp/locd-bench-webmap}
 LOCD=$BUILD/server/locd
 LOCCTL=$BUILD/clients/locctl
@@ -50,18 +52,19 @@ SITE=tenants/bench/sites/fleet
   --duration $((DURATION + WARMUP + 120)) --tenant bench --site "$SITE" --no-provision > "$OUT/simulate.json" 2>"$OUT/simulate.log" &
 SIM_PID=$!
 
-echo "# Web map frame times, $(date -u +%Y-%m-%dT%H:%M:%SZ), $(nproc) cores, $HANDHELDS handhelds + $VEHICLES vehicles, ${DURATION} s"
+echo "# Web map frame times, $(date -u +%Y-%m-%dT%H:%M:%SZ), $(nproc) cores (load average $(cut -d' ' -f1-3 /proc/loadavg)), $HANDHELDS handhelds + $VEHICLES vehicles, ${DURATION} s"
 # The key goes in the URL fragment, which the browser never sends to the server.
 tests/web/run.sh bench_webmap.js --url "http://127.0.0.1:$HTTP/#key=$KEY&site=$SITE" \
-  --devices $((HANDHELDS + VEHICLES)) --seconds "$DURATION" --warmup "$WARMUP" --screenshot "$OUT/webmap.png" \
+  --devices $((HANDHELDS + VEHICLES)) --seconds "$DURATION" --warmup "$WARMUP" --screenshot "$OUT/webmap.png" --options "$OPTIONS" \
   | tee "$OUT/webmap.json"
 "$PY" - "$OUT/webmap.json" <<'PYEOF'
 import json, sys
 d = json.load(open(sys.argv[1]))
 r, w = d["raf"], d["draw"]
 print()
-print("| devices shown | poses received /s | frames | rAF interval median / p95 / p99 ms | draw() median / p95 / p99 ms | stream parsing ms/s |")
-print("|---|---|---|---|---|---|")
-print(f"| {d['devices']} | {d['posesPerS']:.0f} | {r['n']} | {r['median']:.1f} / {r['p95']:.1f} / {r['p99']:.1f} | "
+print("| devices shown | poses received /s | conflated (stream total) | frames | rAF interval median / p95 / p99 ms | draw() median / p95 / p99 ms | stream parsing ms/s |")
+print("|---|---|---|---|---|---|---|")
+print(f"| {d['devices']} | {d['posesPerS']:.0f} | {d['conflatedTotal']:.0f} | {r['n']} | {r['median']:.1f} / {r['p95']:.1f} / {r['p99']:.1f} | "
       f"{w['median']:.1f} / {w['p95']:.1f} / {w['p99']:.1f} | {d['streamMsPerS']:.0f} |")
 PYEOF
+echo "load average at the end: $(cut -d' ' -f1-3 /proc/loadavg)"

@@ -1402,6 +1402,9 @@
         seconds: s, raf: perf.raf.summary(), draw: perf.draw.summary(), poses: perf.poses, posesPerS: perf.poses / s,
         // Main-thread share (ms per second) spent reading the stream and refreshing the side panel.
         streamMsPerS: perf.streamMs / s, listMsPerS: perf.listMs / s, visible: S.visible || 0,
+        // The stream's own totals: poses conflated away because this reader (or the tenant's
+        // watch budget) was slower than the fleet.
+        conflatedTotal: S.watchStatus ? num(S.watchStatus.conflatedTotal) : 0,
       };
     },
     resetPerf() { perf.raf.clear(); perf.draw.clear(); perf.poses = 0; perf.streamMs = 0; perf.listMs = 0; perf.since = performance.now(); S.lastTs = 0; },

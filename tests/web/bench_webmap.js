@@ -7,10 +7,12 @@
 const { launch, waitFor } = require('./browser');
 
 function args() {
-  const a = { url: '', devices: '1000', seconds: '20', warmup: '5', width: '1400', height: '900', screenshot: '' };
+  // --options: JSON merged into the renderer's switches (window.__locdMap.options), e.g.
+  // '{"trailWidth":1.5}' or '{"trails":false}', to measure what one layer costs.
+  const a = { url: '', devices: '1000', seconds: '20', warmup: '5', width: '1400', height: '900', screenshot: '', options: '{}' };
   for (let i = 2; i < process.argv.length; i++) {
     const k = process.argv[i].replace(/^--/, '');
-    if (!(k in a) || i + 1 >= process.argv.length) throw new Error(`usage: bench_webmap.js --url URL [--devices N] [--seconds S] [--warmup S] [--screenshot F] (bad '${process.argv[i]}')`);
+    if (!(k in a) || i + 1 >= process.argv.length) throw new Error(`usage: bench_webmap.js --url URL [--devices N] [--seconds S] [--warmup S] [--screenshot F] [--options JSON] (bad '${process.argv[i]}')`);
     a[k] = process.argv[++i];
   }
   if (!a.url) throw new Error('--url is required');
@@ -28,6 +30,7 @@ function args() {
     await page.goto(a.url, { waitUntil: 'load' });
     await waitFor('the map to go live', () => page.evaluate(() => window.__locdMap && window.__locdMap.phase === 'live'), 60000);
     await waitFor(`${want} devices on the map`, () => page.evaluate((n) => window.__locdMap.devices().filter((d) => d.drawnFrame > 0).length >= n, want), 120000, 500);
+    const options = await page.evaluate((o) => Object.assign(window.__locdMap.options, JSON.parse(o)), a.options);
     await new Promise((r) => setTimeout(r, Number(a.warmup) * 1000));
     await page.evaluate(() => window.__locdMap.resetPerf());
     await new Promise((r) => setTimeout(r, Number(a.seconds) * 1000));
@@ -35,7 +38,7 @@ function args() {
     const shown = await page.evaluate(() => window.__locdMap.devices().length);
     if (a.screenshot) await page.screenshot({ path: a.screenshot });
     const ua = await browser.version();
-    console.log(JSON.stringify({ browser: ua, viewport: `${a.width}x${a.height}`, devices: shown, ...perf, pageErrors: errors }, null, 1));
+    console.log(JSON.stringify({ browser: ua, viewport: `${a.width}x${a.height}`, devices: shown, options, ...perf, pageErrors: errors }, null, 1));
   } finally {
     await browser.close();
   }
