@@ -37,6 +37,7 @@ target_sources(locd_server PRIVATE
   metrics.cc
   http_server.cc
   http_api.cc
+  json.cc
 )
 target_include_directories(locd_server PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_features(locd_server PUBLIC cxx_std_20)

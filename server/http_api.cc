@@ -1,7 +1,6 @@
 #include "server/http_api.h"
 
 #include <google/protobuf/struct.pb.h>
-#include <google/protobuf/util/json_util.h>
 #include <google/protobuf/util/time_util.h>
 
 #include <algorithm>
@@ -17,6 +16,7 @@
 
 #include "core/common/text.h"
 #include "server/convert.h"
+#include "server/json.h"
 #include "server/metrics.h"
 #include "server/names.h"
 #include "server/ordering.h"
@@ -52,14 +52,8 @@ const char* GrpcCodeName(int code) {
 }
 
 // The proto3 JSON mapping of `m`, default values included (a consumer never has to know that
-// a missing "x" means 0).
-std::string ToJson(const Message& m) {
-  google::protobuf::util::JsonPrintOptions o;
-  o.always_print_primitive_fields = true;
-  std::string out;
-  if (!google::protobuf::util::MessageToJsonString(m, &out, o).ok()) return "{}";
-  return out;
-}
+// a missing "x" means 0): server/json.h.
+std::string ToJson(const Message& m) { return ProtoJson(m); }
 
 HttpResponse Json(std::string body) { return HttpResponse{200, "application/json", std::move(body)}; }
 

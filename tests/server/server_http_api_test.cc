@@ -5,11 +5,15 @@
 #include <nlohmann/json.hpp>
 
 #include <atomic>
+#include <limits>
 #include <mutex>
 #include <set>
 #include <thread>
 
+#include <google/protobuf/util/json_util.h>
+
 #include "server/http_server.h"
+#include "server/json.h"
 #include "server/watch_hub.h"
 #include "tests/server/test_server.h"
 
@@ -494,6 +498,79 @@ TEST_F(HttpApiTest, ShutdownWithOpenStreamsIsBounded) {
   bool told = false;
   for (auto& [e, d] : a.events()) told = told || (e == "error" && d["status"] == "UNAVAILABLE");
   EXPECT_TRUE(told);
+}
+
+// server/json.h writes what MessageToJsonString (always_print_primitive_fields) writes, for
+// every response type of the API, taken from the running server.
+TEST_F(HttpApiTest, FastJsonMatchesTheProtobufLibrary) {
+  uint64_t seq = 0;
+  double t = 0;
+  Drive("agv-1", 12, 0.5, &seq, &t);  // into and out of dock: zone events
+  ASSERT_TRUE(WaitFor([&] { return GetPose(Dev("agv-1")).seq() == 12u; }));
+  std::vector<std::unique_ptr<google::protobuf::Message>> msgs;
+  auto call = [&](auto method, auto req, auto resp) {
+    grpc::ClientContext c;
+    Auth(&c, kGlobalKey);
+    grpc::Status st = method(&c, req, resp.get());
+    ASSERT_TRUE(st.ok()) << st.error_message();
+    msgs.push_back(std::move(resp));
+  };
+  v1::GetPoseRequest gp;
+  gp.set_device(Dev("agv-1"));
+  call([&](auto* c, auto& r, auto* o) { return query_->GetPose(c, r, o); }, gp, std::make_unique<v1::Pose>());
+  gp.set_device(Dev("hh-1"));
+  call([&](auto* c, auto& r, auto* o) { return query_->GetPose(c, r, o); }, gp, std::make_unique<v1::Pose>());
+  v1::ListPosesRequest lp;
+  lp.set_site(Site());
+  call([&](auto* c, auto& r, auto* o) { return query_->ListPoses(c, r, o); }, lp,
+       std::make_unique<v1::ListPosesResponse>());
+  v1::GetTrajectoryRequest tr;
+  tr.set_device(Dev("agv-1"));
+  call([&](auto* c, auto& r, auto* o) { return query_->GetTrajectory(c, r, o); }, tr,
+       std::make_unique<v1::Trajectory>());
+  v1::GetDeviceStatsRequest ds;
+  ds.set_device(Dev("agv-1"));
+  call([&](auto* c, auto& r, auto* o) { return query_->GetDeviceStats(c, r, o); }, ds,
+       std::make_unique<v1::DeviceStats>());
+  v1::GetDeviceRequest gd;
+  gd.set_name(Dev("agv-1"));
+  call([&](auto* c, auto& r, auto* o) { return admin_->GetDevice(c, r, o); }, gd, std::make_unique<v1::Device>());
+  v1::GetSiteMapRequest gm;
+  gm.set_name(Site() + "/map");
+  call([&](auto* c, auto& r, auto* o) { return admin_->GetSiteMap(c, r, o); }, gm, std::make_unique<v1::SiteMap>());
+  v1::ListSitesRequest ls;
+  ls.set_parent("tenants/acme");
+  call([&](auto* c, auto& r, auto* o) { return admin_->ListSites(c, r, o); }, ls,
+       std::make_unique<v1::ListSitesResponse>());
+  v1::ListTenantsRequest lt;
+  call([&](auto* c, auto& r, auto* o) { return admin_->ListTenants(c, r, o); }, lt,
+       std::make_unique<v1::ListTenantsResponse>());
+  // A zone event, and the corner cases of the mapping.
+  auto z = std::make_unique<v1::ZoneEvent>();
+  z->set_device(Dev("agv-1"));
+  z->set_zone("dock <&> \"quoted\"\n");
+  z->set_transition(v1::ZoneEvent::TRANSITION_EXIT);
+  z->set_x(std::numeric_limits<double>::quiet_NaN());
+  z->set_y(-std::numeric_limits<double>::infinity());
+  SetTime(1.5e9 + 0.125, z->mutable_time());
+  msgs.push_back(std::move(z));
+  auto p = std::make_unique<v1::Pose>();
+  p->set_x(1e-300);
+  p->set_y(123456789.123456789);
+  p->set_seq(std::numeric_limits<uint64_t>::max());
+  p->add_covariance(0.1);
+  p->add_covariance(-0.0);
+  msgs.push_back(std::move(p));
+  google::protobuf::util::JsonPrintOptions o;
+  o.always_print_primitive_fields = true;
+  for (const auto& m : msgs) {
+    std::string lib;
+    ASSERT_TRUE(google::protobuf::util::MessageToJsonString(*m, &lib, o).ok());
+    const std::string ours = server::ProtoJson(*m);
+    ASSERT_FALSE(json::parse(ours, nullptr, false).is_discarded()) << ours;
+    EXPECT_EQ(json::parse(ours, nullptr, false), json::parse(lib, nullptr, false))
+        << m->GetTypeName() << "\nours: " << ours << "\nlib:  " << lib;
+  }
 }
 
 TEST(HttpQueryTest, DecodesAndRefusesDuplicates) {

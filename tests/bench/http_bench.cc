@@ -1,0 +1,330 @@
+// http_bench: the HTTP/JSON API against its gRPC equivalent in the same run (issue 10 §2,
+// docs/performance.md "HTTP/JSON API"). Not a timed test: it prints a Markdown table.
+//
+//   build/tests/http_bench [--devices 1000] [--seconds 3] [--clients 2] [--watchers 10]
+//                          [--rounds-hz 10]
+//
+// An in-process LocdServer (ephemeral, --http-listen on 127.0.0.1) with one site of N devices
+// (filter "odometry"), each with a pose.
+//   1. ListPoses of the whole site (pageSize = N): `clients` threads loop over gRPC (one
+//      channel, C++ stub) for `seconds`, then over HTTP (cpp-httplib, a new connection per
+//      request: the server does not keep connections alive). Requests/s, and the daemon's CPU
+//      per request = process CPU − the client threads' own CPU (CLOCK_THREAD_CPUTIME_ID).
+//   2. Live delivery: the fleet moves (one odometry event per device per round, `rounds-hz`
+//      rounds/s, every round flushed) for `seconds` three times: with no watcher, with
+//      `watchers` gRPC Watch streams, with `watchers` SSE streams (/events), all reading
+//      everything. Messages delivered and the daemon's CPU per message above the no-watcher run.
+#include <grpcpp/grpcpp.h>
+#include <pthread.h>
+#include <time.h>
+
+#include <atomic>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "locd/v1/admin.grpc.pb.h"
+#include "locd/v1/ingest.grpc.pb.h"
+#include "locd/v1/query.grpc.pb.h"
+#include "locd/v1/watch.grpc.pb.h"
+#include "proto/convert/convert.h"
+#include "server/server.h"
+#include "server/watch_hub.h"
+
+// After Eigen (server.h): httplib brings <resolv.h>, whose `_res` macro breaks Eigen.
+#include <httplib.h>
+
+namespace {
+
+namespace v1 = locd::v1;
+constexpr const char* kKey = "http-bench-admin-key-0001";
+
+double ThreadCpu() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + static_cast<double>(ts.tv_nsec) * 1e-9;
+}
+double ProcessCpu() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + static_cast<double>(ts.tv_nsec) * 1e-9;
+}
+// The CPU time of another thread so far.
+double CpuOf(std::thread& t) {
+  clockid_t id;
+  if (pthread_getcpuclockid(t.native_handle(), &id) != 0) return 0;
+  timespec ts{};
+  clock_gettime(id, &ts);
+  return static_cast<double>(ts.tv_sec) + static_cast<double>(ts.tv_nsec) * 1e-9;
+}
+double Now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+void Auth(grpc::ClientContext* c) { c->AddMetadata("authorization", std::string("Bearer ") + kKey); }
+
+void Check(const grpc::Status& st, const char* what) {
+  if (!st.ok()) {
+    std::fprintf(stderr, "http_bench: %s: %s\n", what, st.error_message().c_str());
+    std::exit(1);
+  }
+}
+
+struct Load {
+  double seconds = 0;
+  uint64_t count = 0;       // requests or messages
+  double client_cpu = 0;    // the client threads' CPU
+  double process_cpu = 0;   // the whole process
+  double daemon_cpu() const { return process_cpu - client_cpu; }
+};
+
+// Runs `clients` threads calling `one()` (returns false on an error) for `seconds`.
+template <class Fn>
+Load Hammer(int clients, double seconds, Fn one) {
+  std::atomic<uint64_t> n{0}, errors{0};
+  std::atomic<double> client_cpu{0};
+  const double p0 = ProcessCpu(), t0 = Now();
+  std::vector<std::thread> threads;
+  for (int i = 0; i < clients; ++i)
+    threads.emplace_back([&] {
+      const double c0 = ThreadCpu();
+      while (Now() - t0 < seconds) (one() ? n : errors).fetch_add(1);
+      double add = ThreadCpu() - c0, cur = client_cpu.load();
+      while (!client_cpu.compare_exchange_weak(cur, cur + add)) {
+      }
+    });
+  for (auto& t : threads) t.join();
+  if (errors.load() > 0) std::fprintf(stderr, "http_bench: %llu failed requests\n", (unsigned long long)errors.load());
+  return Load{Now() - t0, n.load(), client_cpu.load(), ProcessCpu() - p0};
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int devices = 1000, clients = 2, watchers = 10;
+  double seconds = 3, rounds_hz = 10;
+  for (int i = 1; i + 1 < argc; i += 2) {
+    const std::string a = argv[i];
+    if (a == "--devices") devices = std::atoi(argv[i + 1]);
+    else if (a == "--seconds") seconds = std::atof(argv[i + 1]);
+    else if (a == "--clients") clients = std::atoi(argv[i + 1]);
+    else if (a == "--watchers") watchers = std::atoi(argv[i + 1]);
+    else if (a == "--rounds-hz") rounds_hz = std::atof(argv[i + 1]);
+    else {
+      std::fprintf(stderr, "http_bench: unknown flag %s\n", a.c_str());
+      return 2;
+    }
+  }
+  locd::server::ServerOptions o;
+  o.listen = "127.0.0.1:0";
+  o.http_listen = "127.0.0.1:0";
+  o.admin_key = kKey;
+  o.engine.workers = 2;
+  o.http_max_streams = watchers + 4;
+  locd::server::LocdServer server(o);
+  if (auto st = server.Start(); !st.ok()) {
+    std::fprintf(stderr, "http_bench: %s\n", st.ToString().c_str());
+    return 1;
+  }
+  auto channel = grpc::CreateChannel(server.loopback_address(), grpc::InsecureChannelCredentials());
+  auto admin = v1::Admin::NewStub(channel);
+  auto query = v1::Query::NewStub(channel);
+  auto ingest = v1::Ingest::NewStub(channel);
+  auto watch = v1::Watch::NewStub(channel);
+  const std::string site = "tenants/bench/sites/hall";
+  {
+    grpc::ClientContext c;
+    Auth(&c);
+    v1::CreateTenantRequest r;
+    r.set_tenant_id("bench");
+    r.mutable_tenant()->mutable_quota()->set_max_watchers(1000);
+    r.mutable_tenant()->mutable_quota()->set_max_watch_updates_per_s(100'000'000);
+    v1::Tenant t;
+    Check(admin->CreateTenant(&c, r, &t), "CreateTenant");
+  }
+  {
+    grpc::ClientContext c;
+    Auth(&c);
+    v1::CreateSiteRequest r;
+    r.set_parent("tenants/bench");
+    r.set_site_id("hall");
+    auto* g = r.mutable_map()->add_tag_grids();
+    g->set_id_prefix("T");
+    g->set_pitch(1);
+    g->set_rows(40);
+    g->set_cols(40);
+    v1::Site s;
+    Check(admin->CreateSite(&c, r, &s), "CreateSite");
+  }
+  char id[32];
+  for (int i = 0; i < devices; ++i) {
+    grpc::ClientContext c;
+    Auth(&c);
+    v1::CreateDeviceRequest r;
+    r.set_parent(site);
+    std::snprintf(id, sizeof id, "agv-%04d", i);
+    r.set_device_id(id);
+    r.mutable_device()->set_kind(v1::DEVICE_KIND_VEHICLE);
+    r.mutable_device()->mutable_filter()->set_kind("odometry");
+    v1::Device d;
+    Check(admin->CreateDevice(&c, r, &d), "CreateDevice");
+  }
+  uint64_t seq = 0;
+  double t_dev = 1.0;
+  auto round = [&] {
+    v1::EventBatch b;
+    b.set_site(site);
+    ++seq;
+    t_dev += 0.1;
+    for (int i = 0; i < devices; ++i) {
+      std::snprintf(id, sizeof id, "agv-%04d", i);
+      auto* e = b.add_events();
+      e->set_device(id);
+      e->set_seq(seq);
+      *e->mutable_time() = locd::convert::TimestampFromSeconds(t_dev);
+      e->mutable_odometry()->set_dx(0.05);
+    }
+    b.set_flush(true);
+    grpc::ClientContext c;
+    Auth(&c);
+    v1::IngestAck ack;
+    Check(ingest->WriteEvents(&c, b, &ack), "WriteEvents");
+  };
+  round();
+
+  // 1. ListPoses over gRPC and HTTP.
+  std::printf("# http_bench: %d devices, %d client threads, %.0f s per run, %u cores\n\n", devices, clients, seconds,
+              std::thread::hardware_concurrency());
+  size_t grpc_bytes = 0, http_bytes = 0;
+  Load g = Hammer(clients, seconds, [&] {
+    grpc::ClientContext c;
+    Auth(&c);
+    v1::ListPosesRequest r;
+    r.set_site(site);
+    r.set_page_size(devices);
+    v1::ListPosesResponse resp;
+    if (!query->ListPoses(&c, r, &resp).ok() || resp.poses_size() != std::min(devices, 1000)) return false;
+    grpc_bytes = resp.ByteSizeLong();
+    return true;
+  });
+  const std::string path = "/v1/" + site + "/poses?pageSize=" + std::to_string(devices);
+  const int http_port = server.http_port();
+  Load h = Hammer(clients, seconds, [&] {
+    httplib::Client cli("127.0.0.1", http_port);
+    auto res = cli.Get(path, {{"Authorization", std::string("Bearer ") + kKey}});
+    if (!res || res->status != 200) return false;
+    http_bytes = res->body.size();
+    return true;
+  });
+  auto row = [](const char* name, const Load& l, size_t bytes) {
+    std::printf("| %s | %.0f | %.2f | %zu |\n", name, static_cast<double>(l.count) / l.seconds,
+                1e3 * l.daemon_cpu() / static_cast<double>(l.count), bytes);
+  };
+  std::printf("| ListPoses of %d poses | requests/s | daemon CPU ms/request | response bytes |\n|---|---|---|---|\n",
+              devices);
+  row("gRPC (protobuf)", g, grpc_bytes);
+  row("HTTP (JSON)", h, http_bytes);
+  std::printf("\nHTTP/gRPC: throughput %.2f, daemon CPU per request %.2f\n\n",
+              (static_cast<double>(h.count) / h.seconds) / (static_cast<double>(g.count) / g.seconds),
+              (h.daemon_cpu() / static_cast<double>(h.count)) / (g.daemon_cpu() / static_cast<double>(g.count)));
+
+  // 2. Live delivery: none, gRPC Watch, SSE.
+  auto drive = [&](double secs) {
+    const double t0 = Now();
+    int k = 0;
+    while (Now() - t0 < secs) {
+      round();
+      ++k;
+      const double next = t0 + k / rounds_hz;
+      while (Now() < next) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+  };
+  struct Run {
+    const char* name;
+    uint64_t messages = 0;
+    double cpu = 0, client_cpu = 0;
+  };
+  std::vector<Run> runs;
+  for (const char* mode : {"none", "grpc", "sse"}) {
+    std::atomic<bool> stop{false};
+    std::atomic<uint64_t> messages{0};
+    std::vector<std::thread> readers;
+    std::vector<std::unique_ptr<grpc::ClientContext>> ctxs;
+    for (int w = 0; mode != std::string("none") && w < watchers; ++w) {
+      if (mode == std::string("grpc")) {
+        ctxs.push_back(std::make_unique<grpc::ClientContext>());
+        grpc::ClientContext* c = ctxs.back().get();
+        Auth(c);
+        readers.emplace_back([&, c] {
+          v1::WatchRequest r;
+          r.set_site(site);
+          r.set_send_initial(false);
+          auto reader = watch->Watch(c, r);
+          v1::WatchResponse resp;
+          while (reader->Read(&resp))
+            if (resp.has_pose()) messages.fetch_add(1);
+          reader->Finish();
+        });
+      } else {
+        readers.emplace_back([&] {
+          httplib::Client cli("127.0.0.1", http_port);
+          cli.set_read_timeout(60, 0);
+          std::string tail;
+          cli.Get("/v1/" + site + "/events?sendInitial=false", {{"Authorization", std::string("Bearer ") + kKey}},
+                  [&](const char* data, size_t len) {
+                    // Count "event: pose" lines; a line may straddle chunks.
+                    tail.append(data, len);
+                    size_t pos = 0, hit;
+                    while ((hit = tail.find("event: pose\n", pos)) != std::string::npos) {
+                      messages.fetch_add(1);
+                      pos = hit + 12;
+                    }
+                    tail.erase(0, tail.size() > 11 ? std::max(pos, tail.size() - 11) : 0);
+                    return !stop.load();
+                  });
+        });
+      }
+    }
+    for (int i = 0; i < 200 && server.hub().subscriber_count() < static_cast<size_t>(readers.size()); ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    auto readers_cpu = [&] {
+      double sum = 0;
+      for (auto& t : readers) sum += CpuOf(t);
+      return sum;
+    };
+    const double p0 = ProcessCpu(), r0 = readers_cpu(), d0 = ThreadCpu();
+    messages.store(0);
+    drive(seconds);
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // the last round delivered
+    const uint64_t got = messages.load();
+    const double cpu = ProcessCpu() - p0, client_cpu = readers_cpu() - r0 + ThreadCpu() - d0;
+    stop.store(true);
+    for (auto& c : ctxs) c->TryCancel();
+    // SSE readers see `stop` at their next chunk (a keep-alive at the latest); wake them sooner.
+    if (mode == std::string("sse")) round();
+    for (auto& t : readers) t.join();
+    runs.push_back({mode, got, cpu, client_cpu});
+  }
+  std::printf("| live delivery, %d devices x %.0f Hz, %d watchers | pose messages delivered | daemon CPU s | "
+              "daemon CPU µs/message above no watchers |\n|---|---|---|---|\n",
+              devices, rounds_hz, watchers);
+  for (const auto& r : runs) {
+    const double daemon = r.cpu - r.client_cpu;
+    const double above = r.messages > 0 ? 1e6 * (daemon - (runs[0].cpu - runs[0].client_cpu)) / r.messages : 0;
+    std::printf("| %s | %llu | %.2f | %s |\n", r.name, (unsigned long long)r.messages, daemon,
+                r.messages > 0 ? std::to_string(above).substr(0, 5).c_str() : "—");
+  }
+  if (runs[1].messages > 0 && runs[2].messages > 0) {
+    const double base = runs[0].cpu - runs[0].client_cpu;
+    std::printf("\nSSE/gRPC Watch: daemon CPU per message %.2f\n",
+                ((runs[2].cpu - runs[2].client_cpu - base) / runs[2].messages) /
+                    ((runs[1].cpu - runs[1].client_cpu - base) / runs[1].messages));
+  }
+  server.Shutdown();
+  return 0;
+}
