@@ -1,7 +1,11 @@
 #include "server/http_server.h"
 
+#include <arpa/inet.h>
 #include <civetweb.h>
+#include <dirent.h>
 #include <netdb.h>
+#include <netinet/in.h>
+#include <sys/stat.h>
 #include <strings.h>
 #include <sys/socket.h>
 #include <unistd.h>
@@ -76,6 +80,46 @@ void Poke(const std::string& listen, int port) {
   freeaddrinfo(res);
 }
 
+// The socket of the connection from `remote_addr`:`remote_port` to our `local_port` (-1 if
+// not found). civetweb does not expose a connection's socket; a stream needs it to interrupt a
+// write blocked on a client that stopped reading (Stop). One scan of /proc/self/fd per stream.
+int FindSocket(const char* remote_addr, int remote_port, int local_port) {
+  DIR* dir = opendir("/proc/self/fd");
+  if (dir == nullptr) return -1;
+  int found = -1;
+  while (dirent* e = readdir(dir)) {
+    const int fd = std::atoi(e->d_name);
+    struct stat st;
+    if (e->d_name[0] < '0' || e->d_name[0] > '9' || fstat(fd, &st) != 0 || !S_ISSOCK(st.st_mode)) continue;
+    sockaddr_storage peer{}, local{};
+    socklen_t plen = sizeof peer, llen = sizeof local;
+    if (getpeername(fd, reinterpret_cast<sockaddr*>(&peer), &plen) != 0 ||
+        getsockname(fd, reinterpret_cast<sockaddr*>(&local), &llen) != 0)
+      continue;
+    char text[INET6_ADDRSTRLEN] = {0};
+    int pport = 0, lport = 0;
+    if (peer.ss_family == AF_INET) {
+      const auto* a = reinterpret_cast<const sockaddr_in*>(&peer);
+      inet_ntop(AF_INET, &a->sin_addr, text, sizeof text);
+      pport = ntohs(a->sin_port);
+      lport = ntohs(reinterpret_cast<const sockaddr_in*>(&local)->sin_port);
+    } else if (peer.ss_family == AF_INET6) {
+      const auto* a = reinterpret_cast<const sockaddr_in6*>(&peer);
+      inet_ntop(AF_INET6, &a->sin6_addr, text, sizeof text);
+      pport = ntohs(a->sin6_port);
+      lport = ntohs(reinterpret_cast<const sockaddr_in6*>(&local)->sin6_port);
+    } else {
+      continue;
+    }
+    if (pport == remote_port && lport == local_port && std::strcmp(text, remote_addr) == 0) {
+      found = fd;
+      break;
+    }
+  }
+  closedir(dir);
+  return found;
+}
+
 }  // namespace
 
 const char* HttpReasonPhrase(int status) {
@@ -144,16 +188,27 @@ Status CheckHostPort(const std::string& listen, const std::string& flag) {
 // failed write) makes every later write fail and runs the handler's OnClose callback.
 class HttpServer::Stream final : public HttpStream {
  public:
-  explicit Stream(mg_connection* conn) : conn_(conn) {}
+  Stream(mg_connection* conn, int local_port) : conn_(conn) {
+    const mg_request_info* ri = mg_get_request_info(conn);
+    fd_ = FindSocket(ri->remote_addr, ri->remote_port, local_port);
+  }
 
   bool Write(std::string_view data) override {
     if (closed_.load(std::memory_order_acquire)) return false;
     if (data.empty()) return true;
-    if (mg_write(conn_, data.data(), data.size()) != static_cast<int>(data.size())) {
+    write_start_ns_.store(std::chrono::steady_clock::now().time_since_epoch().count());
+    const bool ok = mg_write(conn_, data.data(), data.size()) == static_cast<int>(data.size());
+    write_start_ns_.store(0);
+    if (!ok) {
       Close();
       return false;
     }
     return true;
+  }
+  // True iff a write has been blocked since before `deadline_ns` (steady clock).
+  bool WriteBlockedSince(int64_t deadline_ns) const {
+    const int64_t t = write_start_ns_.load();
+    return t != 0 && t < deadline_ns;
   }
   bool closed() const override { return closed_.load(std::memory_order_acquire); }
   void OnClose(std::function<void()> fn) override {
@@ -173,11 +228,17 @@ class HttpServer::Stream final : public HttpStream {
       if (closed_.exchange(true)) return;
       fn = std::move(on_close_);
     }
+    // A write blocked on a client that stopped reading returns at once (civetweb would
+    // otherwise wait out its poll quantum); the connection is still open while we are
+    // registered, so the descriptor is ours.
+    if (fd_ >= 0) shutdown(fd_, SHUT_RDWR);
     if (fn) fn();
   }
 
  private:
   mg_connection* const conn_;
+  int fd_ = -1;
+  std::atomic<int64_t> write_start_ns_{0};  // steady clock; 0 = no write in progress
   std::atomic<bool> closed_{false};
   Mutex mu_;
   std::function<void()> on_close_ LOCD_GUARDED_BY(mu_);
@@ -219,6 +280,17 @@ Status HttpServer::Start() {
   mg_server_port ports[4];
   const int n = mg_get_server_ports(ctx_, 4, ports);
   if (n > 0) port_ = ports[0].port;
+  reaper_ = std::thread([this] {
+    const auto period = std::min<std::chrono::milliseconds>(std::chrono::milliseconds(1000),
+                                                            options_.stream_write_timeout / 4 + std::chrono::milliseconds(1));
+    UniqueLock l(&mu_);
+    while (!stopping_) {
+      l.WaitFor(reaper_cv_, period, [&]() LOCD_REQUIRES(mu_) { return stopping_; });
+      const int64_t deadline = (std::chrono::steady_clock::now() - options_.stream_write_timeout).time_since_epoch().count();
+      for (Stream* s : streams_)
+        if (s->WriteBlockedSince(deadline)) s->Close();
+    }
+  });
   return Status::Ok();
 }
 
@@ -229,6 +301,8 @@ void HttpServer::Stop() {
     stopping_ = true;
     for (Stream* s : streams_) s->Close();
   }
+  reaper_cv_.notify_all();
+  if (reaper_.joinable()) reaper_.join();
   std::atomic<bool> stopped{false};
   std::thread poker([&] {
     while (!stopped.load()) {
@@ -267,7 +341,7 @@ void HttpServer::RunStream(mg_connection* conn, const HttpResponse& resp, bool h
                     " (--http-max-streams)");
     return;
   }
-  Stream stream(conn);
+  Stream stream(conn, port_);
   {
     MutexLock l(&mu_);
     if (stopping_) stream.Close();

@@ -12,7 +12,9 @@
 // handler is done). A stream holds its worker thread, so the pool has `threads` workers for
 // requests plus `max_streams` for streams, and a stream beyond max_streams is refused
 // (`refuse_stream`, default 503 text), so streams never starve /metrics or JSON requests.
-// Stop() closes every open stream (a write fails at once, HttpStream::OnClose callbacks run)
+// A stream whose write stays blocked for stream_write_timeout (a client that stopped reading) is
+// closed by the server's reaper thread. Stop() closes every open stream (a write fails at once,
+// even a blocked one, HttpStream::OnClose callbacks run)
 // and returns once the handlers did: bounded by how long a handler takes to notice, which for
 // the API's SSE handler is a condition-variable wake-up.
 //
@@ -22,12 +24,15 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
+#include <condition_variable>
 #include <functional>
 #include <map>
 #include <memory>
 #include <set>
 #include <string>
 #include <string_view>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -88,6 +93,9 @@ class HttpServer {
     std::string listen;    // HOST:PORT (IPv6: [::1]:PORT); port 0 picks a free port
     int threads = 4;       // concurrent non-streaming requests
     int max_streams = 64;  // concurrent streaming responses (each holds a worker thread)
+    // A stream whose write has been blocked this long (the client stopped reading) is closed,
+    // so a stalled client cannot hold a worker and a stream slot for ever.
+    std::chrono::milliseconds stream_write_timeout{10000};
     // The response to a stream beyond max_streams; `message` names the limit.
     std::function<HttpResponse(const std::string& message)> refuse_stream;
   };
@@ -130,6 +138,8 @@ class HttpServer {
   Mutex mu_;
   bool stopping_ LOCD_GUARDED_BY(mu_) = false;
   std::set<Stream*> streams_ LOCD_GUARDED_BY(mu_);
+  std::condition_variable reaper_cv_;
+  std::thread reaper_;  // closes streams whose write is blocked beyond stream_write_timeout
 };
 
 // The reason phrase of an HTTP status ("Not Found"), "" if unknown.

@@ -212,6 +212,7 @@ Status LocdServer::Start() {
     ho.listen = options_.http_listen;
     ho.threads = options_.http_threads;
     ho.max_streams = options_.http_max_streams;
+    ho.stream_write_timeout = options_.http_stream_write_timeout;
     ho.refuse_stream = [](const std::string& message) { return JsonError(Status::ResourceExhausted(message)); };
     http_ = std::make_unique<HttpServer>(ho);
     // The read-side JSON API and its SSE stream (server/http_api.h), same keys as gRPC.

@@ -40,6 +40,7 @@ struct ServerOptions {
   int http_threads = 4;       // HTTP workers for requests (/metrics, JSON API)
   int http_max_streams = 64;  // concurrent SSE streams (each holds one more HTTP worker)
   std::chrono::milliseconds http_keepalive{15000};  // SSE keep-alive comment interval
+  std::chrono::milliseconds http_stream_write_timeout{10000};  // a stream blocked this long is closed
   bool insecure_dev = false;             // allow calls without a key (as global admin)
   std::string admin_key;                 // bootstrap global admin key (required unless insecure_dev)
   // TLS: all three are PEM file contents (not paths). Empty cert = plaintext.

@@ -4,6 +4,11 @@
 // limit, the tenant watcher quota shared with gRPC Watch, and Stop() with open streams.
 #include <nlohmann/json.hpp>
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <atomic>
 #include <limits>
 #include <mutex>
@@ -122,6 +127,7 @@ class HttpApiTest : public ServerTest {
     o->http_threads = 2;
     o->http_max_streams = kMaxStreams;
     o->http_keepalive = std::chrono::milliseconds(100);  // a closed client is noticed fast
+    o->http_stream_write_timeout = std::chrono::milliseconds(1500);
   }
 
   int port() const { return server_->http_port(); }
@@ -166,6 +172,45 @@ class HttpApiTest : public ServerTest {
     if (!in_message.empty()) {
       EXPECT_NE(r.body.value("message", "").find(in_message), std::string::npos) << r.raw;
     }
+  }
+
+  // A client that opens a stream and never reads (tiny receive buffer), and poses until the
+  // server's write to it blocks: nothing more is written for 300 ms while poses keep coming.
+  // Returns its socket (-1 on failure, reported).
+  int OpenStalledStream() {
+    const int fd = socket(AF_INET, SOCK_STREAM, 0);
+    if (fd < 0) return -1;
+    int small = 2048;
+    setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &small, sizeof small);
+    sockaddr_in addr{};
+    addr.sin_family = AF_INET;
+    addr.sin_port = htons(static_cast<uint16_t>(port()));
+    addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    EXPECT_EQ(connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr), 0);
+    const std::string req = "GET " + V1("/events") + " HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer " + acme_.read +
+                            "\r\n\r\n";
+    EXPECT_EQ(send(fd, req.data(), req.size(), 0), static_cast<ssize_t>(req.size()));
+    EXPECT_TRUE(WaitFor([&] { return server_->http_open_streams() == 1; }));
+    // Poses until the stream's writes stall (the kernel's buffers are full): nothing more is
+    // written for 300 ms while poses keep coming.
+    uint64_t seq = 0;
+    double t = 0;
+    auto written = [&] { return server_->hub().AllStats().at(0).written; };
+    bool stalled = false;
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(15);
+    while (!stalled && std::chrono::steady_clock::now() < deadline) {
+      const uint64_t before = written();
+      const auto quiet = std::chrono::steady_clock::now() + std::chrono::milliseconds(300);
+      while (std::chrono::steady_clock::now() < quiet) Drive("agv-1", 1, 0.01, &seq, &t);
+      stalled = written() == before;
+    }
+    EXPECT_TRUE(stalled) << "the stream never stalled (" << written() << " writes)";
+    if (!stalled) {
+      close(fd);
+      return -1;
+    }
+    std::printf("stalled after %llu writes\n", static_cast<unsigned long long>(written()));
+    return fd;
   }
 
   void SetMaxWatchers(int64_t n) {
@@ -498,6 +543,31 @@ TEST_F(HttpApiTest, ShutdownWithOpenStreamsIsBounded) {
   bool told = false;
   for (auto& [e, d] : a.events()) told = told || (e == "error" && d["status"] == "UNAVAILABLE");
   EXPECT_TRUE(told);
+}
+
+// A stalled client (OpenStalledStream): Shutdown must still end its stream promptly.
+TEST_F(HttpApiTest, ShutdownWithAStalledClientIsBounded) {
+  const int fd = OpenStalledStream();
+  ASSERT_GE(fd, 0);
+  const auto t0 = std::chrono::steady_clock::now();
+  server_->Shutdown();
+  const auto took = std::chrono::steady_clock::now() - t0;
+  std::printf("Shutdown with a stalled SSE client: %.3f s\n", std::chrono::duration<double>(took).count());
+  EXPECT_LT(took, std::chrono::seconds(1)) << std::chrono::duration<double>(took).count() << " s";
+  close(fd);
+}
+
+// The same stalled client without a shutdown: its blocked write is given up after the stream
+// write timeout (1.5 s here, 10 s by default), and the stream slot and watcher come back.
+TEST_F(HttpApiTest, StalledClientIsDroppedAfterTheWriteTimeout) {
+  const int fd = OpenStalledStream();
+  ASSERT_GE(fd, 0);
+  const auto t0 = std::chrono::steady_clock::now();
+  ASSERT_TRUE(WaitFor([&] { return server_->http_open_streams() == 0; }, std::chrono::seconds(5)));
+  EXPECT_TRUE(WaitFor([&] { return server_->hub().subscriber_count() == 0; }, std::chrono::seconds(2)));
+  std::printf("stalled stream dropped %.3f s after the stall was seen\n",
+              std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  close(fd);
 }
 
 // server/json.h writes what MessageToJsonString (always_print_primitive_fields) writes, for
