@@ -11,12 +11,14 @@
 
 #include "locd/store/v1/store.pb.h"
 #include "server/auth.h"
+#include "server/http_api.h"
 #include "server/http_server.h"
 #include "server/metrics.h"
 #include "server/services.h"
 #include "server/fair_executor.h"
 #include "server/stream_registry.h"
 #include "server/watch_hub.h"
+#include "server/web/web_assets.h"
 
 #include "core/filters/factory.h"
 
@@ -134,6 +136,8 @@ Status LocdServer::OpenState() {
 
 int LocdServer::http_port() const { return http_ ? http_->port() : 0; }
 
+int LocdServer::http_open_streams() const { return http_ ? http_->open_streams() : 0; }
+
 std::string LocdServer::loopback_address() const { return "127.0.0.1:" + std::to_string(port_); }
 
 Status LocdServer::Start() {
@@ -207,11 +211,33 @@ Status LocdServer::Start() {
     // /metrics answers during recovery too (locd_ready 0).
     HttpServer::Options ho;
     ho.listen = options_.http_listen;
+    ho.threads = options_.http_threads;
+    ho.max_streams = options_.http_max_streams;
+    ho.stream_write_timeout = options_.http_stream_write_timeout;
+    ho.refuse_stream = [](const std::string& message) { return JsonError(Status::ResourceExhausted(message)); };
     http_ = std::make_unique<HttpServer>(ho);
+    // The read-side JSON API and its SSE stream (server/http_api.h), same keys as gRPC.
+    HttpApiOptions ao;
+    ao.keepalive = options_.http_keepalive;
+    RegisterHttpApi(http_.get(), env, ao);
     http_->Handle("/metrics", [this](const HttpRequest&) {
       return HttpResponse{200, "text/plain; version=0.0.4; charset=utf-8",
                           metrics_->RenderText(*catalog_, store_.get(), ready_.load(std::memory_order_acquire))};
     });
+    // The web map: its embedded static files ("/", "/app.js", "/app.css"; server/web/). They
+    // hold no secret; the page asks for the API key and sends it as a bearer header.
+    // The policy keeps the page to its own origin: its own scripts and styles, API calls to
+    // this server only, not framed by another site (the key is in its memory).
+    for (const web::WebAsset& a : web::WebAssets())
+      http_->Handle(std::string(a.path), [&a](const HttpRequest&) {
+        HttpResponse r{200, std::string(a.content_type), std::string(a.body)};
+        r.headers = {{"Content-Security-Policy",
+                      "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
+                      "connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'"},
+                     {"X-Content-Type-Options", "nosniff"},
+                     {"Referrer-Policy", "no-referrer"}};
+        return r;
+      });
     Status hs = http_->Start();
     if (!hs.ok()) {
       http_.reset();
