@@ -8,6 +8,10 @@ find_package(RocksDB REQUIRED)
 # text format; civetweb (which prometheus-cpp's pull library is built on) is the HTTP server.
 find_package(prometheus-cpp CONFIG REQUIRED)
 find_package(civetweb CONFIG REQUIRED)
+# cpp-httplib (Debian libcpp-httplib-dev: a header and a shared library built with OpenSSL) is
+# the webhooks' HTTP(S) client; its pkg-config file carries the matching -DCPPHTTPLIB_* flags.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
 
 add_library(locd_server STATIC)
 target_sources(locd_server PRIVATE
@@ -36,10 +40,11 @@ target_sources(locd_server PRIVATE
   demo.cc
   metrics.cc
   http_server.cc
+  webhooks.cc
 )
 target_include_directories(locd_server PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_features(locd_server PUBLIC cxx_std_20)
 target_link_libraries(locd_server
   PUBLIC locd_core locd_filters locd_proto locd_convert gRPC::grpc++ spdlog::spdlog Threads::Threads
   PRIVATE gRPC::grpc++_reflection OpenSSL::Crypto yaml-cpp RocksDB::rocksdb prometheus-cpp::core civetweb::civetweb
-          locd_warnings)
+          PkgConfig::HTTPLIB OpenSSL::SSL locd_warnings)

@@ -13,6 +13,7 @@
 #include "server/ordering.h"
 #include "server/raw_call.h"
 #include "server/services.h"
+#include "server/webhooks.h"
 
 #include "core/calib/rssi_calibration.h"
 
@@ -87,6 +88,10 @@ class AdminService final : public RawService<v1::Admin::CallbackService> {
     LOCD_SYNC_UNARY(ListApiKeys, v1::ListApiKeysRequest, v1::ListApiKeysResponse)
     LOCD_SYNC_UNARY(DeleteApiKey, v1::DeleteApiKeyRequest, v1::DeleteResponse)
     LOCD_SYNC_UNARY(Backup, v1::BackupRequest, v1::BackupResponse)
+    LOCD_SYNC_UNARY(CreateWebhook, v1::CreateWebhookRequest, v1::Webhook)
+    LOCD_SYNC_UNARY(GetWebhook, v1::GetWebhookRequest, v1::Webhook)
+    LOCD_SYNC_UNARY(ListWebhooks, v1::ListWebhooksRequest, v1::ListWebhooksResponse)
+    LOCD_SYNC_UNARY(DeleteWebhook, v1::DeleteWebhookRequest, v1::DeleteResponse)
 #undef LOCD_SYNC_UNARY
     RegisterRawUnary<v1::SetPoseRequest, v1::Pose>(this, "locd.v1.Admin", "SetPose",
                                                    [this](auto* c) { HandleSetPose(c); });
@@ -433,6 +438,56 @@ class AdminService final : public RawService<v1::Admin::CallbackService> {
     LOCD_ASSIGN_OR_RETURN(ApiKeyName n, ParseApiKeyName(req.name(), "name"));
     LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kAdmin));
     LOCD_RETURN_IF_ERROR(env_.keys->Delete(n.tenant, n.key));
+    SetDeleteTime(resp);
+    return Status::Ok();
+  }
+
+  // --- webhooks ---
+  Status DoCreateWebhook(grpc::CallbackServerContext* ctx, const v1::CreateWebhookRequest& req, v1::Webhook* resp) {
+    LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteName(req.parent(), "parent"));
+    LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kAdmin));
+    LOCD_ASSIGN_OR_RETURN(WebhookSpec spec, WebhookSpecFromProto(req.webhook()));
+    spec.tenant = n.tenant;
+    spec.site = n.site;
+    spec.id = req.webhook_id();
+    LOCD_ASSIGN_OR_RETURN(WebhookSpec out, env_.catalog->CreateWebhook(std::move(spec)));
+    WebhookSpecToProto(out, /*with_secret=*/true, resp);  // the only time the secret is shown
+    WebhookStatsToProto(WebhookStats{}, resp->mutable_status());
+    return Status::Ok();
+  }
+  Status DoGetWebhook(grpc::CallbackServerContext* ctx, const v1::GetWebhookRequest& req, v1::Webhook* resp) {
+    LOCD_ASSIGN_OR_RETURN(WebhookName n, ParseWebhookName(req.name(), "name"));
+    LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kRead));
+    WebhookStats st;
+    LOCD_ASSIGN_OR_RETURN(WebhookSpec spec, env_.catalog->GetWebhook(n.tenant, n.site, n.webhook, &st));
+    WebhookSpecToProto(spec, /*with_secret=*/false, resp);
+    WebhookStatsToProto(st, resp->mutable_status());
+    return Status::Ok();
+  }
+  Status DoListWebhooks(grpc::CallbackServerContext* ctx, const v1::ListWebhooksRequest& req,
+                        v1::ListWebhooksResponse* resp) {
+    LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteName(req.parent(), "parent"));
+    LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kRead));
+    std::vector<WebhookStats> stats;
+    LOCD_ASSIGN_OR_RETURN(std::vector<WebhookSpec> specs, env_.catalog->ListWebhooks(n.tenant, n.site, &stats));
+    std::vector<std::pair<WebhookSpec, WebhookStats>> all;
+    for (size_t i = 0; i < specs.size(); ++i) all.emplace_back(std::move(specs[i]), std::move(stats[i]));
+    std::string next;
+    LOCD_RETURN_IF_ERROR(Paginate(&all, req.page_size(), req.page_token(),
+                                  [](const auto& w) { return w.first.id; }, &next));
+    for (const auto& [spec, st] : all) {
+      v1::Webhook* w = resp->add_webhooks();
+      WebhookSpecToProto(spec, /*with_secret=*/false, w);
+      WebhookStatsToProto(st, w->mutable_status());
+    }
+    resp->set_next_page_token(next);
+    return Status::Ok();
+  }
+  Status DoDeleteWebhook(grpc::CallbackServerContext* ctx, const v1::DeleteWebhookRequest& req,
+                         v1::DeleteResponse* resp) {
+    LOCD_ASSIGN_OR_RETURN(WebhookName n, ParseWebhookName(req.name(), "name"));
+    LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kAdmin));
+    LOCD_RETURN_IF_ERROR(env_.catalog->DeleteWebhook(n.tenant, n.site, n.webhook));
     SetDeleteTime(resp);
     return Status::Ok();
   }

@@ -10,7 +10,6 @@
 #include "server/ordering.h"
 
 namespace locd::server {
-namespace {
 
 std::string Hex(const unsigned char* p, size_t n) {
   static const char* kDigits = "0123456789abcdef";
@@ -22,6 +21,8 @@ std::string Hex(const unsigned char* p, size_t n) {
   }
   return out;
 }
+
+namespace {
 
 std::string RandomHex(size_t bytes) {
   std::random_device rd;  // /dev/urandom on Linux

@@ -26,6 +26,9 @@
 
 namespace locd::server {
 
+// Lower-case hex digits of n bytes (key hashes, webhook signatures).
+std::string Hex(const unsigned char* p, size_t n);
+
 enum class Role { kAdmin, kIngest, kRead };
 const char* RoleName(Role r);  // "admin", "ingest", "read"
 

@@ -12,6 +12,7 @@
 #include "server/engine.h"
 #include "server/names.h"
 #include "server/watch_hub.h"
+#include "server/webhooks.h"
 #include "server/ordering.h"
 
 namespace locd::server {
@@ -87,13 +88,24 @@ void PutDevice(const Device& d, const DeviceSpec& spec, int64_t update_ns, uint6
   w->Put(WriteSet::kCatalog, Catalog::DeviceKey(d.tenant, d.site, d.id), r.SerializeAsString());
 }
 
-// Deletes every catalog key of a site (its record, maps, devices).
+// Deletes every catalog key of a site (its record, maps, devices, webhooks).
 void DeleteSiteKeys(const std::string& tenant, const std::string& site, WriteSet* w) {
   w->Delete(WriteSet::kCatalog, Catalog::SiteKey(tenant, site));
-  const std::string maps = "m/" + tenant + "/" + site + "/";
-  const std::string devs = "d/" + tenant + "/" + site + "/";
-  w->DeleteRange(WriteSet::kCatalog, maps, PrefixEnd(maps));
-  w->DeleteRange(WriteSet::kCatalog, devs, PrefixEnd(devs));
+  for (const char* kind : {"m/", "d/", "w/"}) {
+    const std::string prefix = kind + tenant + "/" + site + "/";
+    w->DeleteRange(WriteSet::kCatalog, prefix, PrefixEnd(prefix));
+  }
+}
+
+void PutWebhook(const WebhookSpec& spec, WriteSet* w) {
+  store::v1::WebhookRecord r;
+  r.set_format_version(Store::kFormatVersion);
+  r.set_tenant(spec.tenant);
+  r.set_site(spec.site);
+  r.set_id(spec.id);
+  r.set_create_ns(spec.create_ns);
+  WebhookSpecToProto(spec, /*with_secret=*/true, r.mutable_spec());
+  w->Put(WriteSet::kCatalog, Catalog::WebhookKey(spec.tenant, spec.site, spec.id), r.SerializeAsString());
 }
 
 }  // namespace
@@ -109,6 +121,9 @@ std::string Catalog::DeviceKey(const std::string& t, const std::string& s, const
   return "d/" + t + "/" + s + "/" + d;
 }
 std::string Catalog::KeyKey(const std::string& hash) { return "k/" + hash; }
+std::string Catalog::WebhookKey(const std::string& t, const std::string& s, const std::string& w) {
+  return "w/" + t + "/" + s + "/" + w;
+}
 
 Status ValidateDeviceConfig(const DeviceConfig& cfg) {
   // Magnitudes bound what one event can cost (a reader of 1e5 m radius, or a prior of 1e12,
@@ -319,6 +334,7 @@ void Catalog::RemoveSite(Site* site) {
     site->devices_.clear();
   }
   for (auto& d : devices) d->deleted.store(true);
+  if (webhooks_ != nullptr) webhooks_->RemoveSite(site->name);
   hub_->CloseSite(site->name, Status::NotFound("site '" + site->name + "' was deleted"));
 }
 
@@ -581,6 +597,71 @@ Status Catalog::DeleteDevice(const std::string& tenant, const std::string& site_
     site->devices_.erase(id);
   }
   dev->deleted.store(true);
+  return Status::Ok();
+}
+
+// ---- webhooks ----------------------------------------------------------------------------------
+
+StatusOr<WebhookSpec> Catalog::CreateWebhook(WebhookSpec spec) {
+  if (webhooks_ == nullptr) return Status::FailedPrecondition("webhooks: not available in this server");
+  LOCD_RETURN_IF_ERROR(webhooks_->Validate(&spec));
+  LOCD_ASSIGN_OR_RETURN(auto site, FindSite(spec.tenant, spec.site));
+  std::lock_guard<std::mutex> w(site->write_mu_);  // DeleteSite waits: no webhook of a deleted site
+  {
+    std::lock_guard<std::mutex> l(site->mu_);
+    if (site->deleted_) return Status::NotFound("site '" + site->name + "' not found");
+  }
+  if (webhooks_->Get(spec.name(), nullptr, nullptr))
+    return Status::AlreadyExists("webhook '" + spec.name() + "' already exists");
+  const int64_t max_webhooks = site->usage->quota().max_webhooks;
+  if (webhooks_->CountTenant(spec.tenant) >= max_webhooks)
+    return QuotaExceeded(spec.tenant, "max_webhooks", max_webhooks);
+  spec.create_ns = WallNowNs();
+  LOCD_RETURN_IF_ERROR(engine_->WriteCatalog([&](uint64_t, WriteSet* w) { PutWebhook(spec, w); }));
+  webhooks_->Add(spec, site->usage);
+  return spec;
+}
+
+StatusOr<WebhookSpec> Catalog::GetWebhook(const std::string& tenant, const std::string& site_id,
+                                          const std::string& id, WebhookStats* stats) const {
+  LOCD_ASSIGN_OR_RETURN(auto site, FindSite(tenant, site_id));
+  const std::string name = site->name + "/webhooks/" + id;
+  WebhookSpec spec;
+  if (webhooks_ == nullptr || !webhooks_->Get(name, &spec, stats))
+    return Status::NotFound("webhook '" + name + "' not found");
+  return spec;
+}
+
+StatusOr<std::vector<WebhookSpec>> Catalog::ListWebhooks(const std::string& tenant, const std::string& site_id,
+                                                         std::vector<WebhookStats>* stats) const {
+  LOCD_ASSIGN_OR_RETURN(auto site, FindSite(tenant, site_id));
+  std::vector<WebhookSpec> out;
+  if (webhooks_ == nullptr) return out;
+  for (const auto& id : webhooks_->List(site->name)) {
+    WebhookSpec spec;
+    WebhookStats st;
+    if (!webhooks_->Get(site->name + "/webhooks/" + id, &spec, &st)) continue;  // deleted meanwhile
+    out.push_back(std::move(spec));
+    if (stats != nullptr) stats->push_back(std::move(st));
+  }
+  return out;
+}
+
+Status Catalog::DeleteWebhook(const std::string& tenant, const std::string& site_id, const std::string& id) {
+  LOCD_ASSIGN_OR_RETURN(auto site, FindSite(tenant, site_id));
+  std::lock_guard<std::mutex> w(site->write_mu_);
+  const std::string name = site->name + "/webhooks/" + id;
+  if (webhooks_ == nullptr || !webhooks_->Get(name, nullptr, nullptr))
+    return Status::NotFound("webhook '" + name + "' not found");
+  LOCD_RETURN_IF_ERROR(engine_->WriteCatalog(
+      [&](uint64_t, WriteSet* w) { w->Delete(WriteSet::kCatalog, WebhookKey(tenant, site_id, id)); }));
+  webhooks_->Remove(name);
+  return Status::Ok();
+}
+
+Status Catalog::RestoreWebhook(const WebhookSpec& spec) {
+  LOCD_ASSIGN_OR_RETURN(auto site, FindSite(spec.tenant, spec.site));
+  if (webhooks_ != nullptr) webhooks_->Add(spec, site->usage);
   return Status::Ok();
 }
 

@@ -33,6 +33,9 @@ class KeyStore;
 class Store;
 struct WriteSet;
 class WatchHub;
+class WebhookDispatcher;
+struct WebhookSpec;
+struct WebhookStats;
 
 // Builds a device's estimator (core MakeEstimator in the product; tests may inject another).
 using EstimatorFactory = std::function<StatusOr<std::unique_ptr<Estimator>>(
@@ -141,6 +144,20 @@ class Catalog {
                                     const std::string& id, DeviceSpec spec);
   Status DeleteDevice(const std::string& tenant, const std::string& site, const std::string& id);
 
+  // Webhooks of a site (server/webhooks.h): the configuration is committed here, the delivery
+  // runs in the dispatcher. FAILED_PRECONDITION without a dispatcher (set_webhooks).
+  void set_webhooks(WebhookDispatcher* webhooks) { webhooks_ = webhooks; }
+  WebhookDispatcher* webhooks() const { return webhooks_; }
+  // Validates (URL, allow list, filters; a secret is generated if empty), checks max_webhooks,
+  // commits and starts delivering. Returns the stored spec (with the secret).
+  StatusOr<WebhookSpec> CreateWebhook(WebhookSpec spec);
+  StatusOr<WebhookSpec> GetWebhook(const std::string& tenant, const std::string& site, const std::string& id,
+                                   WebhookStats* stats) const;
+  // Sorted by id.
+  StatusOr<std::vector<WebhookSpec>> ListWebhooks(const std::string& tenant, const std::string& site,
+                                                  std::vector<WebhookStats>* stats) const;
+  Status DeleteWebhook(const std::string& tenant, const std::string& site, const std::string& id);
+
   // Validates a spec as CreateDevice would (defaults applied to spec->config.filter.kind).
   Status NormalizeSpec(DeviceSpec* spec) const;
 
@@ -151,6 +168,8 @@ class Catalog {
   StatusOr<std::shared_ptr<Device>> RestoreDevice(const std::string& tenant, const std::string& site,
                                                   const std::string& id, DeviceSpec spec, int64_t create_ns,
                                                   int64_t update_ns, uint64_t install_lsn);
+  // A stored webhook (not re-checked against the allow list: every delivery is).
+  Status RestoreWebhook(const WebhookSpec& spec);
   const EstimatorFactory& factory() const { return factory_; }
 
   // Catalog keys (store.proto).
@@ -159,6 +178,7 @@ class Catalog {
   static std::string MapKey(const std::string& t, const std::string& s, int64_t revision);
   static std::string DeviceKey(const std::string& t, const std::string& s, const std::string& d);
   static std::string KeyKey(const std::string& hash);
+  static std::string WebhookKey(const std::string& t, const std::string& s, const std::string& w);
 
  private:
   struct Tenant {
@@ -181,6 +201,7 @@ class Catalog {
   WatchHub* const hub_;
   KeyStore* const keys_;
   const EstimatorFactory factory_;
+  WebhookDispatcher* webhooks_ = nullptr;  // set before serving
 
   std::mutex write_mu_;  // serializes changes of the tenant/site tree
   mutable std::mutex mu_;

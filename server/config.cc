@@ -7,6 +7,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include "server/http_server.h"
+#include "server/webhooks.h"
 
 #include <fstream>
 #include <set>
@@ -192,6 +193,25 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   app.add_option("--watch-max-zone-events", s.watch_max_zone_events, "zone events queued per watch subscriber")
       ->check(CLI::Range(1, 1'000'000))
       ->capture_default_str();
+  int webhook_timeout_ms = static_cast<int>(s.webhook_timeout.count());
+  int webhook_connect_ms = static_cast<int>(s.webhook_connect_timeout.count());
+  int webhook_retry_max_ms = static_cast<int>(s.webhook_retry_max.count());
+  app.add_option("--webhook-allow", s.webhook_allow,
+                 "hosts and CIDRs webhooks may call, comma-separated (host, *.domain, IPv4/IPv6 address or CIDR); "
+                 "default: none");
+  app.add_option("--webhook-queue", s.webhook_queue, "zone events queued per webhook (beyond: the oldest is dropped)")
+      ->check(CLI::Range(1, 1'000'000))
+      ->capture_default_str();
+  app.add_option("--webhook-timeout-ms", webhook_timeout_ms, "send and response timeout of one webhook POST, ms")
+      ->check(CLI::Range(10, 600000))
+      ->capture_default_str();
+  app.add_option("--webhook-connect-timeout-ms", webhook_connect_ms, "connect timeout of one webhook POST, ms")
+      ->check(CLI::Range(10, 600000))
+      ->capture_default_str();
+  app.add_option("--webhook-retry-max-ms", webhook_retry_max_ms,
+                 "longest delay between retries of a failed webhook POST (exponential backoff from 500 ms), ms")
+      ->check(CLI::Range(10, 3'600'000))
+      ->capture_default_str();
   app.add_option("--shutdown-grace-ms", grace_ms, "on SIGTERM, wait this long for calls to end before cancelling")
       ->check(CLI::Range(0, 600000))
       ->capture_default_str();
@@ -268,6 +288,14 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   s.engine.idle_flush = std::chrono::milliseconds(idle_ms);
   s.engine.pipeline.history_interval_ns = static_cast<int64_t>(history_interval * 1e9);
   s.shutdown_grace = std::chrono::milliseconds(grace_ms);
+  s.webhook_timeout = std::chrono::milliseconds(webhook_timeout_ms);
+  s.webhook_connect_timeout = std::chrono::milliseconds(webhook_connect_ms);
+  s.webhook_retry_max = std::chrono::milliseconds(webhook_retry_max_ms);
+  s.webhook_retry_min = std::min(s.webhook_retry_min, s.webhook_retry_max);
+  if (auto allow = WebhookAllowList::Parse(s.webhook_allow); !allow.ok()) {
+    *message = "locd: " + allow.status().message();
+    return 2;
+  }
   s.max_clock_skew = std::chrono::milliseconds(int64_t{clock_skew_s} * 1000);
   s.engine.stall_budget = std::chrono::milliseconds(stall_ms);
   s.engine.snapshot_interval = std::chrono::milliseconds(int64_t{snapshot_s} * 1000);

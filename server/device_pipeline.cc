@@ -31,10 +31,10 @@ void DeviceSink::Publish(PipelineOutput&& out) {
   }
   std::shared_ptr<const PoseSnapshot> latest = out.latest;
   device_->Apply(out, capacity_);
-  if (hub_ != nullptr && hub_->HasSubscribers(device_->site_name)) {
-    for (const auto& z : out.zone_events) hub_->PublishZoneEvent(device_->site_name, z);
-    if (latest) hub_->PublishPose(device_->site_name, latest);
-  }
+  if (hub_ == nullptr) return;
+  // Zone events also go to the zone listener (webhooks), with or without Watch subscribers.
+  for (const auto& z : out.zone_events) hub_->PublishZoneEvent(device_->site_name, z);
+  if (latest && hub_->HasSubscribers(device_->site_name)) hub_->PublishPose(device_->site_name, latest);
 }
 
 Event Unresolve(const ResolvedEvent& e, const SiteMap& map) {

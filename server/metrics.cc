@@ -174,17 +174,27 @@ std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* 
     auto it = usage.find(t);
     return it == usage.end() ? nullptr : it->second.get();
   };
-  per_tenant_counter("locd_ingest_batches_total", "Event batches accepted by the ingest edge and queued for the shards",
-                     [&](const std::string& t, const TenantTotals&) {
-                       const TenantUsage* u = usage_of(t);
-                       return u ? u->ingest_batches.load(std::memory_order_relaxed) : 0;
-                     });
-  per_tenant_counter("locd_events_accepted_total",
-                     "Events in accepted batches (validated; resent duplicates dropped at the edge excluded)",
-                     [&](const std::string& t, const TenantTotals&) {
-                       const TenantUsage* u = usage_of(t);
-                       return u ? u->ingest_events.load(std::memory_order_relaxed) : 0;
-                     });
+  // A counter kept in TenantUsage (recorded as it happens).
+  auto usage_counter = [&](const char* name, const char* help, const std::atomic<uint64_t> TenantUsage::*field) {
+    per_tenant_counter(name, help, [&](const std::string& t, const TenantTotals&) -> uint64_t {
+      const TenantUsage* u = usage_of(t);
+      return u ? (u->*field).load(std::memory_order_relaxed) : 0;
+    });
+  };
+  usage_counter("locd_ingest_batches_total", "Event batches accepted by the ingest edge and queued for the shards",
+                &TenantUsage::ingest_batches);
+  usage_counter("locd_events_accepted_total",
+                "Events in accepted batches (validated; resent duplicates dropped at the edge excluded)",
+                &TenantUsage::ingest_events);
+  usage_counter("locd_webhook_deliveries_total", "Zone events delivered to a webhook (the receiver answered 2xx)",
+                &TenantUsage::webhook_delivered);
+  usage_counter("locd_webhook_failures_total",
+                "Failed webhook POST attempts (connect/timeout, non-2xx, redirect, destination not allowed); each "
+                "is retried",
+                &TenantUsage::webhook_failed_attempts);
+  usage_counter("locd_webhook_dropped_total",
+                "Zone events dropped undelivered (queue full: the oldest; webhook deleted; shutdown)",
+                &TenantUsage::webhook_dropped);
   per_tenant_counter("locd_events_applied_total", "Events applied to a filter (sum over the tenant's current devices)",
                      [](const std::string&, const TenantTotals& tt) { return tt.applied; });
   per_tenant_counter("locd_events_duplicate_total", "Events dropped as duplicates (seq already accepted)",
@@ -219,6 +229,8 @@ std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* 
     MetricFamily watchers = Family("locd_watchers", "Open Watch streams per tenant", MetricType::Gauge);
     MetricFamily queued =
         Family("locd_queued_events", "Events queued for the shards or held in reorder buffers", MetricType::Gauge);
+    MetricFamily webhook_queued =
+        Family("locd_webhook_queued_events", "Zone events waiting for webhook delivery", MetricType::Gauge);
     MetricFamily hist_entries = Family("locd_history_entries", "Retained pose history entries", MetricType::Gauge);
     MetricFamily hist_bytes = Family(
         "locd_history_bytes", "Memory of the retained pose history (entries x sizeof(HistoryEntry))", MetricType::Gauge);
@@ -229,10 +241,11 @@ std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* 
       const TenantUsage* u = usage_of(t);
       AddGauge(&watchers, {{"tenant", t}}, u ? static_cast<double>(u->watchers.load()) : 0);
       AddGauge(&queued, {{"tenant", t}}, u ? static_cast<double>(u->queued_events.load()) : 0);
+      AddGauge(&webhook_queued, {{"tenant", t}}, u ? static_cast<double>(u->webhook_queued.load()) : 0);
       AddGauge(&hist_entries, {{"tenant", t}}, static_cast<double>(tt.history_entries));
       AddGauge(&hist_bytes, {{"tenant", t}}, static_cast<double>(tt.history_entries * sizeof(HistoryEntry)));
     }
-    for (MetricFamily* f : {&dev, &sites, &watchers, &queued, &hist_entries, &hist_bytes}) out.push_back(std::move(*f));
+    for (MetricFamily* f : {&dev, &sites, &watchers, &queued, &webhook_queued, &hist_entries, &hist_bytes}) out.push_back(std::move(*f));
   }
 
   {

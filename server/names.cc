@@ -110,6 +110,13 @@ StatusOr<ApiKeyName> ParseApiKeyName(std::string_view name, std::string_view fie
   return ApiKeyName{ids[0], ids[1]};
 }
 
+StatusOr<WebhookName> ParseWebhookName(std::string_view name, std::string_view field) {
+  std::vector<std::string> ids;
+  LOCD_RETURN_IF_ERROR(Match(name, field, "a webhook name", "tenants/{tenant}/sites/{site}/webhooks/{webhook}",
+                             {"tenants", "*", "sites", "*", "webhooks", "*"}, &ids));
+  return WebhookName{ids[0], ids[1], ids[2]};
+}
+
 std::string TenantResource(std::string_view t) { return "tenants/" + std::string(t); }
 std::string SiteResource(std::string_view t, std::string_view s) {
   return TenantResource(t) + "/sites/" + std::string(s);

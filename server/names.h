@@ -4,6 +4,7 @@
 //   tenants/{tenant}/sites/{site}/map
 //   tenants/{tenant}/sites/{site}/devices/{device}
 //   tenants/{tenant}/apiKeys/{key}
+//   tenants/{tenant}/sites/{site}/webhooks/{webhook}
 // An id is 1..63 characters of [a-z0-9-_.], starting with a letter or a digit.
 //
 // Parse* functions return INVALID_ARGUMENT naming the request field, e.g.
@@ -35,12 +36,18 @@ struct ApiKeyName {
   std::string tenant;
   std::string key;
 };
+struct WebhookName {
+  std::string tenant;
+  std::string site;
+  std::string webhook;
+};
 
 StatusOr<std::string> ParseTenantName(std::string_view name, std::string_view field);
 StatusOr<SiteName> ParseSiteName(std::string_view name, std::string_view field);
 StatusOr<SiteName> ParseSiteMapName(std::string_view name, std::string_view field);
 StatusOr<DeviceName> ParseDeviceName(std::string_view name, std::string_view field);
 StatusOr<ApiKeyName> ParseApiKeyName(std::string_view name, std::string_view field);
+StatusOr<WebhookName> ParseWebhookName(std::string_view name, std::string_view field);
 
 std::string TenantResource(std::string_view tenant);
 std::string SiteResource(std::string_view tenant, std::string_view site);

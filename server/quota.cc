@@ -61,7 +61,8 @@ void TenantUsage::RefundWatchToken() {
   X(max_watchers)            \
   X(max_ingest_events_per_s) \
   X(max_queued_events)       \
-  X(max_watch_updates_per_s)
+  X(max_watch_updates_per_s) \
+  X(max_webhooks)
 
 void QuotaToProto(const TenantQuota& q, v1::TenantQuota* out) {
 #define LOCD_TO(f) out->set_##f(q.f);

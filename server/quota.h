@@ -29,6 +29,7 @@ struct TenantQuota {
   int64_t max_ingest_events_per_s = 500'000;  // sustained (1000 vehicles at native rates: 383 k/s)
   int64_t max_queued_events = 200'000;     // queued for the workers and held for reordering
   int64_t max_watch_updates_per_s = 20'000;  // poses written to all its Watch streams
+  int64_t max_webhooks = 20;               // over all the tenant's sites (one delivery thread each)
 };
 
 // The quota's field names, as in the API and error messages.
@@ -63,6 +64,12 @@ class TenantUsage {
   // their events. One relaxed add per batch.
   std::atomic<uint64_t> ingest_batches{0};
   std::atomic<uint64_t> ingest_events{0};
+  // Webhooks (server/webhooks.h): deliveries acknowledged, failed attempts, events dropped, and
+  // events queued now over all the tenant's webhooks.
+  std::atomic<uint64_t> webhook_delivered{0};
+  std::atomic<uint64_t> webhook_failed_attempts{0};
+  std::atomic<uint64_t> webhook_dropped{0};
+  std::atomic<int64_t> webhook_queued{0};
 
  private:
   const std::string tenant_;

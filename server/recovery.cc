@@ -13,6 +13,7 @@
 #include "server/engine.h"
 #include "server/names.h"
 #include "server/store.h"
+#include "server/webhooks.h"
 
 namespace locd::server {
 namespace {
@@ -84,10 +85,11 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
   report->store_warnings = store.recovery_warnings();
 
   // 1. Catalog: tenants, keys, sites, devices (key order: d/ < k/ < m/ < s/ < t/).
-  std::vector<std::pair<std::string, std::string>> tenants, sites, devices, keyrecs;
+  std::vector<std::pair<std::string, std::string>> tenants, sites, devices, keyrecs, webhooks;
   LOCD_RETURN_IF_ERROR(store.Scan(WriteSet::kCatalog, "", "", [&](std::string_view k, std::string_view v) {
     auto& dst = k.substr(0, 2) == "t/" ? tenants : k.substr(0, 2) == "s/" ? sites : k.substr(0, 2) == "d/" ? devices
-                                                 : k.substr(0, 2) == "k/" ? keyrecs : tenants;
+                                                 : k.substr(0, 2) == "k/" ? keyrecs
+                                                 : k.substr(0, 2) == "w/" ? webhooks : tenants;
     if (k.substr(0, 2) == "m/") return true;
     dst.emplace_back(std::string(k), std::string(v));
     return true;
@@ -123,6 +125,20 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
         catalog.RestoreSite(r.tenant(), r.id(), r.display_name(), r.create_ns(),
                             MapInfo{map, r.map_revision(), r.map_update_ns()}));
     ++report->sites;
+  }
+  // Webhooks, before the log replay: the zone events it re-produces are delivered again.
+  for (const auto& [k, v] : webhooks) {
+    store::v1::WebhookRecord r;
+    LOCD_RETURN_IF_ERROR(ParseRecord(k, v, "catalog webhook", &r));
+    LOCD_RETURN_IF_ERROR(CheckVersion(r, k, "catalog webhook"));
+    auto spec = WebhookSpecFromProto(r.spec());
+    if (!spec.ok()) return Status::Internal("catalog webhook '" + k + "': " + spec.status().message());
+    spec->tenant = r.tenant();
+    spec->site = r.site();
+    spec->id = r.id();
+    spec->create_ns = r.create_ns();
+    LOCD_RETURN_IF_ERROR(catalog.RestoreWebhook(*spec).WithPrefix("catalog webhook '" + k + "'"));
+    ++report->webhooks;
   }
   std::unordered_map<std::string, RecDevice> by_name;
   for (const auto& [k, v] : devices) {

@@ -1,5 +1,5 @@
 // Recovery: rebuilds the daemon's state from the store at start (docs/architecture.md
-// "Recovery"): the catalog (tenants, keys, sites with their current map, devices), then every
+// "Recovery"): the catalog (tenants, keys, sites with their current map, webhooks, devices), then every
 // device's snapshot, then the log tail after each device's snapshot, replayed through the
 // Engine's own dispatch — the same code the commit thread runs — so the result equals an
 // uninterrupted run. History older than the snapshots is loaded afterwards (LoadHistory),
@@ -29,7 +29,7 @@ class Store;
 class Device;
 
 struct RecoveryReport {
-  uint64_t tenants = 0, sites = 0, devices = 0, keys = 0;
+  uint64_t tenants = 0, sites = 0, devices = 0, keys = 0, webhooks = 0;
   uint64_t snapshots = 0;         // devices restored from a snapshot
   uint64_t records_replayed = 0;  // log records after the oldest snapshot
   uint64_t events_replayed = 0;

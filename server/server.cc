@@ -17,6 +17,7 @@
 #include "server/fair_executor.h"
 #include "server/stream_registry.h"
 #include "server/watch_hub.h"
+#include "server/webhooks.h"
 
 #include "core/filters/factory.h"
 
@@ -109,6 +110,7 @@ Status LocdServer::OpenState() {
   catalog_ = std::make_unique<Catalog>(engine_.get(), hub_.get(), keys_.get(),
                                        options_.estimator_factory ? options_.estimator_factory
                                                                   : DefaultEstimatorFactory());
+  catalog_->set_webhooks(webhooks_.get());
   if (store_) {
     Engine* engine = engine_.get();
     keys_->SetPersist([engine](const std::string& hash, const ApiKeyInfo* info) {
@@ -142,6 +144,18 @@ Status LocdServer::Start() {
     return Status::FailedPrecondition(
         "no admin key: pass --admin-key KEY (or LOCD_ADMIN_KEY), or --insecure-dev to run without keys");
   if (!options_.admin_key.empty()) LOCD_RETURN_IF_ERROR(keys_->SetBootstrapKey(options_.admin_key));
+  {
+    WebhookDispatcher::Options wo;
+    LOCD_ASSIGN_OR_RETURN(wo.allow, WebhookAllowList::Parse(options_.webhook_allow));
+    wo.queue_capacity = std::max<size_t>(1, options_.webhook_queue);
+    wo.connect_timeout = options_.webhook_connect_timeout;
+    wo.response_timeout = options_.webhook_timeout;
+    wo.retry_min = options_.webhook_retry_min;
+    wo.retry_max = options_.webhook_retry_max;
+    wo.shutdown_drain = std::min(options_.shutdown_grace, std::chrono::milliseconds(2000));
+    webhooks_ = std::make_unique<WebhookDispatcher>(std::move(wo));
+    hub_->set_zone_listener(webhooks_.get());
+  }
   LOCD_RETURN_IF_ERROR(OpenState());
 
   ServiceEnv env;
@@ -231,10 +245,10 @@ Status LocdServer::Start() {
       return st;
     }
     spdlog::info(
-        "recovered from '{}' in {:.3f} s: {} tenants, {} sites, {} devices ({} from snapshots), {} keys; "
+        "recovered from '{}' in {:.3f} s: {} tenants, {} sites, {} devices ({} from snapshots), {} keys, {} webhooks; "
         "{} log records ({} events) replayed; last LSN {}{}",
         options_.data_dir, recovery_.seconds, recovery_.tenants, recovery_.sites, recovery_.devices,
-        recovery_.snapshots, recovery_.keys, recovery_.records_replayed, recovery_.events_replayed,
+        recovery_.snapshots, recovery_.keys, recovery_.webhooks, recovery_.records_replayed, recovery_.events_replayed,
         recovery_.last_lsn,
         recovery_.store_warnings > 0
             ? fmt::format("; WARNING: the write-ahead log had a torn or corrupt tail ({} reports): recovered up "
@@ -299,6 +313,8 @@ void LocdServer::Shutdown() {
   if (http_) http_->Stop();  // its handlers read the catalog and the store
   if (history_loader_.joinable()) history_loader_.join();
   if (engine_) engine_->Stop();
+  // After the engine's last zone events: deliver what is queued for a bounded time.
+  if (webhooks_) webhooks_->Stop();
   if (engine_ && engine_->abandoned_shards() > 0) {
     // A stuck worker still runs inside the engine: nothing it can touch may be destroyed.
     // The caller ends the process (main: std::_Exit); everything acknowledged is in the log.

@@ -32,6 +32,7 @@ class StreamRegistry;
 class FairExecutor;
 class HttpServer;
 class Metrics;
+class WebhookDispatcher;
 
 struct ServerOptions {
   std::string listen = "127.0.0.1:50051";  // HOST:PORT; port 0 picks a free port
@@ -53,6 +54,14 @@ struct ServerOptions {
   std::chrono::milliseconds max_clock_skew{300'000};  // device times further ahead of the server clock refused
   uint64_t max_seq_gap = 1'000'000;      // seq jumps beyond this past the accepted seq refused
   size_t watch_max_zone_events = 1024;   // per subscriber
+  // Webhooks (server/webhooks.h, docs/operations.md "Webhooks"). webhook_allow: the hosts and
+  // CIDRs webhooks may call (comma list); empty = none.
+  std::string webhook_allow;
+  size_t webhook_queue = 10'000;                          // events queued per webhook
+  std::chrono::milliseconds webhook_connect_timeout{2000};
+  std::chrono::milliseconds webhook_timeout{5000};        // send / receive of one attempt
+  std::chrono::milliseconds webhook_retry_min{500};       // first retry delay (then doubled)
+  std::chrono::milliseconds webhook_retry_max{60'000};    // backoff bound
   int max_message_bytes = 16 * 1024 * 1024;
   std::chrono::milliseconds shutdown_grace{5000};  // then open calls are cancelled
   EstimatorFactory estimator_factory;    // empty = core MakeEstimator
@@ -106,6 +115,7 @@ class LocdServer {
   // After Shutdown(): workers that were stuck and abandoned (then the process must _Exit).
   int abandoned_shards() const { return abandoned_shards_; }
   WatchHub& hub() { return *hub_; }
+  WebhookDispatcher& webhooks() { return *webhooks_; }
   const ServerOptions& options() const { return options_; }
 
  private:
@@ -116,6 +126,7 @@ class LocdServer {
   std::unique_ptr<CommitLog> log_;
   std::unique_ptr<KeyStore> keys_;
   std::unique_ptr<WatchHub> hub_;
+  std::unique_ptr<WebhookDispatcher> webhooks_;  // outlives the engine (the hub calls it)
   std::unique_ptr<Engine> engine_;
   std::unique_ptr<Catalog> catalog_;
   std::unique_ptr<StreamRegistry> streams_;

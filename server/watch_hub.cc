@@ -417,6 +417,7 @@ void WatchHub::PublishPose(const std::string& site_name, const std::shared_ptr<c
 }
 
 void WatchHub::PublishZoneEvent(const std::string& site_name, const ZoneEventRecord& ev) {
+  if (ZoneEventListener* l = zone_listener_.load(std::memory_order_acquire)) l->OnZoneEvent(site_name, ev);
   auto entry = Find(site_name);
   if (!entry.subscribers) return;
   for (const auto& s : *entry.subscribers) s->OfferZoneEvent(ev);

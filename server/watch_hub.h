@@ -249,6 +249,14 @@ class WatchTimer {
   std::thread thread_;
 };
 
+// Receives every zone event of every site, with or without Watch subscribers (the webhooks,
+// server/webhooks.h). Called on a shard worker: it must only enqueue, never block or do I/O.
+class ZoneEventListener {
+ public:
+  virtual ~ZoneEventListener() = default;
+  virtual void OnZoneEvent(const std::string& site_name, const ZoneEventRecord& ev) = 0;
+};
+
 class WatchHub {
  public:
   struct Options {
@@ -267,7 +275,10 @@ class WatchHub {
   // Returns true iff the site has subscribers (cheap; lets producers skip work).
   bool HasSubscribers(const std::string& site_name) const;
   void PublishPose(const std::string& site_name, const std::shared_ptr<const PoseSnapshot>& pose);
+  // To the zone listener (if set) and the site's subscribers.
   void PublishZoneEvent(const std::string& site_name, const ZoneEventRecord& ev);
+  // Set once, before events flow (null = none).
+  void set_zone_listener(ZoneEventListener* l) { zone_listener_.store(l, std::memory_order_release); }
 
   // Ends every stream of the site / every stream (shutdown).
   void CloseSite(const std::string& site_name, const Status& status);
@@ -286,6 +297,7 @@ class WatchHub {
   SiteEntry Find(const std::string& site_name) const;
 
   const Options options_;
+  std::atomic<ZoneEventListener*> zone_listener_{nullptr};
   WatchTimer timer_;
   mutable std::mutex mu_;
   // Protected by mu_.

@@ -25,3 +25,8 @@ locd_add_test(server_bad_input_test SOURCES server/server_bad_input_test.cc LIBS
 locd_add_test(server_metrics_test SOURCES server/server_metrics_test.cc LIBS locd_server locd_client nlohmann_json::nlohmann_json)
 target_compile_definitions(server_metrics_test PRIVATE LOCD_BIN="$<TARGET_FILE:locd>" LOCCTL_BIN="$<TARGET_FILE:locctl>")
 add_dependencies(server_metrics_test locd locctl)
+# Zone webhooks: a real LocdServer and cpp-httplib receivers on 127.0.0.1 (fail, recover,
+# redirect, hang), the allow list, restarts on a data dir; signatures checked with OpenSSL.
+find_package(OpenSSL REQUIRED)
+locd_add_test(server_webhook_test SOURCES server/server_webhook_test.cc
+              LIBS locd_server locd_proto PkgConfig::HTTPLIB OpenSSL::Crypto nlohmann_json::nlohmann_json)

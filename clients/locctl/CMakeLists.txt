@@ -1,4 +1,4 @@
-# locctl: the CLI (apply, get, list, watch, set-pose, history, replay, simulate). `replay`
+# locctl: the CLI (apply, get, list, watch, set-pose, history, replay, simulate, webhook). `replay`
 # reads locsim event logs with core/sim's reader (locd_sim_base).
 add_executable(locctl)
 target_sources(locctl PRIVATE
@@ -6,5 +6,6 @@ target_sources(locctl PRIVATE
   commands.cc
   replay.cc
   simulate.cc
+  webhook_commands.cc
 )
 target_link_libraries(locctl PRIVATE locd_client locd_sim_base nlohmann_json::nlohmann_json locd_warnings)

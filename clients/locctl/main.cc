@@ -1,6 +1,6 @@
 // locctl: the command-line client of locd.
 //   locctl --server HOST:PORT --key KEY <verb> ...   (or LOCD_SERVER, LOCD_KEY)
-// Verbs: apply, get, list, watch, set-pose, history, replay, simulate. --json on every verb.
+// Verbs: apply, get, list, watch, set-pose, history, replay, simulate, webhook. --json on every verb.
 // docs/clients.md is the manual.
 #include <CLI/CLI.hpp>
 
@@ -8,6 +8,7 @@
 #include <iostream>
 
 #include "clients/locctl/commands.h"
+#include "clients/locctl/webhook_commands.h"
 
 int main(int argc, char** argv) {
   using namespace locd::locctl;
@@ -119,6 +120,8 @@ int main(int argc, char** argv) {
   sim->add_option("--seed", mf.seed, "route and noise seed")->capture_default_str();
   sim->add_option("--noise", mf.noise, "sensor noise scale (0 = noiseless)")->capture_default_str();
 
+  auto run_webhook = AddWebhookCommands(&app, &g);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -134,5 +137,6 @@ int main(int argc, char** argv) {
   if (backup->parsed()) return RunBackup(g, bf);
   if (health->parsed()) return RunHealth(g, hcf);
   if (sim->parsed()) return RunSimulate(g, mf);
+  if (int rc = run_webhook(); rc >= 0) return rc;
   return 2;
 }
