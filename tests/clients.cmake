@@ -15,3 +15,10 @@ locd_add_test(clients_demo_cli_test SOURCES clients/demo_cli_test.cc LIBS locd_c
 target_compile_definitions(clients_demo_cli_test PRIVATE
   LOCD_BIN="$<TARGET_FILE:locd>" LOCCTL_BIN="$<TARGET_FILE:locctl>")
 add_dependencies(clients_demo_cli_test locd locctl)
+# locctl webhook verbs against the real locd (--webhook-allow 127.0.0.1/32) and a cpp-httplib
+# receiver; zone events from real ingest.
+locd_add_test(clients_webhook_cli_test SOURCES clients/webhook_cli_test.cc
+              LIBS locd_client PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+target_compile_definitions(clients_webhook_cli_test PRIVATE
+  LOCD_BIN="$<TARGET_FILE:locd>" LOCCTL_BIN="$<TARGET_FILE:locctl>")
+add_dependencies(clients_webhook_cli_test locd locctl)
