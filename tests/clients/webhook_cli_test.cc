@@ -33,6 +33,14 @@ TEST(WebhookCliTest, CreateListGetDeleteAndDeliver) {
   });
   const int port = rx.bind_to_any_port("127.0.0.1");
   std::thread rx_thread([&] { rx.listen_after_bind(); });
+  struct Stop {
+    httplib::Server* s;
+    std::thread* t;
+    ~Stop() {
+      s->stop();
+      t->join();
+    }
+  } stop{&rx, &rx_thread};
 
   testing::LocdProcess locd({"--admin-key", kAdminKey, "--webhook-allow", "127.0.0.1/32"}, "locd_webhook_cli");
   ASSERT_TRUE(locd.WaitReady(kAdminKey)) << locd.Output();
@@ -50,6 +58,10 @@ TEST(WebhookCliTest, CreateListGetDeleteAndDeliver) {
     v1::CreateSiteRequest s;
     s.set_parent("tenants/wh");
     s.set_site_id("hall");
+    auto* g = s.mutable_map()->add_tag_grids();  // the odometry filter wants a map with tags
+    g->set_pitch(1.0);
+    g->set_rows(3);
+    g->set_cols(10);
     auto* z = s.mutable_map()->add_zones();
     z->set_id("dock");
     for (auto [x, y] : {std::pair{4.0, -1.0}, {6.0, -1.0}, {6.0, 1.0}, {4.0, 1.0}}) {
@@ -144,9 +156,6 @@ TEST(WebhookCliTest, CreateListGetDeleteAndDeliver) {
   ASSERT_EQ(locctl({"webhook", "delete", std::string(kSite) + "/webhooks/wms"}, &out), 0) << out;
   EXPECT_EQ(locctl({"webhook", "get", std::string(kSite) + "/webhooks/wms"}, &out), 1);
   EXPECT_NE(out.find("NOT_FOUND"), std::string::npos) << out;
-
-  rx.stop();
-  rx_thread.join();
 }
 
 }  // namespace
