@@ -4,6 +4,17 @@
 #include <netdb.h>
 #include <sys/socket.h>
 
+// The flags Debian's libcpp-httplib was built with (its pkg-config Cflags), also for builds
+// that compile this file without them (tests/thread_safety_check.sh).
+#ifndef CPPHTTPLIB_OPENSSL_SUPPORT
+#define CPPHTTPLIB_OPENSSL_SUPPORT
+#endif
+#ifndef CPPHTTPLIB_ZLIB_SUPPORT
+#define CPPHTTPLIB_ZLIB_SUPPORT
+#endif
+#ifndef CPPHTTPLIB_BROTLI_SUPPORT
+#define CPPHTTPLIB_BROTLI_SUPPORT
+#endif
 #include <httplib.h>
 #include <openssl/evp.h>
 #include <openssl/hmac.h>
