@@ -8,6 +8,10 @@ find_package(RocksDB REQUIRED)
 # text format; civetweb (which prometheus-cpp's pull library is built on) is the HTTP server.
 find_package(prometheus-cpp CONFIG REQUIRED)
 find_package(civetweb CONFIG REQUIRED)
+# cpp-httplib (Debian libcpp-httplib-dev: a header and a shared library built with OpenSSL) is
+# the webhooks' HTTP(S) client; its pkg-config file carries the matching -DCPPHTTPLIB_* flags.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
 
 # The web map's static files, embedded (server/web/).
 add_subdirectory(web)
@@ -41,10 +45,11 @@ target_sources(locd_server PRIVATE
   http_server.cc
   http_api.cc
   json.cc
+  webhooks.cc
 )
 target_include_directories(locd_server PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_features(locd_server PUBLIC cxx_std_20)
 target_link_libraries(locd_server
   PUBLIC locd_core locd_filters locd_proto locd_convert gRPC::grpc++ spdlog::spdlog Threads::Threads
   PRIVATE gRPC::grpc++_reflection OpenSSL::Crypto yaml-cpp RocksDB::rocksdb prometheus-cpp::core civetweb::civetweb locd_web_assets
-          locd_warnings)
+          PkgConfig::HTTPLIB OpenSSL::SSL locd_warnings)

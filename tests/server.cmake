@@ -35,3 +35,8 @@ add_dependencies(server_metrics_test locd locctl)
 locd_add_test(web_assets_test SOURCES server/web_assets_test.cc LIBS locd_server locd_client locd_web_assets)
 target_compile_definitions(web_assets_test PRIVATE LOCD_BIN="$<TARGET_FILE:locd>")
 add_dependencies(web_assets_test locd)
+# Zone webhooks: a real LocdServer and cpp-httplib receivers on 127.0.0.1 (fail, recover,
+# redirect, hang), the allow list, restarts on a data dir; signatures checked with OpenSSL.
+find_package(OpenSSL REQUIRED)
+locd_add_test(server_webhook_test SOURCES server/server_webhook_test.cc
+              LIBS locd_server locd_proto PkgConfig::HTTPLIB OpenSSL::Crypto nlohmann_json::nlohmann_json)

@@ -1,7 +1,7 @@
 // locctl: the command-line client of locd.
 //   locctl --server HOST:PORT --key KEY <verb> ...   (or LOCD_SERVER, LOCD_KEY)
-// Verbs: apply, get, list, watch, top, set-pose, history, delete, backup, health, replay, simulate.
-// --json on every verb.
+// Verbs: apply, get, list, watch, top, set-pose, history, delete, backup, health, replay, simulate,
+// webhook. --json on every verb.
 // docs/clients.md is the manual.
 #include <CLI/CLI.hpp>
 
@@ -9,6 +9,7 @@
 #include <iostream>
 
 #include "clients/locctl/commands.h"
+#include "clients/locctl/webhook_commands.h"
 
 int main(int argc, char** argv) {
   using namespace locd::locctl;
@@ -139,6 +140,8 @@ int main(int argc, char** argv) {
   sim->add_option("--noise", mf.noise, "sensor noise scale (0 = noiseless)")->capture_default_str();
   sim->add_flag("--progress", mf.progress, "progress line on stderr also when it is not a terminal or with --json");
 
+  auto run_webhook = AddWebhookCommands(&app, &g);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -156,5 +159,6 @@ int main(int argc, char** argv) {
   if (backup->parsed()) return RunBackup(g, bf);
   if (health->parsed()) return RunHealth(g, hcf);
   if (sim->parsed()) return RunSimulate(g, mf);
+  if (int rc = run_webhook(); rc >= 0) return rc;
   return 2;
 }
