@@ -176,6 +176,9 @@ def test_resend_after_reconnect_lost_acks(client, site):
         s.flush()
         wait_until(lambda: client.device_stats(name).accepted_seq == 30,
                    what="the server to accept 30 events")
+        # The server has acknowledged; wait until those 3 acks reached the session (and were
+        # dropped), or a late one could be taken after the drop is switched off below.
+        wait_until(lambda: s._acks_dropped_for_test() == 3, what="the session to drop 3 acks")
         assert s.accepted_seq("agv-1") == 0 and s.inflight == 3
         s._inject_disconnect_for_test()
         s._set_drop_acks_for_test(False)

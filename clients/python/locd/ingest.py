@@ -92,6 +92,7 @@ class IngestSession:
         self._stream: Optional[_Stream] = None
         self._broken = False
         self._drop_acks = False
+        self._acks_dropped = 0  # acks discarded while _drop_acks (tests)
         self._next_batch_id = 1
         self._last_status = "OK"
 
@@ -316,7 +317,10 @@ class IngestSession:
 
     def _on_ack(self, ack: ingest_pb2.IngestAck) -> None:
         with self._cv:
-            if self._drop_acks or not self._inflight:
+            if self._drop_acks:
+                self._acks_dropped += 1
+                return
+            if not self._inflight:
                 return
             b = self._inflight.popleft()
             st = self.stats
@@ -342,6 +346,11 @@ class IngestSession:
         """While set, acks are discarded as if lost on the wire."""
         with self._cv:
             self._drop_acks = drop
+
+    def _acks_dropped_for_test(self) -> int:
+        """How many acks _set_drop_acks_for_test(True) has discarded so far."""
+        with self._cv:
+            return self._acks_dropped
 
     def _inject_disconnect_for_test(self) -> None:
         """Cancels the current stream as if the connection had dropped."""
