@@ -7,11 +7,13 @@ build=(cmake g++ make pkg-config libeigen3-dev nlohmann-json3-dev libyaml-cpp-de
        libfmt-dev libcli11-dev
        libgrpc++-dev libssl-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc
        librocksdb-dev
-       prometheus-cpp-dev)  # /metrics: prometheus-cpp core + civetweb (server/http_server.cc)
+       prometheus-cpp-dev   # /metrics: prometheus-cpp core + civetweb (server/http_server.cc)
+       libcpp-httplib-dev)  # webhooks: the HTTP(S) client of zone deliveries (server/webhooks.cc)
 test=(libgtest-dev libgmock-dev libbenchmark-dev
       clang-14 libclang-rt-14-dev  # clang: tests/fuzz (libFuzzer), tests/thread_safety_check.sh
       curl                         # tests/server/server_metrics_test.cc scrapes /metrics with it
       python3-yaml                 # tests/deploy/k8s_manifests_test.py
+      python3-grpcio python3-protobuf python3-pytest  # tests/python: the Python client (clients/python)
       nginx                        # deploy/scale-out-test.sh: the tenant-routing proxy (grpc_pass)
       chromium fonts-dejavu-core)  # tests/web: the web map in headless chromium (web_map_browser_test)
 case "${LOCD_DEPS:-all}" in

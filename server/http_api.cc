@@ -429,51 +429,9 @@ class HttpApi {
     if (auto* z = params.Get("zone")) r.set_zone(*z);
     if (Status st = params.Page(&r); !st.ok()) return JsonError(st);
     LOCD_HTTP_ASSIGN(const auto time, params.Time("time"));
+    if (time) *r.mutable_time() = *time;  // every device's pose at that time, "missing" counted
     v1::ListPosesResponse resp;
-    if (!time) return JsonOf(reads::ListPoses(env_, caller, r, &resp), resp);
-    // Every device's pose at `time` (GetPoseAt); devices without history then are counted.
-    v1::ListDevicesRequest lr;
-    lr.set_parent(site);
-    lr.set_page_size(r.page_size());
-    lr.set_page_token(r.page_token());
-    lr.set_kind(r.kind());
-    v1::ListDevicesResponse devices;
-    Status st = reads::ListDevices(env_, caller, lr, &devices);
-    if (!st.ok()) return JsonError(st);
-    if (!r.zone().empty()) {
-      v1::GetSiteMapRequest mr;
-      mr.set_name(site + "/map");
-      v1::SiteMap map;
-      st = reads::GetSiteMap(env_, caller, mr, &map);
-      if (!st.ok()) return JsonError(st);
-      bool found = false;
-      for (const auto& z : map.zones()) found = found || z.id() == r.zone();
-      if (!found)
-        return JsonError(Status::NotFound("zone: zone '" + EscapeForMessage(r.zone()) + "' not in the map of '" +
-                                          site + "'"));
-    }
-    int64_t missing = 0;
-    for (const auto& d : devices.devices()) {
-      v1::GetPoseAtRequest pr;
-      pr.set_device(d.name());
-      *pr.mutable_time() = *time;
-      v1::Pose pose;
-      st = reads::GetPoseAt(env_, caller, pr, &pose);
-      if (st.code() == StatusCode::kOutOfRange || st.code() == StatusCode::kUnavailable ||
-          st.code() == StatusCode::kNotFound) {
-        ++missing;  // no history at that time (or still loading, or deleted meanwhile)
-        continue;
-      }
-      if (!st.ok()) return JsonError(st);
-      if (r.status() != v1::TRACK_STATUS_UNSPECIFIED && pose.status() != r.status()) continue;
-      if (!r.zone().empty() && std::find(pose.zones().begin(), pose.zones().end(), r.zone()) == pose.zones().end())
-        continue;
-      *resp.add_poses() = std::move(pose);
-    }
-    resp.set_next_page_token(devices.next_page_token());
-    std::string body = ToJson(resp);
-    body.pop_back();  // '}'
-    return Json(body + (body.size() > 1 ? "," : "") + "\"missing\":" + std::to_string(missing) + "}");
+    return JsonOf(reads::ListPoses(env_, caller, r, &resp), resp);
   }
 
   HttpResponse GetDevice(const HttpRequest& req, const Caller& caller, const std::string& device) const {

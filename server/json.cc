@@ -19,30 +19,6 @@ using google::protobuf::FieldDescriptor;
 using google::protobuf::Message;
 using google::protobuf::Reflection;
 
-void AppendString(std::string_view s, std::string* out) {
-  static const char kHex[] = "0123456789abcdef";
-  out->push_back('"');
-  for (unsigned char c : s) {
-    switch (c) {
-      case '"': *out += "\\\""; break;
-      case '\\': *out += "\\\\"; break;
-      case '\n': *out += "\\n"; break;
-      case '\r': *out += "\\r"; break;
-      case '\t': *out += "\\t"; break;
-      case '\b': *out += "\\b"; break;
-      case '\f': *out += "\\f"; break;
-      default:
-        if (c < 0x20 || c == '<' || c == '>') {  // as protobuf: no "</script>" in a body
-          *out += "\\u00";
-          out->push_back(kHex[c >> 4]);
-          out->push_back(kHex[c & 15]);
-        } else {
-          out->push_back(static_cast<char>(c));
-        }
-    }
-  }
-  out->push_back('"');
-}
 
 void AppendDouble(double v, std::string* out) {
   if (std::isnan(v)) {
@@ -122,7 +98,7 @@ void AppendValue(const Message& m, const Reflection* r, const FieldDescriptor* f
     case FieldDescriptor::CPPTYPE_ENUM: {
       const int v = rep ? r->GetRepeatedEnumValue(m, f, index) : r->GetEnumValue(m, f);
       const auto* ev = f->enum_type()->FindValueByNumber(v);
-      if (ev != nullptr) AppendString(ev->name(), out);
+      if (ev != nullptr) AppendJsonString(ev->name(), out);
       else AppendInt(v, false, out);
       break;
     }
@@ -131,7 +107,7 @@ void AppendValue(const Message& m, const Reflection* r, const FieldDescriptor* f
       const std::string& v = rep ? r->GetRepeatedStringReference(m, f, index, &scratch)
                                  : r->GetStringReference(m, f, &scratch);
       if (f->type() == FieldDescriptor::TYPE_BYTES) AppendBase64(v, out);
-      else AppendString(v, out);
+      else AppendJsonString(v, out);
       break;
     }
     case FieldDescriptor::CPPTYPE_MESSAGE:
@@ -143,11 +119,11 @@ void AppendValue(const Message& m, const Reflection* r, const FieldDescriptor* f
 void AppendMessage(const Message& m, std::string* out) {
   const Descriptor* d = m.GetDescriptor();
   if (d->full_name() == "google.protobuf.Timestamp") {
-    AppendString(google::protobuf::util::TimeUtil::ToString(static_cast<const google::protobuf::Timestamp&>(m)), out);
+    AppendJsonString(google::protobuf::util::TimeUtil::ToString(static_cast<const google::protobuf::Timestamp&>(m)), out);
     return;
   }
   if (d->full_name() == "google.protobuf.Duration") {
-    AppendString(google::protobuf::util::TimeUtil::ToString(static_cast<const google::protobuf::Duration&>(m)), out);
+    AppendJsonString(google::protobuf::util::TimeUtil::ToString(static_cast<const google::protobuf::Duration&>(m)), out);
     return;
   }
   if (d->file()->name().rfind("google/protobuf/", 0) == 0 || d->options().map_entry()) {
@@ -167,7 +143,7 @@ void AppendMessage(const Message& m, std::string* out) {
       // map<K, V>: an object keyed by the key's text.
       if (!first) out->push_back(',');
       first = false;
-      AppendString(f->json_name(), out);
+      AppendJsonString(f->json_name(), out);
       out->push_back(':');
       out->push_back('{');
       const int n = r->FieldSize(m, f);
@@ -189,7 +165,7 @@ void AppendMessage(const Message& m, std::string* out) {
     if (f->is_repeated()) {
       if (!first) out->push_back(',');
       first = false;
-      AppendString(f->json_name(), out);
+      AppendJsonString(f->json_name(), out);
       out->push_back(':');
       out->push_back('[');
       const int n = r->FieldSize(m, f);
@@ -203,7 +179,7 @@ void AppendMessage(const Message& m, std::string* out) {
     if (f->has_presence() && !r->HasField(m, f)) continue;  // messages, optional, oneof members
     if (!first) out->push_back(',');
     first = false;
-    AppendString(f->json_name(), out);
+    AppendJsonString(f->json_name(), out);
     out->push_back(':');
     AppendValue(m, r, f, -1, out);
   }
@@ -219,6 +195,31 @@ std::string ProtoJson(const Message& m) {
   out.reserve(m.ByteSizeLong() * 5 / 2 + 64);  // JSON is ~2.3x the wire size: no regrowth
   AppendMessage(m, &out);
   return out;
+}
+
+void AppendJsonString(std::string_view s, std::string* out) {
+  static const char kHex[] = "0123456789abcdef";
+  out->push_back('"');
+  for (unsigned char c : s) {
+    switch (c) {
+      case '"': *out += "\\\""; break;
+      case '\\': *out += "\\\\"; break;
+      case '\n': *out += "\\n"; break;
+      case '\r': *out += "\\r"; break;
+      case '\t': *out += "\\t"; break;
+      case '\b': *out += "\\b"; break;
+      case '\f': *out += "\\f"; break;
+      default:
+        if (c < 0x20 || c == '<' || c == '>') {  // as protobuf: no "</script>" in a body
+          *out += "\\u00";
+          out->push_back(kHex[c >> 4]);
+          out->push_back(kHex[c & 15]);
+        } else {
+          out->push_back(static_cast<char>(c));
+        }
+    }
+  }
+  out->push_back('"');
 }
 
 }  // namespace locd::server

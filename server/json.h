@@ -13,10 +13,15 @@
 #include <google/protobuf/message.h>
 
 #include <string>
+#include <string_view>
 
 namespace locd::server {
 
 void AppendProtoJson(const google::protobuf::Message& m, std::string* out);
+// Appends `s` as a JSON string, quotes included, escaped as protobuf's mapping escapes (control
+// characters, '"', '\\', and '<' '>' as \u003c \u003e). The one JSON string escaper of the
+// server (webhook payloads, JSON log lines).
+void AppendJsonString(std::string_view s, std::string* out);
 std::string ProtoJson(const google::protobuf::Message& m);
 
 }  // namespace locd::server

@@ -29,6 +29,48 @@ Status GetPose(const ServiceEnv& env, const Caller& caller, const v1::GetPoseReq
   return Status::Ok();
 }
 
+namespace {
+
+// ListPoses' filters on one pose (the latest snapshot or a pose at a time): kind, status, and
+// for zone and bbox only a tracking device (the others have no meaningful position).
+template <class Zones>
+bool Selected(const v1::ListPosesRequest& req, v1::DeviceKind kind, v1::TrackStatus status, const Zones& zones,
+              double x, double y) {
+  if (req.kind() != v1::DEVICE_KIND_UNSPECIFIED && kind != req.kind()) return false;
+  if (req.status() != v1::TRACK_STATUS_UNSPECIFIED && status != req.status()) return false;
+  const bool tracking = status == v1::TRACK_STATUS_TRACKING;
+  if (!req.zone().empty() && (!tracking || std::find(zones.begin(), zones.end(), req.zone()) == zones.end()))
+    return false;
+  if (req.has_bbox()) {
+    const auto& b = req.bbox();
+    if (!tracking || x < b.xmin() || x > b.xmax() || y < b.ymin() || y > b.ymax()) return false;
+  }
+  return true;
+}
+
+// The pose of `dev` at device time t (GetPoseAt): the latest if t is at or after it, else the
+// retained history entry. OUT_OF_RANGE without history then, UNAVAILABLE while it loads.
+Status PoseAt(const Device& dev, int64_t t, const SiteMap* map, v1::Pose* resp) {
+  auto latest = dev.latest();
+  if (latest->t_ns > 0 && t >= latest->t_ns) {
+    PoseToProto(*latest, resp);
+    return Status::Ok();
+  }
+  if (!dev.history_ready())
+    return Status::Unavailable("device '" + dev.name + "': its history is still loading after a restart; retry");
+  HistoryEntry h;
+  int64_t oldest = 0;
+  if (!dev.HistoryAt(t, &h, &oldest)) {
+    if (oldest == 0) return Status::OutOfRange("time: device '" + dev.name + "' has no history yet");
+    return Status::OutOfRange("time: before the oldest retained history entry (" +
+                              std::to_string(SecondsFromNanos(oldest)) + " s)");
+  }
+  HistoryToProto(*latest, h, map, resp);
+  return Status::Ok();
+}
+
+}  // namespace
+
 Status ListPoses(const ServiceEnv& env, const Caller& caller, const v1::ListPosesRequest& req, v1::ListPosesResponse* resp) {
   LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteName(req.site(), "site"));
   LOCD_RETURN_IF_ERROR(Authorize(caller, n.tenant, Access::kRead));
@@ -42,23 +84,37 @@ Status ListPoses(const ServiceEnv& env, const Caller& caller, const v1::ListPose
     if (b.xmin() > b.xmax() || b.ymin() > b.ymax())
       return Status::InvalidArgument("bbox: xmin <= xmax and ymin <= ymax required");
   }
+  std::string next;
+  if (req.has_time()) {
+    // Every device's pose at that time; the filters apply to it.
+    LOCD_ASSIGN_OR_RETURN(const int64_t t, convert::NanosFromTimestamp(req.time(), "time"));
+    const auto map = site->map().map;
+    std::vector<v1::Pose> at;
+    int32_t missing = 0;
+    for (const auto& d : site->Devices()) {
+      v1::Pose p;
+      Status st = PoseAt(*d, t, map.get(), &p);
+      if (st.code() == StatusCode::kOutOfRange || st.code() == StatusCode::kUnavailable) {
+        ++missing;
+        continue;
+      }
+      LOCD_RETURN_IF_ERROR(st);
+      if (Selected(req, p.kind(), p.status(), p.zones(), p.x(), p.y())) at.push_back(std::move(p));
+    }
+    LOCD_RETURN_IF_ERROR(Paginate(&at, req.page_size(), req.page_token(),
+                                  [](const v1::Pose& p) { return p.device(); }, &next));
+    for (auto& p : at) *resp->add_poses() = std::move(p);
+    resp->set_next_page_token(next);
+    resp->set_missing(missing);
+    return Status::Ok();
+  }
   std::vector<std::shared_ptr<const PoseSnapshot>> poses;
   for (const auto& d : site->Devices()) {
     auto p = d->latest();
-    if (req.kind() != v1::DEVICE_KIND_UNSPECIFIED && convert::DeviceKindToProto(p->kind) != req.kind()) continue;
-    if (req.status() != v1::TRACK_STATUS_UNSPECIFIED && TrackStatusToProto(p->est.status) != req.status()) continue;
-    const bool tracking = p->est.status == TrackStatus::kTracking;
-    if (!req.zone().empty()) {
-      if (!tracking || std::find(p->zones.begin(), p->zones.end(), req.zone()) == p->zones.end()) continue;
-    }
-    if (req.has_bbox()) {
-      const auto& b = req.bbox();
-      const double x = p->est.pose.x(), y = p->est.pose.y();
-      if (!tracking || x < b.xmin() || x > b.xmax() || y < b.ymin() || y > b.ymax()) continue;
-    }
-    poses.push_back(std::move(p));
+    if (Selected(req, convert::DeviceKindToProto(p->kind), TrackStatusToProto(p->est.status), p->zones,
+                 p->est.pose.x(), p->est.pose.y()))
+      poses.push_back(std::move(p));
   }
-  std::string next;
   LOCD_RETURN_IF_ERROR(Paginate(&poses, req.page_size(), req.page_token(),
                                 [](const std::shared_ptr<const PoseSnapshot>& p) { return p->device_name; }, &next));
   for (const auto& p : poses) PoseToProto(*p, resp->add_poses());
@@ -70,24 +126,9 @@ Status GetPoseAt(const ServiceEnv& env, const Caller& caller, const v1::GetPoseA
   LOCD_ASSIGN_OR_RETURN(auto dev, FindDevice(env, caller, req.device(), "device", Access::kRead));
   if (!req.has_time()) return Status::InvalidArgument("time: required");
   LOCD_ASSIGN_OR_RETURN(int64_t t, convert::NanosFromTimestamp(req.time(), "time"));
-  auto latest = dev->latest();
-  if (latest->t_ns > 0 && t >= latest->t_ns) {
-    PoseToProto(*latest, resp);
-    return Status::Ok();
-  }
-  if (!dev->history_ready())
-    return Status::Unavailable("device '" + dev->name + "': its history is still loading after a restart; retry");
-  HistoryEntry h;
-  int64_t oldest = 0;
-  if (!dev->HistoryAt(t, &h, &oldest)) {
-    if (oldest == 0) return Status::OutOfRange("time: device '" + dev->name + "' has no history yet");
-    return Status::OutOfRange("time: before the oldest retained history entry (" +
-                              std::to_string(SecondsFromNanos(oldest)) + " s)");
-  }
   auto site = env.catalog->FindSite(dev->tenant, dev->site);
   const auto map = site.ok() ? (*site)->map().map : nullptr;
-  HistoryToProto(*latest, h, map.get(), resp);
-  return Status::Ok();
+  return PoseAt(*dev, t, map.get(), resp);
 }
 
 Status GetTrajectory(const ServiceEnv& env, const Caller& caller, const v1::GetTrajectoryRequest& req, v1::Trajectory* resp) {

@@ -31,6 +31,7 @@
 #include "core/common/text.h"
 #include "locd/v1/resources.pb.h"
 #include "server/auth.h"
+#include "server/json.h"
 #include "proto/convert/convert.h"
 #include "server/names.h"
 #include "server/ordering.h"
@@ -58,27 +59,6 @@ bool IsHostName(const std::string& h) {
   return h.find("..") == std::string::npos;
 }
 
-void JsonString(const std::string& s, std::string* out) {
-  out->push_back('"');
-  for (char c : s) {
-    switch (c) {
-      case '"': *out += "\\\""; break;
-      case '\\': *out += "\\\\"; break;
-      case '\n': *out += "\\n"; break;
-      case '\r': *out += "\\r"; break;
-      case '\t': *out += "\\t"; break;
-      default:
-        if (static_cast<unsigned char>(c) < 0x20) {
-          char buf[8];
-          std::snprintf(buf, sizeof buf, "\\u%04x", c);
-          *out += buf;
-        } else {
-          out->push_back(c);
-        }
-    }
-  }
-  out->push_back('"');
-}
 
 bool InNet(const IpAddress& a, const IpAddress& base, int prefix) {
   if (a.v6 != base.v6) return false;
@@ -359,30 +339,30 @@ std::string WebhookEventId(const ZoneEventRecord& ev) {
 
 std::string WebhookPayload(const WebhookSpec& spec, const ZoneEventRecord& ev, uint64_t sequence) {
   std::string j = "{\"event_id\":";
-  JsonString(WebhookEventId(ev), &j);
+  AppendJsonString(WebhookEventId(ev), &j);
   j += ",\"type\":";
-  JsonString(ev.enter ? "zone.enter" : "zone.exit", &j);
+  AppendJsonString(ev.enter ? "zone.enter" : "zone.exit", &j);
   j += ",\"tenant\":";
-  JsonString(spec.tenant, &j);
+  AppendJsonString(spec.tenant, &j);
   j += ",\"site\":";
-  JsonString(spec.site_name(), &j);
+  AppendJsonString(spec.site_name(), &j);
   j += ",\"device\":";
-  JsonString(ev.device_name, &j);
+  AppendJsonString(ev.device_name, &j);
   j += ",\"device_id\":";
-  JsonString(ev.device_id, &j);
+  AppendJsonString(ev.device_id, &j);
   j += ",\"zone\":";
-  JsonString(ev.zone, &j);
+  AppendJsonString(ev.zone, &j);
   j += ",\"enter\":";
   j += ev.enter ? "true" : "false";
   j += ",\"time\":";
-  JsonString(FormatUtc(ev.t_ns), &j);
+  AppendJsonString(FormatUtc(ev.t_ns), &j);
   j += ",\"time_ns\":" + std::to_string(ev.t_ns);
   char xy[96];
   std::snprintf(xy, sizeof xy, ",\"x\":%.17g,\"y\":%.17g", std::isfinite(ev.x) ? ev.x : 0.0,
                 std::isfinite(ev.y) ? ev.y : 0.0);
   j += xy;
   j += ",\"webhook\":";
-  JsonString(spec.name(), &j);
+  AppendJsonString(spec.name(), &j);
   j += ",\"sequence\":" + std::to_string(sequence);
   j += "}";
   return j;

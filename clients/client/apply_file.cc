@@ -21,6 +21,12 @@ namespace v1 = locd::v1;
 
 namespace {
 
+// A failed call as a Status prefixed with `what` (the call and its resource).
+Status RpcError(const std::string& what, const grpc::Status& s) {
+  Status st = FromGrpc(s);
+  return Status(st.code(), what + ": " + st.message());
+}
+
 struct ParseError {
   std::string message;
 };
@@ -437,10 +443,6 @@ Status Apply(const Connection* connp, const ApplySpec& spec, bool dry_run,
   // reference is undefined behaviour; found by tests/fuzz/apply_file_fuzzer under UBSan).
   if (!connp) return Status::InvalidArgument("apply: no connection");
   const Connection& conn = *connp;
-  auto fail = [](const std::string& what, const grpc::Status& s) {
-    Status st = FromGrpc(s);
-    return Status(st.code(), what + ": " + st.message());
-  };
   for (const ApplyTenant& t : spec.tenants) {
     const std::string name = "tenants/" + t.id;
     v1::GetTenantRequest get;
@@ -453,13 +455,13 @@ Status Apply(const Connection* connp, const ApplySpec& spec, bool dry_run,
       continue;
     }
     if (s.error_code() != grpc::NOT_FOUND && s.error_code() != grpc::PERMISSION_DENIED)
-      return fail("tenant " + name, s);
+      return RpcError("tenant " + name, s);
     v1::CreateTenantRequest req;
     req.set_tenant_id(t.id);
     *req.mutable_tenant() = t.tenant;
     auto ctx2 = conn.NewContext(name, 30);
     s = conn.admin().CreateTenant(ctx2.get(), req, &out);
-    if (!s.ok() && s.error_code() != grpc::ALREADY_EXISTS) return fail("tenant " + name, s);
+    if (!s.ok() && s.error_code() != grpc::ALREADY_EXISTS) return RpcError("tenant " + name, s);
     actions->push_back({"tenant", name, s.ok() ? "created" : "unchanged", ""});
   }
   for (const ApplySite& site : spec.sites) {
@@ -486,7 +488,7 @@ Status Apply(const Connection* connp, const ApplySpec& spec, bool dry_run,
         v1::SiteMap mout;
         auto mctx = conn.NewContext(name, 60);
         s = conn.admin().ReplaceSiteMap(mctx.get(), mreq, &mout);
-        if (!s.ok()) return fail("map " + name + "/map", s);
+        if (!s.ok()) return RpcError("map " + name + "/map", s);
         actions->push_back({"map", name + "/map", "replaced",
                             "revision " + std::to_string(mout.revision()) + ", " +
                                 std::to_string(mout.tag_count()) + " tags"});
@@ -494,7 +496,7 @@ Status Apply(const Connection* connp, const ApplySpec& spec, bool dry_run,
         actions->push_back({"site", name, "unchanged", ""});
       }
     } else {
-      return fail("site " + name, s);
+      return RpcError("site " + name, s);
     }
     for (const ApplyDevice& d : site.devices) {
       const std::string dname = DeviceName(name, d.id);
@@ -509,7 +511,7 @@ Status Apply(const Connection* connp, const ApplySpec& spec, bool dry_run,
         actions->push_back({"device", dname, "created", dout.effective_filter()});
         continue;
       }
-      if (s.error_code() != grpc::ALREADY_EXISTS) return fail("device " + dname, s);
+      if (s.error_code() != grpc::ALREADY_EXISTS) return RpcError("device " + dname, s);
       // Update only what the file sets, and only if it differs: an update of anything but
       // display_name rebuilds the device's estimator.
       v1::GetDeviceRequest greq;
@@ -517,7 +519,7 @@ Status Apply(const Connection* connp, const ApplySpec& spec, bool dry_run,
       v1::Device current;
       auto gctx = conn.NewContext(name, 30);
       s = conn.admin().GetDevice(gctx.get(), greq, &current);
-      if (!s.ok()) return fail("device " + dname, s);
+      if (!s.ok()) return RpcError("device " + dname, s);
       google::protobuf::util::MessageDifferencer diff;
       diff.set_scope(google::protobuf::util::MessageDifferencer::PARTIAL);
       if (diff.Compare(d.device, current)) {
@@ -536,31 +538,12 @@ Status Apply(const Connection* connp, const ApplySpec& spec, bool dry_run,
       if (dd.has_filter()) ureq.mutable_update_mask()->add_paths("filter");
       auto uctx = conn.NewContext(name, 30);
       s = conn.admin().UpdateDevice(uctx.get(), ureq, &dout);
-      if (!s.ok()) return fail("device " + dname, s);
+      if (!s.ok()) return RpcError("device " + dname, s);
       actions->push_back({"device", dname, "updated", dout.effective_filter()});
     }
   }
   return Status::Ok();
 }
-
-namespace {
-
-// Every page of a List call: `call(token, &next)` fetches one page and appends its names.
-Status ListAllNames(const std::function<grpc::Status(const std::string&, std::string*)>& call, const std::string& what) {
-  std::string token;
-  do {
-    std::string next;
-    grpc::Status s = call(token, &next);
-    if (!s.ok()) {
-      Status st = FromGrpc(s);
-      return Status(st.code(), what + ": " + st.message());
-    }
-    token = next;
-  } while (!token.empty());
-  return Status::Ok();
-}
-
-}  // namespace
 
 Status Prune(const Connection* connp, const ApplySpec& spec, bool dry_run, std::vector<ApplyAction>* actions) {
   if (!connp) return Status::InvalidArgument("apply --prune: no connection (pruning reads the server)");
@@ -571,40 +554,37 @@ Status Prune(const Connection* connp, const ApplySpec& spec, bool dry_run, std::
   for (const ApplySite& site : spec.sites) {
     std::set<std::string> declared;
     for (const ApplyDevice& d : site.devices) declared.insert(DeviceName(site.name(), d.id));
-    LOCD_RETURN_IF_ERROR(ListAllNames(
-        [&](const std::string& token, std::string* next) {
-          v1::ListDevicesRequest req;
-          req.set_parent(site.name());
-          req.set_page_size(1000);
-          req.set_page_token(token);
-          v1::ListDevicesResponse resp;
+    v1::ListDevicesRequest req;
+    req.set_parent(site.name());
+    req.set_page_size(1000);
+    grpc::Status s = ForEachPage<v1::ListDevicesResponse>(
+        req,
+        [&](const v1::ListDevicesRequest& r, v1::ListDevicesResponse* resp) {
           auto ctx = conn.NewContext(site.name(), 30);
-          grpc::Status s = conn.admin().ListDevices(ctx.get(), req, &resp);
+          return conn.admin().ListDevices(ctx.get(), r, resp);
+        },
+        [&](const v1::ListDevicesResponse& resp) {
           for (const auto& d : resp.devices())
             if (!declared.count(d.name())) doomed.push_back({"device", d.name()});
-          *next = resp.next_page_token();
-          return s;
-        },
-        "prune: ListDevices " + site.name()));
+        });
+    if (!s.ok()) return RpcError("prune: ListDevices " + site.name(), s);
   }
   for (const ApplyTenant& t : spec.tenants) {
     const std::string parent = "tenants/" + t.id;
-    LOCD_RETURN_IF_ERROR(ListAllNames(
-        [&](const std::string& token, std::string* next) {
-          v1::ListSitesRequest req;
-          req.set_parent(parent);
-          req.set_page_size(1000);
-          req.set_page_token(token);
-          v1::ListSitesResponse resp;
+    v1::ListSitesRequest req;
+    req.set_parent(parent);
+    req.set_page_size(1000);
+    grpc::Status s = ForEachPage<v1::ListSitesResponse>(
+        req,
+        [&](const v1::ListSitesRequest& r, v1::ListSitesResponse* resp) {
           auto ctx = conn.NewContext(parent, 30);
-          grpc::Status s = conn.admin().ListSites(ctx.get(), req, &resp);
-          for (const auto& site : resp.sites())
-            if (!declared_sites.count(site.name()))
-              doomed.push_back({"site", site.name()});
-          *next = resp.next_page_token();
-          return s;
+          return conn.admin().ListSites(ctx.get(), r, resp);
         },
-        "prune: ListSites " + parent));
+        [&](const v1::ListSitesResponse& resp) {
+          for (const auto& site : resp.sites())
+            if (!declared_sites.count(site.name())) doomed.push_back({"site", site.name()});
+        });
+    if (!s.ok()) return RpcError("prune: ListSites " + parent, s);
   }
   for (const auto& [kind, name] : doomed) {
     if (dry_run) {
@@ -624,10 +604,7 @@ Status Prune(const Connection* connp, const ApplySpec& spec, bool dry_run, std::
       s = conn.admin().DeleteSite(ctx.get(), req, &out);
     }
     // Gone meanwhile (another client, or its site went first): what prune wanted.
-    if (!s.ok() && s.error_code() != grpc::NOT_FOUND) {
-      Status st = FromGrpc(s);
-      return Status(st.code(), "prune: delete " + kind + " " + name + ": " + st.message());
-    }
+    if (!s.ok() && s.error_code() != grpc::NOT_FOUND) return RpcError("prune: delete " + kind + " " + name, s);
     actions->push_back({kind, name, "deleted", "not in the file"});
   }
   return Status::Ok();

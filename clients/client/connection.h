@@ -94,4 +94,19 @@ Status FromGrpc(const grpc::Status& s);
 // "CODE: message" of a grpc::Status.
 std::string GrpcStatusString(const grpc::Status& s);
 
+// Every page of a List call (AIP-158 tokens): `call(req, &resp)` for one page, `each(resp)` for
+// every page, req.page_token advanced from resp.next_page_token until it is empty. Returns the
+// status of the first failing call (OK when every page was read).
+template <class Resp, class Req, class Call, class Each>
+grpc::Status ForEachPage(Req req, Call call, Each each) {
+  do {
+    Resp resp;
+    grpc::Status s = call(req, &resp);
+    if (!s.ok()) return s;
+    each(resp);
+    req.set_page_token(resp.next_page_token());
+  } while (!req.page_token().empty());
+  return grpc::Status::OK;
+}
+
 }  // namespace locd::client

@@ -205,38 +205,41 @@ int RunList(const GlobalFlags& g, const ListFlags& f) {
   const int seg = Segments(f.parent);
   if (seg == 0 || seg == 2) {
     // Tenants, or the sites of a tenant.
-    std::string token;
     std::vector<std::string> rows;
     nlohmann::json arr = nlohmann::json::array();
-    do {
-      auto ctx = c.NewContext(f.parent, g.timeout_s);
-      grpc::Status s;
-      if (seg == 0) {
-        v1::ListTenantsRequest req;
-        req.set_page_token(token);
-        v1::ListTenantsResponse resp;
-        s = c.admin().ListTenants(ctx.get(), req, &resp);
-        if (!s.ok()) return Report(Rpc("ListTenants", s));
-        for (const auto& t : resp.tenants()) {
-          arr.push_back(nlohmann::json::parse(client::ToJson(t)));
-          rows.push_back(t.name() + "  " + t.display_name());
-        }
-        token = resp.next_page_token();
-      } else {
-        v1::ListSitesRequest req;
-        req.set_parent(f.parent);
-        req.set_page_token(token);
-        v1::ListSitesResponse resp;
-        s = c.admin().ListSites(ctx.get(), req, &resp);
-        if (!s.ok()) return Report(Rpc("ListSites " + f.parent, s));
-        for (const auto& t : resp.sites()) {
-          arr.push_back(nlohmann::json::parse(client::ToJson(t)));
-          rows.push_back(t.name() + "  devices=" + std::to_string(t.device_count()) + "  map_revision=" +
-                         std::to_string(t.map_revision()) + "  " + t.display_name());
-        }
-        token = resp.next_page_token();
-      }
-    } while (!token.empty());
+    Status st;
+    if (seg == 0) {
+      st = Rpc("ListTenants", client::ForEachPage<v1::ListTenantsResponse>(
+                                  v1::ListTenantsRequest(),
+                                  [&](const v1::ListTenantsRequest& r, v1::ListTenantsResponse* resp) {
+                                    auto ctx = c.NewContext(f.parent, g.timeout_s);
+                                    return c.admin().ListTenants(ctx.get(), r, resp);
+                                  },
+                                  [&](const v1::ListTenantsResponse& resp) {
+                                    for (const auto& t : resp.tenants()) {
+                                      arr.push_back(nlohmann::json::parse(client::ToJson(t)));
+                                      rows.push_back(t.name() + "  " + t.display_name());
+                                    }
+                                  }));
+    } else {
+      v1::ListSitesRequest req;
+      req.set_parent(f.parent);
+      st = Rpc("ListSites " + f.parent,
+               client::ForEachPage<v1::ListSitesResponse>(
+                   req,
+                   [&](const v1::ListSitesRequest& r, v1::ListSitesResponse* resp) {
+                     auto ctx = c.NewContext(f.parent, g.timeout_s);
+                     return c.admin().ListSites(ctx.get(), r, resp);
+                   },
+                   [&](const v1::ListSitesResponse& resp) {
+                     for (const auto& t : resp.sites()) {
+                       arr.push_back(nlohmann::json::parse(client::ToJson(t)));
+                       rows.push_back(t.name() + "  devices=" + std::to_string(t.device_count()) +
+                                      "  map_revision=" + std::to_string(t.map_revision()) + "  " + t.display_name());
+                     }
+                   }));
+    }
+    if (!st.ok()) return Report(st);
     if (g.json)
       std::cout << nlohmann::json{{seg == 0 ? "tenants" : "sites", arr}}.dump() << "\n";
     else
@@ -247,21 +250,21 @@ int RunList(const GlobalFlags& g, const ListFlags& f) {
   auto kind = client::ParseKind(f.kind, "--kind");
   if (!kind.ok()) return Report(kind.status());
   if (f.devices) {
-    std::string token;
     nlohmann::json arr = nlohmann::json::array();
     std::vector<v1::Device> devs;
-    do {
-      v1::ListDevicesRequest req;
-      req.set_parent(f.parent);
-      req.set_kind(*kind);
-      req.set_page_token(token);
-      v1::ListDevicesResponse resp;
-      auto ctx = c.NewContext(f.parent, g.timeout_s);
-      Status st = Rpc("ListDevices " + f.parent, c.admin().ListDevices(ctx.get(), req, &resp));
-      if (!st.ok()) return Report(st);
-      for (const auto& d : resp.devices()) devs.push_back(d);
-      token = resp.next_page_token();
-    } while (!token.empty());
+    v1::ListDevicesRequest req;
+    req.set_parent(f.parent);
+    req.set_kind(*kind);
+    Status st = Rpc("ListDevices " + f.parent, client::ForEachPage<v1::ListDevicesResponse>(
+                                                   req,
+                                                   [&](const v1::ListDevicesRequest& r, v1::ListDevicesResponse* resp) {
+                                                     auto ctx = c.NewContext(f.parent, g.timeout_s);
+                                                     return c.admin().ListDevices(ctx.get(), r, resp);
+                                                   },
+                                                   [&](const v1::ListDevicesResponse& resp) {
+                                                     for (const auto& d : resp.devices()) devs.push_back(d);
+                                                   }));
+    if (!st.ok()) return Report(st);
     if (g.json) {
       for (const auto& d : devs) arr.push_back(nlohmann::json::parse(client::ToJson(d)));
       std::cout << nlohmann::json{{"devices", arr}}.dump() << "\n";
@@ -292,25 +295,36 @@ int RunList(const GlobalFlags& g, const ListFlags& f) {
     else if (f.status == "diverged") req.set_status(v1::TRACK_STATUS_DIVERGED);
     else return Report(Status::InvalidArgument("--status: expected initializing, tracking or diverged, got '" + f.status + "'"));
   }
+  if (!f.at.empty()) {
+    auto t = client::ParseTime(f.at, "--at");
+    if (!t.ok()) return Report(t.status());
+    *req.mutable_time() = *t;
+  }
   std::vector<v1::Pose> poses;
-  std::string token;
-  do {
-    req.set_page_token(token);
-    v1::ListPosesResponse resp;
-    auto ctx = c.NewContext(f.parent, g.timeout_s);
-    Status st = Rpc("ListPoses " + f.parent, c.query().ListPoses(ctx.get(), req, &resp));
-    if (!st.ok()) return Report(st);
-    for (const auto& p : resp.poses()) poses.push_back(p);
-    token = resp.next_page_token();
-  } while (!token.empty());
+  int32_t missing = 0;
+  Status st = Rpc("ListPoses " + f.parent, client::ForEachPage<v1::ListPosesResponse>(
+                                               req,
+                                               [&](const v1::ListPosesRequest& r, v1::ListPosesResponse* resp) {
+                                                 auto ctx = c.NewContext(f.parent, g.timeout_s);
+                                                 return c.query().ListPoses(ctx.get(), r, resp);
+                                               },
+                                               [&](const v1::ListPosesResponse& resp) {
+                                                 for (const auto& p : resp.poses()) poses.push_back(p);
+                                                 missing = resp.missing();
+                                               }));
+  if (!st.ok()) return Report(st);
   if (g.json) {
     std::cout << "{\"poses\":[";
     for (size_t i = 0; i < poses.size(); ++i) std::cout << (i ? "," : "") << client::ToJson(poses[i]);
-    std::cout << "]}\n";
+    std::cout << "]";
+    if (!f.at.empty()) std::cout << ",\"missing\":" << missing;
+    std::cout << "}\n";
   } else {
     PrintPoseHeader(std::cout);
     for (const auto& p : poses) PrintPoseRow(std::cout, p);
-    std::cout << poses.size() << " device(s)\n";
+    std::cout << poses.size() << " device(s)";
+    if (!f.at.empty()) std::cout << "; " << missing << " without a pose at " << f.at;
+    std::cout << "\n";
   }
   return 0;
 }

@@ -42,6 +42,7 @@ struct ListFlags {
   std::string bbox;  // "xmin,ymin,xmax,ymax"
   std::string status;
   bool devices = false;  // list device configurations instead of poses
+  std::string at;        // fleet: every device's pose at this time instead of the latest
 };
 int RunList(const GlobalFlags& g, const ListFlags& f);
 

@@ -51,6 +51,7 @@ int main(int argc, char** argv) {
   list->add_option("--bbox", lf.bbox, "only devices inside xmin,ymin,xmax,ymax (m)");
   list->add_option("--status", lf.status, "initializing, tracking or diverged");
   list->add_flag("--devices", lf.devices, "list device configurations instead of poses");
+  list->add_option("--at", lf.at, "fleet: every device's pose at this device time (RFC 3339 or seconds)");
 
   WatchFlags wf;
   auto* watch = app.add_subcommand("watch", "live poses and zone events of a site");

@@ -49,21 +49,21 @@ StatusOr<std::string> WhatItTakes(const Connection& c, const GlobalFlags& g, con
     return "its " + std::to_string(site.device_count()) + " device(s), their history and open streams";
   }
   uint64_t sites = 0, devices = 0;
-  std::string token;
-  do {
-    v1::ListSitesRequest req;
-    req.set_parent(name);
-    req.set_page_size(1000);
-    req.set_page_token(token);
-    v1::ListSitesResponse resp;
-    auto ctx = c.NewContext(name, g.timeout_s);
-    LOCD_RETURN_IF_ERROR(Rpc("ListSites " + name, c.admin().ListSites(ctx.get(), req, &resp)));
-    for (const auto& s : resp.sites()) {
-      ++sites;
-      devices += s.device_count();
-    }
-    token = resp.next_page_token();
-  } while (!token.empty());
+  v1::ListSitesRequest req;
+  req.set_parent(name);
+  req.set_page_size(1000);
+  LOCD_RETURN_IF_ERROR(Rpc("ListSites " + name, client::ForEachPage<v1::ListSitesResponse>(
+                                                    req,
+                                                    [&](const v1::ListSitesRequest& r, v1::ListSitesResponse* resp) {
+                                                      auto ctx = c.NewContext(name, g.timeout_s);
+                                                      return c.admin().ListSites(ctx.get(), r, resp);
+                                                    },
+                                                    [&](const v1::ListSitesResponse& resp) {
+                                                      for (const auto& s : resp.sites()) {
+                                                        ++sites;
+                                                        devices += s.device_count();
+                                                      }
+                                                    })));
   return "its " + std::to_string(sites) + " site(s), " + std::to_string(devices) + " device(s) and all its API keys";
 }
 
@@ -174,19 +174,19 @@ int RunTop(const GlobalFlags& g, const TopFlags& f) {
   for (int64_t n = 0; f.count <= 0 || n < f.count; ++n) {
     if (n > 0) std::this_thread::sleep_for(std::chrono::duration<double>(f.interval_s));
     std::vector<TopRow> rows;
-    std::string token;
-    do {
-      v1::ListPosesRequest req;
-      req.set_site(f.site);
-      req.set_page_size(1000);
-      req.set_page_token(token);
-      v1::ListPosesResponse resp;
-      auto ctx = c.NewContext(f.site, g.timeout_s);
-      Status st = Rpc("ListPoses " + f.site, c.query().ListPoses(ctx.get(), req, &resp));
-      if (!st.ok()) return Report(st);
-      for (auto& p : *resp.mutable_poses()) rows.push_back({std::move(p)});
-      token = resp.next_page_token();
-    } while (!token.empty());
+    v1::ListPosesRequest req;
+    req.set_site(f.site);
+    req.set_page_size(1000);
+    Status st = Rpc("ListPoses " + f.site, client::ForEachPage<v1::ListPosesResponse>(
+                                               req,
+                                               [&](const v1::ListPosesRequest& r, v1::ListPosesResponse* resp) {
+                                                 auto ctx = c.NewContext(f.site, g.timeout_s);
+                                                 return c.query().ListPoses(ctx.get(), r, resp);
+                                               },
+                                               [&](const v1::ListPosesResponse& resp) {
+                                                 for (const auto& p : resp.poses()) rows.push_back({p});
+                                               }));
+    if (!st.ok()) return Report(st);
     const auto now = std::chrono::steady_clock::now();
     const int64_t now_unix_ns = client::NowNanos();
     std::map<std::string, int> by_status;

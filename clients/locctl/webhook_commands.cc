@@ -12,6 +12,7 @@
 #include <nlohmann/json.hpp>
 
 #include "clients/client/convert.h"
+#include "clients/locctl/cli_util.h"
 
 namespace locd::locctl {
 namespace {
@@ -23,12 +24,6 @@ struct WebhookFlags {
   std::string site, id, name, url, secret, display_name;
   std::vector<std::string> events, zones, devices;
 };
-
-Status Call(const std::string& what, const grpc::Status& s) {
-  if (s.ok()) return Status::Ok();
-  const Status st = client::FromGrpc(s);
-  return Status(st.code(), what + ": " + st.message());
-}
 
 std::string Events(const v1::Webhook& w) {
   if (w.event_types_size() == 0) return "enter,exit";
@@ -48,7 +43,7 @@ void PrintRow(const v1::Webhook& w) {
   const auto& s = w.status();
   char buf[1024];
   std::snprintf(buf, sizeof buf, "%-20s %-40s %-10s %10llu %8llu %8llu %7llu  %s\n",
-                w.name().substr(w.name().rfind('/') + 1).c_str(), w.url().c_str(), Events(w).c_str(),
+                Short(w.name()).c_str(), w.url().c_str(), Events(w).c_str(),
                 static_cast<unsigned long long>(s.delivered()), static_cast<unsigned long long>(s.failed_attempts()),
                 static_cast<unsigned long long>(s.dropped()), static_cast<unsigned long long>(s.queued()),
                 s.last_error().empty() ? "-" : s.last_error().c_str());
@@ -75,7 +70,7 @@ void PrintDetail(const v1::Webhook& w) {
 }
 
 int Create(const GlobalFlags& g, const WebhookFlags& f) {
-  auto cc = Connection::Create(g.conn);
+  auto cc = Connect(g);
   if (!cc.ok()) return Report(cc.status());
   v1::CreateWebhookRequest req;
   req.set_parent(f.site);
@@ -93,7 +88,7 @@ int Create(const GlobalFlags& g, const WebhookFlags& f) {
   for (const auto& d : f.devices) w->add_devices(d);
   v1::Webhook resp;
   auto ctx = (*cc)->NewContext(f.site, g.timeout_s);
-  Status st = Call("CreateWebhook " + f.site + "/webhooks/" + f.id, (*cc)->admin().CreateWebhook(ctx.get(), req, &resp));
+  Status st = Rpc("CreateWebhook " + f.site + "/webhooks/" + f.id, (*cc)->admin().CreateWebhook(ctx.get(), req, &resp));
   if (!st.ok()) return Report(st);
   if (g.json) {
     std::cout << client::ToJson(resp) << "\n";
@@ -106,22 +101,22 @@ int Create(const GlobalFlags& g, const WebhookFlags& f) {
 }
 
 int List(const GlobalFlags& g, const WebhookFlags& f) {
-  auto cc = Connection::Create(g.conn);
+  auto cc = Connect(g);
   if (!cc.ok()) return Report(cc.status());
   std::vector<v1::Webhook> all;
-  std::string token;
-  do {
-    v1::ListWebhooksRequest req;
-    req.set_parent(f.site);
-    req.set_page_size(1000);
-    req.set_page_token(token);
-    v1::ListWebhooksResponse resp;
-    auto ctx = (*cc)->NewContext(f.site, g.timeout_s);
-    Status st = Call("ListWebhooks " + f.site, (*cc)->admin().ListWebhooks(ctx.get(), req, &resp));
-    if (!st.ok()) return Report(st);
-    for (const auto& w : resp.webhooks()) all.push_back(w);
-    token = resp.next_page_token();
-  } while (!token.empty());
+  v1::ListWebhooksRequest req;
+  req.set_parent(f.site);
+  req.set_page_size(1000);
+  Status st = Rpc("ListWebhooks " + f.site, client::ForEachPage<v1::ListWebhooksResponse>(
+                                                req,
+                                                [&](const v1::ListWebhooksRequest& r, v1::ListWebhooksResponse* resp) {
+                                                  auto ctx = (*cc)->NewContext(f.site, g.timeout_s);
+                                                  return (*cc)->admin().ListWebhooks(ctx.get(), r, resp);
+                                                },
+                                                [&](const v1::ListWebhooksResponse& resp) {
+                                                  for (const auto& w : resp.webhooks()) all.push_back(w);
+                                                }));
+  if (!st.ok()) return Report(st);
   if (g.json) {
     nlohmann::json arr = nlohmann::json::array();
     for (const auto& w : all) arr.push_back(nlohmann::json::parse(client::ToJson(w)));
@@ -137,13 +132,13 @@ int List(const GlobalFlags& g, const WebhookFlags& f) {
 }
 
 int Get(const GlobalFlags& g, const WebhookFlags& f) {
-  auto cc = Connection::Create(g.conn);
+  auto cc = Connect(g);
   if (!cc.ok()) return Report(cc.status());
   v1::GetWebhookRequest req;
   req.set_name(f.name);
   v1::Webhook resp;
   auto ctx = (*cc)->NewContext(f.name, g.timeout_s);
-  Status st = Call("GetWebhook " + f.name, (*cc)->admin().GetWebhook(ctx.get(), req, &resp));
+  Status st = Rpc("GetWebhook " + f.name, (*cc)->admin().GetWebhook(ctx.get(), req, &resp));
   if (!st.ok()) return Report(st);
   if (g.json)
     std::cout << client::ToJson(resp) << "\n";
@@ -153,13 +148,13 @@ int Get(const GlobalFlags& g, const WebhookFlags& f) {
 }
 
 int Delete(const GlobalFlags& g, const WebhookFlags& f) {
-  auto cc = Connection::Create(g.conn);
+  auto cc = Connect(g);
   if (!cc.ok()) return Report(cc.status());
   v1::DeleteWebhookRequest req;
   req.set_name(f.name);
   v1::DeleteResponse resp;
   auto ctx = (*cc)->NewContext(f.name, g.timeout_s);
-  Status st = Call("DeleteWebhook " + f.name, (*cc)->admin().DeleteWebhook(ctx.get(), req, &resp));
+  Status st = Rpc("DeleteWebhook " + f.name, (*cc)->admin().DeleteWebhook(ctx.get(), req, &resp));
   if (!st.ok()) return Report(st);
   if (g.json)
     std::cout << client::ToJson(resp) << "\n";

@@ -57,12 +57,14 @@ Status ValidateDeviceConfig(const DeviceConfig& cfg) {
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 4; ++j)
       LOCD_RETURN_IF_ERROR(NonNegative(cfg.odometry.alpha(i, j), kMaxVariance, At("odometry_noise.alpha", i * 4 + j)));
-  // IMU and model noise: strictly positive. A zero variance makes the filter trust that part of
-  // its model exactly; its covariance then collapses and the reported uncertainty lies.
+  // IMU and model noise: >= 0. A zero entry is a modelling choice (that part of the model is
+  // trusted exactly); the covariance stays positive definite because the prior sigma0 is > 0
+  // and every Wi-Fi reading has R > 0. The daemon's catalog has always accepted zeros, so
+  // devices stored with them must still recover; the Wi-Fi filters alone used to refuse them.
   for (int i = 0; i < 3; ++i)
-    LOCD_RETURN_IF_ERROR(Positive(cfg.imu.P_diag(i), kMaxVariance, At("imu_noise.p_diag", i)));
+    LOCD_RETURN_IF_ERROR(NonNegative(cfg.imu.P_diag(i), kMaxVariance, At("imu_noise.p_diag", i)));
   for (int i = 0; i < 5; ++i) {
-    LOCD_RETURN_IF_ERROR(Positive(cfg.imu.Q_diag(i), kMaxVariance, At("imu_noise.q_diag", i)));
+    LOCD_RETURN_IF_ERROR(NonNegative(cfg.imu.Q_diag(i), kMaxVariance, At("imu_noise.q_diag", i)));
     LOCD_RETURN_IF_ERROR(Positive(cfg.imu.sigma0_diag(i), kMaxVariance, At("imu_noise.sigma0_diag", i)));
   }
   LOCD_RETURN_IF_ERROR(Positive(cfg.imu.nominal_dt, 10, "imu_noise.nominal_dt"));

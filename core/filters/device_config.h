@@ -105,7 +105,7 @@ struct DeviceConfig {
 // naming the field with the API's names ("rfid_reader.radius: must be finite and > 0",
 // "imu_noise.q_diag[4]: ..."). Rules: finite everywhere; reader size in (0, kMaxReaderSize],
 // antenna offset <= kMaxAntennaOffset; measurement covariance symmetric positive definite;
-// odometry alpha >= 0; IMU and model noise (p_diag, q_diag, sigma0_diag) > 0; every variance
+// odometry alpha >= 0; IMU and model noise (p_diag, q_diag) >= 0, the prior sigma0_diag > 0; every variance
 // <= kMaxVariance; nominal_dt in (0, 10] s; particles in [1, kMaxParticles]; miss_reads in
 // [1, kMaxMissReads]; the Wi-Fi options (ValidateWifiFilterConfig). A server may add tighter
 // policy on top (the per-device particle cap, tenant quotas) but never looser rules.

@@ -203,7 +203,7 @@
       if (token) q.set('pageToken', token);
       const r = (await api(`${path}?${q}`)) || {};
       for (const x of r[field] || []) items.push(x);
-      if (sumField) sum += num(r[sumField]);
+      if (sumField && page === 0) sum = num(r[sumField]); // a count over the whole site, on every page
       token = r.nextPageToken || '';
       if (!token) break;
     }

@@ -18,7 +18,11 @@
 #include <pthread.h>
 #include <time.h>
 
+#include <google/protobuf/util/json_util.h>
+
+#include <algorithm>
 #include <atomic>
+#include <functional>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -33,6 +37,7 @@
 #include "locd/v1/query.grpc.pb.h"
 #include "locd/v1/watch.grpc.pb.h"
 #include "proto/convert/convert.h"
+#include "server/json.h"
 #include "server/server.h"
 #include "server/watch_hub.h"
 
@@ -201,14 +206,17 @@ int main(int argc, char** argv) {
   std::printf("# http_bench: %d devices, %d client threads, %.0f s per run, %u cores\n\n", devices, clients, seconds,
               std::thread::hardware_concurrency());
   size_t grpc_bytes = 0, http_bytes = 0;
-  Load g = Hammer(clients, seconds, [&] {
+  auto list_poses = [&](v1::ListPosesResponse* resp) {
     grpc::ClientContext c;
     Auth(&c);
     v1::ListPosesRequest r;
     r.set_site(site);
     r.set_page_size(devices);
+    return query->ListPoses(&c, r, resp);
+  };
+  Load g = Hammer(clients, seconds, [&] {
     v1::ListPosesResponse resp;
-    if (!query->ListPoses(&c, r, &resp).ok() || resp.poses_size() != std::min(devices, 1000)) return false;
+    if (!list_poses(&resp).ok() || resp.poses_size() != std::min(devices, 1000)) return false;
     grpc_bytes = resp.ByteSizeLong();
     return true;
   });
@@ -232,6 +240,35 @@ int main(int argc, char** argv) {
   std::printf("\nHTTP/gRPC: throughput %.2f, daemon CPU per request %.2f\n\n",
               (static_cast<double>(h.count) / h.seconds) / (static_cast<double>(g.count) / g.seconds),
               (h.daemon_cpu() / static_cast<double>(h.count)) / (g.daemon_cpu() / static_cast<double>(g.count)));
+
+  // 1b. The JSON encoding alone, on one ListPoses answer of the site: server/json.h's writer
+  // against protobuf's MessageToJsonString with the same options (the reason the writer exists).
+  {
+    v1::ListPosesResponse resp;
+    Check(list_poses(&resp), "ListPoses");
+    google::protobuf::util::JsonPrintOptions opts;
+    opts.always_print_primitive_fields = true;
+    auto time_per = [](const std::function<size_t()>& encode) {
+      size_t bytes = 0;
+      int n = 0;
+      const double t0 = ThreadCpu();
+      while (ThreadCpu() - t0 < 1.0) {
+        bytes += encode();
+        ++n;
+      }
+      return std::make_pair(1e3 * (ThreadCpu() - t0) / n, bytes / std::max(1, n));
+    };
+    const auto mine = time_per([&] { return locd::server::ProtoJson(resp).size(); });
+    const auto lib = time_per([&] {
+      std::string out;
+      (void)google::protobuf::util::MessageToJsonString(resp, &out, opts);
+      return out.size();
+    });
+    std::printf("| JSON encoding of %d poses | CPU ms/response | bytes |\n|---|---|---|\n", resp.poses_size());
+    std::printf("| server/json.h ProtoJson | %.2f | %zu |\n| protobuf MessageToJsonString | %.2f | %zu |\n", mine.first,
+                mine.second, lib.first, lib.second);
+    std::printf("\nMessageToJsonString/ProtoJson: CPU per response %.1f\n\n", lib.first / mine.first);
+  }
 
   // 2. Live delivery: none, gRPC Watch, SSE.
   auto drive = [&](double secs) {

@@ -120,6 +120,14 @@ TEST_F(DemoCliTest, HistoryAndSetPose) {
   const std::string t = tr["poses"][tr["poses"].size() / 2]["time"];
   ASSERT_EQ(Locctl({"--json", "history", dev, "--at", t}, &out), 0) << out;
   EXPECT_EQ(nlohmann::json::parse(out)["time"], t);
+  // The whole fleet at that time (ListPoses with time): agv-3 at exactly that history entry.
+  ASSERT_EQ(Locctl({"--json", "list", kSite, "--at", t}, &out), 0) << out;
+  const auto fleet = nlohmann::json::parse(out);
+  bool found = false;
+  for (const auto& p : fleet["poses"])
+    if (p["device"] == dev) found = p["time"] == t;
+  EXPECT_TRUE(found) << out;
+  EXPECT_TRUE(fleet.contains("missing")) << out;
   ASSERT_EQ(Locctl({"--json", "set-pose", dev, "--x", "20", "--y", "4", "--theta", "0"}, &out), 0) << out;
   EXPECT_EQ(nlohmann::json::parse(out)["status"], "TRACK_STATUS_TRACKING") << out;
   EXPECT_NE(Locctl({"history", dev, "--at", "not-a-time"}, &out), 0);

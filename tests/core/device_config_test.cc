@@ -4,6 +4,8 @@
 // Also: the duplicate-tag check of an RFID scan stays linear-time at the per-scan cap.
 #include <gtest/gtest.h>
 
+#include <Eigen/Cholesky>
+
 #include <chrono>
 #include <cmath>
 #include <functional>
@@ -59,9 +61,9 @@ const std::vector<BadCase>& BadCases() {
       {"rfid_reader.measurement_covariance", [](DeviceConfig* c) { c->reader.R *= 1e12; }},
       {"odometry_noise.alpha[6]", [](DeviceConfig* c) { c->odometry.alpha(1, 2) = -0.01; }},
       {"odometry_noise.alpha[0]", [](DeviceConfig* c) { c->odometry.alpha(0, 0) = 1e9; }},
-      // The rule that used to differ: the catalog allowed 0, ekf_wifi required > 0.
-      {"imu_noise.q_diag[4]", [](DeviceConfig* c) { c->imu.Q_diag(4) = 0; }},
-      {"imu_noise.p_diag[1]", [](DeviceConfig* c) { c->imu.P_diag(1) = 0; }},
+      {"imu_noise.q_diag[4]", [](DeviceConfig* c) { c->imu.Q_diag(4) = -1e-9; }},
+      {"imu_noise.p_diag[1]", [](DeviceConfig* c) { c->imu.P_diag(1) = -1e-9; }},
+      {"imu_noise.q_diag[0]", [](DeviceConfig* c) { c->imu.Q_diag(0) = 1e9; }},
       {"imu_noise.sigma0_diag[2]", [nan](DeviceConfig* c) { c->imu.sigma0_diag(2) = nan; }},
       {"imu_noise.nominal_dt", [](DeviceConfig* c) { c->imu.nominal_dt = 0; }},
       {"filter.particles", [](DeviceConfig* c) { c->filter.particles = 0; }},
@@ -99,6 +101,47 @@ TEST(DeviceConfigValidator, EveryFilterKindAppliesTheSameRules) {
       EXPECT_EQ(bad.status().message(), ValidateDeviceConfig(c).message()) << kind << ", " << b.field;
     }
   }
+}
+
+// The rule that used to differ: the catalog accepted zero IMU/model noise, the Wi-Fi filters
+// refused it, so a stored vehicle with zeros was valid for the daemon and invalid for a filter.
+// Now zero is accepted by the validator and built by every filter kind (and a Wi-Fi filter with
+// zero process noise still runs: its covariance stays positive definite).
+TEST(DeviceConfigValidator, ZeroImuNoiseIsOneRuleForEveryFilter) {
+  auto map = BothMap();
+  DeviceConfig zero;
+  zero.imu.P_diag.setZero();
+  zero.imu.Q_diag.setZero();
+  EXPECT_TRUE(ValidateDeviceConfig(zero).ok());
+  for (const std::string& kind : KnownFilterKinds()) {
+    if (kind == "ekf_wifi_bias:radio_map") continue;
+    DeviceConfig c = zero;
+    c.filter.kind = kind;
+    if (kind == "pf") c.filter.particles = 50;
+    auto e = MakeEstimator(c, map);
+    EXPECT_TRUE(e.ok()) << kind << ": " << e.status().ToString();
+  }
+  // ekf_wifi with zero process noise: a pose, 50 IMU steps and Wi-Fi corrections keep a
+  // finite, positive definite covariance.
+  DeviceConfig c = zero;
+  c.filter.kind = "ekf_wifi";
+  auto e = MakeEstimator(c, map);
+  ASSERT_TRUE(e.ok()) << e.status().ToString();
+  Estimator& f = **e;
+  ASSERT_TRUE(f.SetPose(0.0, Vec3(2, 2, 0), Mat3::Identity() * 0.25).ok());
+  for (int k = 1; k <= 50; ++k) {
+    ImuIncrement u;
+    u.dvx = 0.01;
+    ASSERT_TRUE(f.Apply({0.1 * k, u}).ok()) << k;
+    if (k % 10 == 0) {
+      WifiScan z;
+      for (ApIndex a = 0; a < 3; ++a) z.readings.push_back({a, -50.0});
+      ASSERT_TRUE(f.Apply({0.1 * k + 0.01, z}).ok()) << k;
+    }
+  }
+  const Mat3 cov = f.estimate().cov;
+  EXPECT_TRUE(cov.allFinite());
+  EXPECT_EQ(Eigen::LLT<Mat3>(cov).info(), Eigen::Success) << cov;
 }
 
 TEST(RfidScanCheck, DuplicatesAreFoundAtTheSameIndexAndLargeScansStayCheap) {

@@ -183,7 +183,7 @@ TEST(EkfWifiMh, CreateErrorsAreEkfWifis) {
   auto empty = *SiteMap::Create(SiteMapSpec{});
   EXPECT_EQ(EkfWifiMh::Create(empty, DeviceConfig{}).status().code(), StatusCode::kFailedPrecondition);
   DeviceConfig cfg;
-  cfg.imu.Q_diag(0) = 0;
+  cfg.imu.Q_diag(0) = -1;  // the one validator's rule: noise >= 0 (core/filters/device_config.h)
   EXPECT_EQ(EkfWifiMh::Create(WarehouseMap(), cfg).status().code(), StatusCode::kInvalidArgument);
 }
 

@@ -92,10 +92,10 @@ TEST(EkfWifi, CreateRejectsMapWithoutAccessPoints) {
   EXPECT_EQ(EkfWifi::Create(nullptr, DeviceConfig{}).status().code(), StatusCode::kInvalidArgument);
 }
 
-TEST(EkfWifi, CreateRejectsNonPositiveNoise) {
+TEST(EkfWifi, CreateRejectsNegativeNoiseAndANonPositivePrior) {
   auto map = WarehouseMap();
   DeviceConfig cfg;
-  cfg.imu.P_diag(1) = 0;
+  cfg.imu.P_diag(1) = -1e-12;
   EXPECT_EQ(EkfWifi::Create(map, cfg).status().code(), StatusCode::kInvalidArgument);
   cfg = DeviceConfig{};
   cfg.imu.Q_diag(4) = -1e-9;

@@ -406,6 +406,17 @@ TEST_F(HttpApiTest, PosesOfASiteAtATime) {
   ASSERT_TRUE(query_->GetPoseAt(&c, at, &p).ok());
   EXPECT_NEAR(r.body["poses"][0]["x"].get<double>(), p.x(), 1e-12);
   EXPECT_NEAR(p.x(), 2.5, 1e-9);
+  // It is gRPC ListPoses with `time`: the same poses and count.
+  grpc::ClientContext lc;
+  Auth(&lc, acme_.read);
+  v1::ListPosesRequest lr;
+  lr.set_site(Site());
+  SetTime(0.5, lr.mutable_time());
+  v1::ListPosesResponse list;
+  ASSERT_TRUE(query_->ListPoses(&lc, lr, &list).ok());
+  ASSERT_EQ(list.poses_size(), 1);
+  EXPECT_EQ(list.missing(), 2);
+  EXPECT_EQ(list.poses(0).x(), p.x());
   r = Get(V1("/poses?time=1970-01-01T00:00:01.25Z"), acme_.read);
   ASSERT_EQ(r.body["poses"].size(), 2u) << r.raw;
   EXPECT_NEAR(r.body["poses"][1]["x"].get<double>(), 2.0, 1e-9);  // agv-2 at t = 1.2
