@@ -10,9 +10,11 @@
 #   deploy/bench-durable.sh                                   # 300 and 1000 vehicles, 3 rounds, 10 s
 #   DEVICES="300" ROUNDS=5 DURATION=10 deploy/bench-durable.sh
 #   SYNC="interval:100" deploy/bench-durable.sh
+#   DEVICES=1500 TENANTS=2 deploy/bench-durable.sh          # past one tenant's 500 k/s ingest quota
 #
 # Environment: LOCD_BUILD_DIR (default build), DEVICES, ROUNDS, DURATION, STREAMS, SYNC (default
-# always), OUT (default /tmp/locd-bench-durable). Everything listens on 127.0.0.1 only.
+# always), TENANTS (default 1: generators in parallel, one tenant each, sharing the vehicles),
+# OUT (default /tmp/locd-bench-durable). Everything listens on 127.0.0.1 only.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUILD=${LOCD_BUILD_DIR:-build}
@@ -21,6 +23,7 @@ ROUNDS=${ROUNDS:-3}
 DURATION=${DURATION:-10}
 STREAMS=${STREAMS:-4}
 SYNC=${SYNC:-always}
+TENANTS=${TENANTS:-1}
 OUT=${OUT:-/tmp/locd-bench-durable}
 LOCD=$BUILD/server/locd
 LOCCTL=$BUILD/clients/locctl
@@ -34,7 +37,8 @@ LOCD_PID=""
 cleanup() { [ -n "$LOCD_PID" ] && kill "$LOCD_PID" 2>/dev/null; wait 2>/dev/null || true; }
 trap cleanup EXIT
 
-# run MODE N ROUND: one daemon, one simulate; writes $OUT/MODE_N_ROUND.json with locd's CPU added.
+# run MODE N ROUND: one daemon, one generator per tenant; writes $OUT/MODE_N_ROUND.json with
+# locd's CPU added.
 run() {
   local mode=$1 n=$2 r=$3 state
   if [ "$mode" = ephemeral ]; then state=(--ephemeral); else rm -rf "$OUT/data"; state=(--data-dir "$OUT/data" --sync "$SYNC"); fi
@@ -42,23 +46,33 @@ run() {
   "$LOCD" --listen "127.0.0.1:$port" --insecure-dev --log-level warn "${state[@]}" > "$OUT/locd.log" 2>&1 &
   LOCD_PID=$!
   wait_port "$port" || { echo "bench-durable: locd did not start" >&2; cat "$OUT/locd.log" >&2; exit 1; }
-  local c0 c1 t0 t1
+  local c0 c1 t0 t1 k pids=()
+  rm -f "$OUT"/run_*.json
   c0=$(cpu_s "$LOCD_PID"); t0=$(date +%s.%N)
-  "$LOCCTL" --server "127.0.0.1:$port" --json simulate --vehicles "$n" --duration "$DURATION" \
-    --streams "$STREAMS" > "$OUT/run.json"
+  # One generator per tenant, in parallel (one tenant's ingest quota is 500 k events/s).
+  for k in $(seq "$TENANTS"); do
+    "$LOCCTL" --server "127.0.0.1:$port" --json simulate --vehicles $((n / TENANTS)) --duration "$DURATION" \
+      --streams $(((STREAMS + TENANTS - 1) / TENANTS)) --tenant "bench-$k" > "$OUT/run_$k.json" &
+    pids+=($!)
+  done
+  for k in "${pids[@]}"; do
+    wait "$k" || { echo "bench-durable: locctl simulate failed ($mode, $n vehicles):" >&2; cat "$OUT"/run_*.json >&2; exit 1; }
+  done
   t1=$(date +%s.%N); c1=$(cpu_s "$LOCD_PID")
   kill -TERM "$LOCD_PID"; wait "$LOCD_PID" || true; LOCD_PID=""
-  "$PY" - "$OUT/run.json" "$OUT/${mode}_${n}_${r}.json" "$c0" "$c1" "$t0" "$t1" <<'EOF'
+  "$PY" - "$OUT/${mode}_${n}_${r}.json" "$c0" "$c1" "$t0" "$t1" "$OUT"/run_*.json <<'EOF'
 import json, sys
-d = json.load(open(sys.argv[1]))
-d["locd_cpu_s"] = float(sys.argv[4]) - float(sys.argv[3]); d["wall_s"] = float(sys.argv[6]) - float(sys.argv[5])
-acked = d["events_accepted"] + d["duplicates"] + d["refused"]
-d["locd_cpu_us_per_event"] = 1e6 * d["locd_cpu_s"] / max(acked, 1)
-json.dump(d, open(sys.argv[2], "w"))
+runs = [json.load(open(f)) for f in sys.argv[6:]]
+keys = ("offered_events_per_s", "acked_events_per_s", "events_accepted", "duplicates", "refused")
+d = {k: sum(x[k] for x in runs) for k in keys}
+d["ack_latency_ms"] = {q: max(x["ack_latency_ms"][q] for x in runs) for q in ("p50", "p99")}  # the worst generator's
+d["locd_cpu_s"] = float(sys.argv[3]) - float(sys.argv[2]); d["wall_s"] = float(sys.argv[5]) - float(sys.argv[4])
+d["locd_cpu_us_per_event"] = 1e6 * d["locd_cpu_s"] / max(d["events_accepted"] + d["duplicates"] + d["refused"], 1)
+json.dump(d, open(sys.argv[1], "w"))
 EOF
 }
 
-echo "# Durable (--sync $SYNC) vs --ephemeral ingest, $(date -u +%Y-%m-%dT%H:%M:%SZ), $(nproc) cores, load average $(cut -d' ' -f1-3 /proc/loadavg), ${DURATION}s per run, ${STREAMS} streams"
+echo "# Durable (--sync $SYNC) vs --ephemeral ingest, $(date -u +%Y-%m-%dT%H:%M:%SZ), $(nproc) cores, load average $(cut -d' ' -f1-3 /proc/loadavg), ${DURATION}s per run, ${STREAMS} streams, ${TENANTS} tenant(s)"
 echo
 echo "| vehicles | round | offered ev/s | ephemeral acked ev/s | durable acked ev/s | rate ratio | ephemeral / durable µs CPU per event | CPU ratio | ephemeral / durable ack p50, p99 ms |"
 echo "|---|---|---|---|---|---|---|---|---|"

@@ -161,6 +161,9 @@ StatusOr<std::unique_ptr<Store>> Store::Open(const StoreOptions& options) {
     rocksdb::ColumnFamilyOptions co;
     co.OptimizeForPointLookup(16);
     co.write_buffer_size = 32 << 20;
+    // The log family is written once and deleted behind the next snapshot round: LZ4 (in
+    // Debian's RocksDB) compresses its flushes at a fraction of Snappy's CPU at saturation.
+    if (std::string_view(name) == kFamilies[WriteSet::kLog]) co.compression = rocksdb::kLZ4Compression;
     cfs.emplace_back(name, co);
   }
   rocksdb::DB* raw = nullptr;
