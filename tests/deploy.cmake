@@ -14,3 +14,10 @@ add_test(NAME deploy_scale_out_test
          COMMAND ${CMAKE_COMMAND} -E env LOCD_BUILD_DIR=${PROJECT_BINARY_DIR} TENANTS=20
                  ${PROJECT_SOURCE_DIR}/deploy/scale-out-test.sh)
 set_tests_properties(deploy_scale_out_test PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
+# The durable-vs-ephemeral ingest benchmark, short (deploy/bench-durable.sh: the figures in
+# docs/performance.md come from its default run; this keeps the script working, ~10 s).
+add_test(NAME deploy_bench_durable_smoke
+         COMMAND ${CMAKE_COMMAND} -E env LOCD_BUILD_DIR=${PROJECT_BINARY_DIR} DEVICES=20 ROUNDS=1 DURATION=1
+                 TENANTS=2 OUT=${PROJECT_BINARY_DIR}/bench-durable-smoke ${PROJECT_SOURCE_DIR}/deploy/bench-durable.sh)
+set_tests_properties(deploy_bench_durable_smoke PROPERTIES TIMEOUT 120
+                     PASS_REGULAR_EXPRESSION "20 vehicles: median rate ratio durable/ephemeral [0-9.]+")
