@@ -12,6 +12,7 @@ build=(cmake g++ make pkg-config libeigen3-dev nlohmann-json3-dev libyaml-cpp-de
 test=(libgtest-dev libgmock-dev libbenchmark-dev
       clang-14 libclang-rt-14-dev  # clang: tests/fuzz (libFuzzer), tests/thread_safety_check.sh
       curl                         # tests/server/server_metrics_test.cc scrapes /metrics with it
+      openssl                      # TLS tests make their certificates with the openssl CLI
       python3-yaml                 # tests/deploy/k8s_manifests_test.py
       python3-grpcio python3-protobuf python3-pytest  # tests/python: the Python client (clients/python)
       nginx                        # deploy/scale-out-test.sh: the tenant-routing proxy (grpc_pass)

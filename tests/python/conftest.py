@@ -36,7 +36,8 @@ class LocdProcess:
         self.log = tempfile.NamedTemporaryFile(prefix="locd_py_", suffix=".log", delete=False)
         self.proc = None
 
-    def start(self, key="", timeout=30.0):
+    def start(self, key="", timeout=30.0, **client_args):
+        """``client_args``: how the readiness probe connects (e.g. tls=True, ca_file=...)."""
         self.proc = subprocess.Popen(
             [self.bin, "--listen", self.address, "--log-level", "warn", "--shutdown-grace-ms", "500"]
             + self.args,
@@ -51,7 +52,7 @@ class LocdProcess:
                 break
             except OSError:
                 time.sleep(0.02)
-        c = locd.Client(self.address, key=key, timeout=2.0)
+        c = locd.Client(self.address, key=key, timeout=2.0, **client_args)
         try:
             while time.monotonic() < deadline:
                 if self.proc.poll() is not None:

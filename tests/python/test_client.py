@@ -106,6 +106,14 @@ def test_set_pose_ingest_pose_and_history(client, site):
     few = client.history(name, max_points=3)
     assert len(few) == 3 and few.truncated and few[0].t == h[0].t
 
+    # The site at a past time: agv-1's pose then (as get_pose_at), agv-2 has no pose at all.
+    mid = h[len(h) // 2].t
+    at = client.list_poses(site, time=mid)
+    assert [q.device for q in at] == [name]
+    assert at[0].t == client.get_pose_at(name, mid).t and at[0].x == pytest.approx(client.get_pose_at(name, mid).x)
+    assert at[0].x < 4.0 and client.missing_poses == 1
+    assert len(client.list_poses(site)) == 2 and client.missing_poses == 0
+
     stats = client.device_stats(name)
     assert stats.accepted_seq == 100 and stats.events_applied == 100
 

@@ -35,39 +35,56 @@ def site_of(device: str) -> str:
     return device[:i] if i >= 0 else device
 
 
+def _read_pem(path: str, what: str, kind: str) -> bytes:
+    """The bytes of a PEM file, or Error naming the parameter, the file and what is wrong."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError as e:
+        raise Error("INVALID_ARGUMENT", f"{what} '{path}': cannot read it: {e}") from e
+    if b"-----BEGIN " not in data or kind.encode() not in data:
+        raise Error("INVALID_ARGUMENT", f"{what} '{path}': no PEM {kind} (-----BEGIN ... {kind}-----) in it")
+    return data
+
+
 class Client:
     """A connection to one locd server.
 
     ``address``: "host:port". ``key``: an API key (sent as a Bearer token). ``tls``: use TLS
     (``ca_file``: PEM roots to trust instead of the system's; ``server_name``: override the name
-    checked in the server certificate). ``tenant``: x-tenant for calls whose resource names no
-    tenant (ListTenants). ``timeout``: default deadline of unary calls, s.
+    checked in the server certificate; ``cert_file`` + ``key_file``: a PEM client certificate
+    chain and its private key, for a server that requires client certificates — locd's
+    ``--tls-client-ca``; giving them implies ``tls``). ``tenant``: x-tenant for calls whose
+    resource names no tenant (ListTenants). ``timeout``: default deadline of unary calls, s.
     """
 
     def __init__(self, address: str, key: str = "", tls: bool = False,
                  ca_file: Optional[str] = None, server_name: Optional[str] = None,
-                 tenant: str = "", timeout: float = 30.0):
+                 tenant: str = "", timeout: float = 30.0,
+                 cert_file: Optional[str] = None, key_file: Optional[str] = None):
         if not address:
             raise Error("INVALID_ARGUMENT", "empty address")
         self.address = address
         self._key = key
         self._tenant = tenant
         self.timeout = timeout
+        self.missing_poses = 0  # devices without a pose at the time of the last list_poses(time=...)
         options = [("grpc.max_receive_message_length", _MAX_MESSAGE),
                    ("grpc.max_reconnect_backoff_ms", 2000),
                    ("grpc.max_send_message_length", _MAX_MESSAGE)]
         if server_name:
             options.append(("grpc.ssl_target_name_override", server_name))
-        if tls:
-            roots = None
-            if ca_file:
-                try:
-                    with open(ca_file, "rb") as f:
-                        roots = f.read()
-                except OSError as e:
-                    raise Error("INVALID_ARGUMENT", f"cannot read '{ca_file}': {e}") from e
-            self._channel = grpc.secure_channel(
-                address, grpc.ssl_channel_credentials(root_certificates=roots), options)
+        if bool(cert_file) != bool(key_file):
+            raise Error("INVALID_ARGUMENT", "cert_file and key_file go together (a client certificate and its key)")
+        if ca_file and not (tls or cert_file):
+            raise Error("INVALID_ARGUMENT", "ca_file needs tls=True (it is the roots of a TLS connection)")
+        if tls or cert_file:
+            roots = _read_pem(ca_file, "ca_file", "CERTIFICATE") if ca_file else None
+            chain = _read_pem(cert_file, "cert_file", "CERTIFICATE") if cert_file else None
+            private = _read_pem(key_file, "key_file", "PRIVATE KEY") if key_file else None
+            creds = grpc.ssl_channel_credentials(root_certificates=roots, private_key=private,
+                                                 certificate_chain=chain)
+            self._channel = grpc.secure_channel(address, creds, options)
         else:
             self._channel = grpc.insecure_channel(address, options)
         self._admin = admin_pb2_grpc.AdminStub(self._channel)
@@ -185,15 +202,22 @@ class Client:
         """Latest pose of "tenants/{t}/sites/{s}/devices/{d}"."""
         return conv.pose(self._call(self._query.GetPose, query_pb2.GetPoseRequest(device=name), name))
 
-    def list_poses(self, site: str, zone: str = "", status: str = "") -> List[types.Pose]:
-        """Latest pose of every device of a site (optionally inside ``zone`` / with ``status``)."""
+    def list_poses(self, site: str, zone: str = "", status: str = "",
+                   time: Optional[conv.TimeLike] = None) -> List[types.Pose]:
+        """Latest pose of every device of a site (optionally inside ``zone`` / with ``status``).
+        With ``time``: each device's pose at that device time (as ``get_pose_at``), the filters
+        applied to it; devices without a pose then are left out (``missing_poses`` counts them)."""
         out: List[types.Pose] = []
         token = ""
         while True:
             req = query_pb2.ListPosesRequest(site=site, zone=zone, page_size=1000, page_token=token)
             if status:
                 req.status = resources_pb2.TrackStatus.Value("TRACK_STATUS_" + status.upper())
+            if time is not None:
+                conv.to_timestamp(time, req.time)
             r = self._call(self._query.ListPoses, req, site)
+            if not token:
+                self.missing_poses = r.missing   # of the whole site, in the first page
             out.extend(conv.pose(p) for p in r.poses)
             token = r.next_page_token
             if not token:
