@@ -196,6 +196,8 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   app.add_option("--webhook-allow", s.webhook_allow,
                  "hosts and CIDRs webhooks may call, comma-separated (host, *.domain, IPv4/IPv6 address or CIDR); "
                  "default: none");
+  app.add_option("--webhook-ca-file", s.webhook_ca_file,
+                 "PEM CA bundle that https:// webhook targets are verified against (default: the system's roots)");
   app.add_option("--webhook-queue", s.webhook_queue, "zone events queued per webhook (beyond: the oldest is dropped)")
       ->check(CLI::Range(1, 1'000'000))
       ->capture_default_str();
@@ -289,6 +291,17 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   s.webhook_connect_timeout = std::chrono::milliseconds(webhook_connect_ms);
   s.webhook_retry_max = std::chrono::milliseconds(webhook_retry_max_ms);
   s.webhook_retry_min = std::min(s.webhook_retry_min, s.webhook_retry_max);
+  if (!s.webhook_ca_file.empty()) {
+    auto ca = ReadFile(s.webhook_ca_file, "--webhook-ca-file");
+    if (!ca.ok()) {
+      *message = "locd: " + ca.status().message();
+      return 2;
+    }
+    if (ca->find("-----BEGIN CERTIFICATE-----") == std::string::npos) {
+      *message = "locd: --webhook-ca-file '" + s.webhook_ca_file + "': no PEM certificate (-----BEGIN CERTIFICATE-----) in it";
+      return 2;
+    }
+  }
   if (auto allow = WebhookAllowList::Parse(s.webhook_allow); !allow.ok()) {
     *message = "locd: " + allow.status().message();
     return 2;

@@ -156,6 +156,7 @@ Status LocdServer::Start() {
     wo.response_timeout = options_.webhook_timeout;
     wo.retry_min = options_.webhook_retry_min;
     wo.retry_max = options_.webhook_retry_max;
+    wo.ca_file = options_.webhook_ca_file;
     wo.shutdown_drain = std::min(options_.shutdown_grace, std::chrono::milliseconds(2000));
     webhooks_ = std::make_unique<WebhookDispatcher>(std::move(wo));
     hub_->set_zone_listener(webhooks_.get());

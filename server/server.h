@@ -66,6 +66,7 @@ struct ServerOptions {
   std::chrono::milliseconds webhook_timeout{5000};        // send / receive of one attempt
   std::chrono::milliseconds webhook_retry_min{500};       // first retry delay (then doubled)
   std::chrono::milliseconds webhook_retry_max{60'000};    // backoff bound
+  std::string webhook_ca_file;  // PEM roots that https:// targets are verified against (empty: the system's)
   int max_message_bytes = 16 * 1024 * 1024;
   std::chrono::milliseconds shutdown_grace{5000};  // then open calls are cancelled
   EstimatorFactory estimator_factory;    // empty = core MakeEstimator

@@ -20,6 +20,7 @@
 #include <openssl/hmac.h>
 #include <openssl/rand.h>
 #include <openssl/sha.h>
+#include <openssl/x509.h>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -706,9 +707,12 @@ std::string WebhookDispatcher::Attempt(Target& t, const std::string& body, const
            ", which --webhook-allow does not allow (not delivered)";
   const std::string ip = chosen->ToString();
   std::unique_ptr<httplib::ClientImpl> cli;
+  httplib::SSLClient* tls = nullptr;
   if (u.https) {
     auto ssl = std::make_unique<httplib::SSLClient>(u.host, u.port);
-    ssl->enable_server_certificate_verification(true);
+    tls = ssl.get();
+    ssl->enable_server_certificate_verification(true);  // chain and host name (the URL's)
+    if (!options_.ca_file.empty()) ssl->set_ca_cert_path(options_.ca_file);
     cli = std::move(ssl);
   } else {
     cli = std::make_unique<httplib::ClientImpl>(u.host, u.port);
@@ -732,7 +736,22 @@ std::string WebhookDispatcher::Attempt(Target& t, const std::string& body, const
   };
   auto res = cli->Post(u.target, headers, body, "application/json");
   const std::string where = " from " + u.HostPort() + (ip != u.host ? " (" + ip + ")" : "");
-  if (!res) return "POST " + u.HostPort() + ": " + httplib::to_string(res.error());
+  if (!res) {
+    if (tls != nullptr && res.error() == httplib::Error::SSLServerVerification) {
+      const long v = tls->get_openssl_verify_result();
+      const std::string roots = options_.ca_file.empty() ? "the system's roots" : "--webhook-ca-file '" + options_.ca_file + "'";
+      return "POST " + u.HostPort() + ": TLS: the server certificate " +
+             (v != X509_V_OK ? std::string("does not verify against ") + roots + ": " + X509_verify_cert_error_string(v)
+                             : "is not for host '" + u.host + "'") +
+             " (not delivered)";
+    }
+    if (res.error() == httplib::Error::SSLLoadingCerts)
+      return "POST " + u.HostPort() + ": TLS: cannot load the CA bundle " +
+             (options_.ca_file.empty() ? std::string("of the system") : "--webhook-ca-file '" + options_.ca_file + "'");
+    if (res.error() == httplib::Error::SSLConnection)
+      return "POST " + u.HostPort() + ": TLS handshake failed";
+    return "POST " + u.HostPort() + ": " + httplib::to_string(res.error());
+  }
   if (res->status >= 200 && res->status < 300) return "";
   if (res->status >= 300 && res->status < 400)
     return "HTTP " + std::to_string(res->status) + where + ": a redirect (redirects are not followed)";

@@ -154,6 +154,7 @@ class WebhookDispatcher final : public ZoneEventListener {
     std::chrono::milliseconds retry_min{500};             // first retry after ~this
     std::chrono::milliseconds retry_max{60'000};          // backoff bound (--webhook-retry-max-ms)
     std::chrono::milliseconds shutdown_drain{2000};       // Stop(): deliver what is queued for this long
+    std::string ca_file;  // https:// targets: PEM roots to verify against (--webhook-ca-file; empty = system's)
   };
   explicit WebhookDispatcher(Options options);
   ~WebhookDispatcher() override;  // Stop()

@@ -4,6 +4,7 @@
 #include <grpcpp/generic/generic_stub.h>
 
 #include <cmath>
+#include <fstream>
 #include <limits>
 
 #include "server/config.h"
@@ -627,6 +628,17 @@ TEST(HardeningConfigTest, InsecureDevAndPlaintextOnlyOnLoopbackUnlessAllowed) {
   EXPECT_NE(m.find("--allow-plaintext"), std::string::npos) << m;
   EXPECT_EQ(Parse({"--admin-key", "0123456789abcdef0123", "--listen", "0.0.0.0:50051", "--allow-plaintext"}, &m), -1)
       << m;
+}
+
+TEST(HardeningConfigTest, WebhookCaFileMustBeAReadablePemBundle) {
+  std::string m;
+  EXPECT_EQ(Parse({"--insecure-dev", "--webhook-ca-file", "/nonexistent/ca.pem"}, &m), 2);
+  EXPECT_NE(m.find("--webhook-ca-file: cannot open '/nonexistent/ca.pem'"), std::string::npos) << m;
+  const std::string not_pem = ::testing::TempDir() + "/locd_not_a_ca.pem";
+  { std::ofstream(not_pem) << "hello\n"; }
+  EXPECT_EQ(Parse({"--insecure-dev", "--webhook-ca-file", not_pem}, &m), 2);
+  EXPECT_NE(m.find("no PEM certificate"), std::string::npos) << m;
+  std::remove(not_pem.c_str());
 }
 
 }  // namespace

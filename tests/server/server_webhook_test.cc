@@ -13,6 +13,7 @@
 #include <condition_variable>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <map>
 #include <mutex>
 #include <set>
@@ -119,7 +120,8 @@ TEST(WebhookSignatureTest, MatchesAnIndependentHmac) {
 
 // ---- the receiver -----------------------------------------------------------------------------
 
-// An HTTP server on 127.0.0.1 with a switchable behaviour; records every request.
+// An HTTP server on 127.0.0.1 (HTTPS with a certificate and key file) with a switchable
+// behaviour; records every request.
 class Receiver {
  public:
   enum Mode { kOk, kFail, kRedirect, kHang };
@@ -128,7 +130,10 @@ class Receiver {
     int status = 0;
   };
 
-  Receiver() {
+  Receiver(const std::string& cert_file = "", const std::string& key_file = "")
+      : https_(!cert_file.empty()),
+        srv_(https_ ? std::make_unique<httplib::SSLServer>(cert_file.c_str(), key_file.c_str())
+                    : std::make_unique<httplib::Server>()) {
     auto handler = [this](const httplib::Request& req, httplib::Response& res) {
       Mode m = mode_.load();
       if (m == kHang) {
@@ -152,10 +157,10 @@ class Receiver {
       std::lock_guard<std::mutex> l(mu_);
       requests_.push_back(std::move(r));
     };
-    srv_.Post("/hook", handler);
-    srv_.Post("/elsewhere", handler);
-    port_ = srv_.bind_to_any_port("127.0.0.1");
-    thread_ = std::thread([this] { srv_.listen_after_bind(); });
+    srv_->Post("/hook", handler);
+    srv_->Post("/elsewhere", handler);
+    port_ = srv_->bind_to_any_port("127.0.0.1");
+    thread_ = std::thread([this] { srv_->listen_after_bind(); });
     // Connections queue in the listen backlog until the thread accepts them.
   }
   ~Receiver() {
@@ -164,13 +169,13 @@ class Receiver {
       released_ = true;
     }
     hang_cv_.notify_all();
-    srv_.stop();
+    srv_->stop();
     thread_.join();
   }
 
   int port() const { return port_; }
   std::string url(const std::string& path = "/hook") const {
-    return "http://127.0.0.1:" + std::to_string(port_) + path;
+    return (https_ ? "https://127.0.0.1:" : "http://127.0.0.1:") + std::to_string(port_) + path;
   }
   void set_mode(Mode m) { mode_.store(m); }
   std::vector<Request> requests() const {
@@ -190,7 +195,8 @@ class Receiver {
   }
 
  private:
-  httplib::Server srv_;
+  bool https_;
+  std::unique_ptr<httplib::Server> srv_;
   std::thread thread_;
   int port_ = 0;
   std::atomic<Mode> mode_{kOk};
@@ -649,6 +655,114 @@ TEST_F(WebhookTest, DeleteStopsDeliveryAndCountsTheQueueAsDropped) {
   EXPECT_EQ(admin_->GetWebhook(&c2, g, &gone).error_code(), grpc::StatusCode::NOT_FOUND);
   EXPECT_NE(Metrics().find("locd_webhook_dropped_total{tenant=\"acme\"} 10"), std::string::npos);
   EXPECT_NE(Metrics().find("locd_webhook_queued_events{tenant=\"acme\"} 0"), std::string::npos);
+}
+
+// ---- https ------------------------------------------------------------------------------------
+
+// Self-signed certificates made with the openssl CLI: "server" for 127.0.0.1 / localhost (the
+// receiver's), "other" for another name.
+class WebhookHttpsTest : public WebhookTest {
+ protected:
+  static void SetUpTestSuite() {
+    dir_https_ = ::testing::TempDir() + "/locd_webhook_https_" + std::to_string(::getpid());
+    std::filesystem::create_directories(dir_https_);
+    for (const char* name : {"server", "other"}) {
+      const std::string san = std::string(name) == "server" ? "DNS:localhost,IP:127.0.0.1" : "DNS:elsewhere.example";
+      const std::string cmd = "cd " + dir_https_ + " && openssl req -x509 -newkey rsa:2048 -nodes -keyout " + name +
+                              ".key -out " + name + ".pem -days 2 -subj /CN=" + name + " -addext subjectAltName=" +
+                              san + " >/dev/null 2>&1";
+      ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+    }
+  }
+  static void TearDownTestSuite() { std::filesystem::remove_all(dir_https_); }
+  void Configure(server::ServerOptions* o) override {
+    WebhookTest::Configure(o);
+    o->webhook_ca_file = ca_file_;
+  }
+  static std::string File(const std::string& name) { return dir_https_ + "/" + name; }
+  void WaitFailures(const std::string& name, uint64_t n) {
+    for (int i = 0; i < 300 && Get(name).status().failed_attempts() < n; ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+
+  static std::string dir_https_;
+  std::string ca_file_;
+};
+std::string WebhookHttpsTest::dir_https_;
+
+class WebhookHttpsTrustedTest : public WebhookHttpsTest {
+ protected:
+  void SetUp() override {
+    ca_file_ = File("server.pem");
+    WebhookHttpsTest::SetUp();
+  }
+};
+
+TEST_F(WebhookHttpsTrustedTest, HttpsTargetVerifiedAgainstTheConfiguredCaGetsSignedEvents) {
+  Receiver rx(File("server.pem"), File("server.key"));
+  ASSERT_EQ(rx.url().rfind("https://", 0), 0u);
+  v1::Webhook w;
+  grpc::Status st = Create("wms", rx.url(), &w, "", "", "a-secret-of-the-receiver");
+  ASSERT_TRUE(st.ok()) << st.error_message();
+  Transitions(4);
+  for (int i = 0; i < 500 && rx.delivered().size() < 4; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  const auto got = rx.requests();
+  ASSERT_EQ(rx.delivered().size(), 4u);
+  for (const auto& r : got) EXPECT_EQ(r.signature, Hmac("a-secret-of-the-receiver", r.body));
+  const v1::Webhook now = Get(w.name());
+  EXPECT_EQ(now.status().delivered(), 4u);
+  EXPECT_EQ(now.status().failed_attempts(), 0u) << now.status().last_error();
+}
+
+// Both certificates trusted as roots: the chain verifies, the host name must still match.
+class WebhookHttpsBothTrustedTest : public WebhookHttpsTest {
+ protected:
+  void SetUp() override {
+    ca_file_ = File("both.pem");
+    {
+      std::ofstream both(ca_file_);
+      std::ifstream a(File("server.pem")), b(File("other.pem"));
+      both << a.rdbuf() << b.rdbuf();
+    }
+    WebhookHttpsTest::SetUp();
+  }
+};
+
+TEST_F(WebhookHttpsBothTrustedTest, CertificateForAnotherNameIsRefusedEvenFromATrustedCa) {
+  // The receiver presents "other" (SAN elsewhere.example) for 127.0.0.1.
+  Receiver rx(File("other.pem"), File("other.key"));
+  v1::Webhook w;
+  grpc::Status st = Create("wms", rx.url(), &w);
+  ASSERT_TRUE(st.ok()) << st.error_message();
+  Transitions(2);
+  WaitFailures(w.name(), 2);
+  const v1::Webhook now = Get(w.name());
+  EXPECT_GE(now.status().failed_attempts(), 2u);
+  EXPECT_EQ(now.status().delivered(), 0u);
+  EXPECT_EQ(rx.count(), 0u);  // the TLS handshake failed: nothing reached the handler
+  EXPECT_NE(now.status().last_error().find("POST 127.0.0.1:" + std::to_string(rx.port())), std::string::npos)
+      << now.status().last_error();
+  EXPECT_NE(now.status().last_error().find("TLS: the server certificate is not for host '127.0.0.1'"), std::string::npos)
+      << now.status().last_error();
+}
+
+class WebhookHttpsSystemRootsTest : public WebhookHttpsTest {};
+
+TEST_F(WebhookHttpsSystemRootsTest, SelfSignedTargetIsNotTrustedByTheSystemRoots) {
+  Receiver rx(File("server.pem"), File("server.key"));
+  v1::Webhook w;
+  grpc::Status st = Create("wms", rx.url(), &w);
+  ASSERT_TRUE(st.ok()) << st.error_message();
+  Transitions(2);
+  WaitFailures(w.name(), 2);
+  const v1::Webhook now = Get(w.name());
+  EXPECT_GE(now.status().failed_attempts(), 2u);
+  EXPECT_EQ(now.status().delivered(), 0u);
+  EXPECT_EQ(now.status().queued(), 2u);  // kept for the retries, not lost
+  EXPECT_EQ(rx.count(), 0u);
+  EXPECT_NE(now.status().last_error().find("TLS: the server certificate does not verify against the system's roots"),
+            std::string::npos)
+      << now.status().last_error();
 }
 
 }  // namespace
