@@ -463,6 +463,7 @@ StatusOr<DeviceInfo> Catalog::CreateDevice(const std::string& tenant, const std:
   LOCD_ASSIGN_OR_RETURN(auto site, FindSite(tenant, site_id));
   LOCD_RETURN_IF_ERROR(CheckDeviceQuota(*site->usage, spec));
   std::lock_guard<std::mutex> w(site->write_mu_);
+  std::lock_guard<std::mutex> admission(site->usage->admission_mu());  // until the device is counted
   const int64_t max_devices = site->usage->quota().max_devices;
   if (CountDevices(tenant) >= max_devices) return QuotaExceeded(tenant, "max_devices", max_devices);
   MapInfo map;
@@ -559,6 +560,7 @@ StatusOr<WebhookSpec> Catalog::CreateWebhook(WebhookSpec spec) {
   }
   if (webhooks_->Get(spec.name(), nullptr, nullptr))
     return Status::AlreadyExists("webhook '" + spec.name() + "' already exists");
+  std::lock_guard<std::mutex> admission(site->usage->admission_mu());  // until Add() counts it
   const int64_t max_webhooks = site->usage->quota().max_webhooks;
   if (webhooks_->CountTenant(spec.tenant) >= max_webhooks)
     return QuotaExceeded(spec.tenant, "max_webhooks", max_webhooks);

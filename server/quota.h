@@ -49,6 +49,11 @@ class TenantUsage {
     quota_ = q;
   }
 
+  // Held from a count-then-commit quota check (max_devices, max_webhooks) until the new object
+  // is counted: creations in different sites of one tenant (a tenant admin's beside the global
+  // admin's) cannot both pass the check. Taken after the site's write lock, never before it.
+  std::mutex& admission_mu() const { return admission_mu_; }
+
   // Ingest rate: takes `events` tokens from a bucket refilled at max_ingest_events_per_s
   // (capacity one second's worth). RESOURCE_EXHAUSTED if not enough are there.
   Status TakeIngestTokens(int64_t events);
@@ -74,6 +79,7 @@ class TenantUsage {
  private:
   const std::string tenant_;
   mutable std::mutex mu_;
+  mutable std::mutex admission_mu_;
   struct Bucket {
     double tokens = -1;  // < 0: full (first use)
     std::chrono::steady_clock::time_point refill;

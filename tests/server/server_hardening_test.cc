@@ -3,9 +3,11 @@
 // naming what was wrong) and that the daemon keeps serving every other device and tenant.
 #include <grpcpp/generic/generic_stub.h>
 
+#include <atomic>
 #include <cmath>
 #include <fstream>
 #include <limits>
+#include <thread>
 
 #include "server/config.h"
 #include "server/watch_hub.h"
@@ -551,6 +553,68 @@ TEST_F(HardeningTest, TenantQuotasAreEnforcedNamedAndSettableByTheGlobalAdmin) {
   v1::Tenant got;
   ASSERT_TRUE(admin_->GetTenant(&g, gr, &got).ok());
   EXPECT_EQ(got.quota().max_ingest_events_per_s(), 50);
+}
+
+// A count-then-commit quota checked under a per-site lock let creations in two sites of one
+// tenant both pass. A tenant's own admin calls run one at a time (FairExecutor), but the global
+// admin's run beside them: half the creating threads use the global key. Now the tenant's
+// admission lock spans the check and the commit.
+TEST_F(HardeningTest, ConcurrentCreatesInSeveralSitesCannotExceedTheDeviceQuota) {
+  constexpr int kSites = 4, kPerSite = 12, kMax = 20;
+  for (int s = 1; s < kSites; ++s) {
+    grpc::ClientContext c;
+    Auth(&c, acme_.admin);
+    v1::CreateSiteRequest cs;
+    cs.set_parent("tenants/acme");
+    cs.set_site_id("s" + std::to_string(s));
+    *cs.mutable_map() = TestMap("tenants/acme/sites/s" + std::to_string(s) + "/map");
+    v1::Site site;
+    ASSERT_TRUE(admin_->CreateSite(&c, cs, &site).ok());
+  }
+  {
+    grpc::ClientContext c;
+    Auth(&c, kGlobalKey);
+    v1::SetTenantQuotaRequest r;
+    r.set_name("tenants/acme");
+    r.mutable_quota()->set_max_devices(kMax);
+    v1::Tenant t;
+    ASSERT_TRUE(admin_->SetTenantQuota(&c, r, &t).ok());
+  }
+  std::atomic<int> created{0}, refused{0}, other{0};
+  std::vector<std::thread> threads;
+  for (int s = 0; s < kSites; ++s)
+    threads.emplace_back([&, s] {
+      const std::string parent = s == 0 ? Site() : "tenants/acme/sites/s" + std::to_string(s);
+      for (int i = 0; i < kPerSite; ++i) {
+        grpc::ClientContext c;
+        Auth(&c, s % 2 ? kGlobalKey : acme_.admin);
+        v1::CreateDeviceRequest cd;
+        cd.set_parent(parent);
+        cd.set_device_id("race-" + std::to_string(i));
+        cd.mutable_device()->set_kind(v1::DEVICE_KIND_VEHICLE);
+        cd.mutable_device()->mutable_filter()->set_kind("cekf");
+        v1::Device d;
+        grpc::Status st = admin_->CreateDevice(&c, cd, &d);
+        (st.ok() ? created : st.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED ? refused : other)++;
+      }
+    });
+  for (auto& t : threads) t.join();
+  // acme had 3 devices: exactly kMax - 3 more fit, whatever the interleaving.
+  EXPECT_EQ(other.load(), 0);
+  EXPECT_EQ(created.load(), kMax - 3);
+  EXPECT_EQ(refused.load(), kSites * kPerSite - (kMax - 3));
+  int64_t listed = 0;
+  for (int s = 0; s < kSites; ++s) {
+    grpc::ClientContext c;
+    Auth(&c, acme_.read);
+    v1::ListDevicesRequest r;
+    r.set_parent(s == 0 ? Site() : "tenants/acme/sites/s" + std::to_string(s));
+    r.set_page_size(1000);
+    v1::ListDevicesResponse resp;
+    ASSERT_TRUE(admin_->ListDevices(&c, r, &resp).ok());
+    listed += resp.devices_size();
+  }
+  EXPECT_EQ(listed, kMax);
 }
 
 TEST_F(HardeningTest, WatchersAreCountedPerTenant) {
