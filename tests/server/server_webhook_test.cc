@@ -680,9 +680,23 @@ class WebhookHttpsTest : public WebhookTest {
     o->webhook_ca_file = ca_file_;
   }
   static std::string File(const std::string& name) { return dir_https_ + "/" + name; }
-  void WaitFailures(const std::string& name, uint64_t n) {
-    for (int i = 0; i < 300 && Get(name).status().failed_attempts() < n; ++i)
+  // A webhook to `rx` whose TLS handshake must fail: two zone events, then its status once two
+  // attempts failed; nothing delivered, nothing reached the receiver's handler, both still queued.
+  v1::WebhookStatus RefusedByTls(const Receiver& rx) {
+    v1::Webhook w;
+    grpc::Status st = Create("wms", rx.url(), &w);
+    EXPECT_TRUE(st.ok()) << st.error_message();
+    Transitions(2);
+    for (int i = 0; i < 300 && Get(w.name()).status().failed_attempts() < 2; ++i)
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    const v1::WebhookStatus now = Get(w.name()).status();
+    EXPECT_GE(now.failed_attempts(), 2u);
+    EXPECT_EQ(now.delivered(), 0u);
+    EXPECT_EQ(now.queued(), 2u);  // kept for the retries, not lost
+    EXPECT_EQ(rx.count(), 0u);    // the handshake failed: nothing reached the handler
+    EXPECT_NE(now.last_error().find("POST 127.0.0.1:" + std::to_string(rx.port()) + ": TLS: "), std::string::npos)
+        << now.last_error();
+    return now;
   }
 
   static std::string dir_https_;
@@ -709,6 +723,9 @@ TEST_F(WebhookHttpsTrustedTest, HttpsTargetVerifiedAgainstTheConfiguredCaGetsSig
   const auto got = rx.requests();
   ASSERT_EQ(rx.delivered().size(), 4u);
   for (const auto& r : got) EXPECT_EQ(r.signature, Hmac("a-secret-of-the-receiver", r.body));
+  // The receiver records a request before it answers: the server counts it once the 2xx is back.
+  for (int i = 0; i < 500 && Get(w.name()).status().delivered() < 4; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
   const v1::Webhook now = Get(w.name());
   EXPECT_EQ(now.status().delivered(), 4u);
   EXPECT_EQ(now.status().failed_attempts(), 0u) << now.status().last_error();
@@ -731,38 +748,19 @@ class WebhookHttpsBothTrustedTest : public WebhookHttpsTest {
 TEST_F(WebhookHttpsBothTrustedTest, CertificateForAnotherNameIsRefusedEvenFromATrustedCa) {
   // The receiver presents "other" (SAN elsewhere.example) for 127.0.0.1.
   Receiver rx(File("other.pem"), File("other.key"));
-  v1::Webhook w;
-  grpc::Status st = Create("wms", rx.url(), &w);
-  ASSERT_TRUE(st.ok()) << st.error_message();
-  Transitions(2);
-  WaitFailures(w.name(), 2);
-  const v1::Webhook now = Get(w.name());
-  EXPECT_GE(now.status().failed_attempts(), 2u);
-  EXPECT_EQ(now.status().delivered(), 0u);
-  EXPECT_EQ(rx.count(), 0u);  // the TLS handshake failed: nothing reached the handler
-  EXPECT_NE(now.status().last_error().find("POST 127.0.0.1:" + std::to_string(rx.port())), std::string::npos)
-      << now.status().last_error();
-  EXPECT_NE(now.status().last_error().find("TLS: the server certificate is not for host '127.0.0.1'"), std::string::npos)
-      << now.status().last_error();
+  const v1::WebhookStatus now = RefusedByTls(rx);
+  EXPECT_NE(now.last_error().find("TLS: the server certificate is not for host '127.0.0.1'"), std::string::npos)
+      << now.last_error();
 }
 
 class WebhookHttpsSystemRootsTest : public WebhookHttpsTest {};
 
 TEST_F(WebhookHttpsSystemRootsTest, SelfSignedTargetIsNotTrustedByTheSystemRoots) {
   Receiver rx(File("server.pem"), File("server.key"));
-  v1::Webhook w;
-  grpc::Status st = Create("wms", rx.url(), &w);
-  ASSERT_TRUE(st.ok()) << st.error_message();
-  Transitions(2);
-  WaitFailures(w.name(), 2);
-  const v1::Webhook now = Get(w.name());
-  EXPECT_GE(now.status().failed_attempts(), 2u);
-  EXPECT_EQ(now.status().delivered(), 0u);
-  EXPECT_EQ(now.status().queued(), 2u);  // kept for the retries, not lost
-  EXPECT_EQ(rx.count(), 0u);
-  EXPECT_NE(now.status().last_error().find("TLS: the server certificate does not verify against the system's roots"),
+  const v1::WebhookStatus now = RefusedByTls(rx);
+  EXPECT_NE(now.last_error().find("TLS: the server certificate does not verify against the system's roots"),
             std::string::npos)
-      << now.status().last_error();
+      << now.last_error();
 }
 
 }  // namespace
