@@ -241,9 +241,7 @@ int64_t Catalog::CountDevices(const std::string& tenant) const {
 
 Status Catalog::CheckMapQuota(const TenantUsage& u, const SiteMapSpec& spec) {
   const TenantQuota q = u.quota();
-  int64_t tags = static_cast<int64_t>(spec.tags.size());
-  for (const auto& g : spec.tag_grids)
-    if (g.rows > 0 && g.cols > 0) tags += static_cast<int64_t>(g.rows) * g.cols;
+  const int64_t tags = spec.DeclaredTagCount();
   if (tags > q.max_map_tags)
     return QuotaExceeded(u.tenant(), "max_map_tags", q.max_map_tags, "the map has " + std::to_string(tags) + " tags");
   return Status::Ok();

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <unordered_set>
 
 #include "core/common/text.h"
@@ -85,18 +86,23 @@ bool Zone::Contains(const Vec2& p) const {
   return inside;
 }
 
+int64_t SiteMapSpec::DeclaredTagCount() const {
+  int64_t n = static_cast<int64_t>(tags.size());
+  for (const TagGrid& g : tag_grids) {
+    if (g.rows <= 0 || g.cols <= 0) continue;
+    const int64_t grid = static_cast<int64_t>(g.rows) * g.cols;  // each factor < 2^31: exact
+    n = grid > std::numeric_limits<int64_t>::max() - n ? std::numeric_limits<int64_t>::max() : n + grid;  // saturates
+  }
+  return n;
+}
+
 StatusOr<std::shared_ptr<const SiteMap>> SiteMap::Create(SiteMapSpec spec) {
   std::shared_ptr<SiteMap> m(new SiteMap());
   // Tags: grids first, explicit tags override by id.
   std::unordered_map<std::string, size_t> pos;
-  int64_t total_tags = static_cast<int64_t>(spec.tags.size());
-  for (size_t g = 0; g < spec.tag_grids.size(); ++g) {
-    const TagGrid& grid = spec.tag_grids[g];
-    if (grid.rows > 0 && grid.cols > 0) total_tags += static_cast<int64_t>(grid.rows) * grid.cols;
-    if (total_tags > kMaxTags)
-      return Status::ResourceExhausted("map: more than 10,000,000 tags (tag_grids[" + std::to_string(g) +
-                                       "] and before, with the explicit tags)");
-  }
+  if (spec.DeclaredTagCount() > kMaxTags)
+    return Status::ResourceExhausted("map: more than 10,000,000 tags (" + std::to_string(spec.DeclaredTagCount()) +
+                                     " over the tag grids and the explicit tags)");
   if (spec.access_points.size() > kMaxAccessPoints)
     return Status::ResourceExhausted("map: more than 10,000 access_points");
   if (spec.storage_areas.size() > kMaxStorageAreas)

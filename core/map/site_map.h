@@ -79,6 +79,10 @@ struct SiteMapSpec {
   std::vector<AccessPoint> access_points;
   std::vector<StorageArea> storage_areas;
   std::vector<Zone> zones;
+
+  // Tags the spec declares: the explicit ones plus rows x cols of every grid with both > 0
+  // (before overrides and removals) — what the map limit and the tenant's max_map_tags count.
+  int64_t DeclaredTagCount() const;
 };
 
 class SiteMap {

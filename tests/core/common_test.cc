@@ -72,6 +72,22 @@ TEST(SiteMap, RejectsBadSpecNamingTheElement) {
 // but huge coordinate was converted to its spatial-hash cell unchecked (undefined behaviour,
 // reported by UBSan in tests/sanitize.sh), in Create and in TagsNear around a diverged
 // estimate; a grid whose far corner overflows to infinity was accepted.
+TEST(SiteMap, TagCountOfHugeGridsSaturatesAndIsRefused) {
+  SiteMapSpec spec;
+  const int big = std::numeric_limits<int>::max();
+  for (int i = 0; i < 3; ++i) spec.tag_grids.push_back(TagGrid{.rows = big, .cols = big});  // 3 x 4.6e18 tags
+  EXPECT_EQ(spec.DeclaredTagCount(), std::numeric_limits<int64_t>::max());  // no signed overflow (UBSan)
+  auto m = SiteMap::Create(spec);
+  ASSERT_FALSE(m.ok());
+  EXPECT_EQ(m.status().code(), StatusCode::kResourceExhausted);
+  EXPECT_NE(m.status().message().find("map: more than 10,000,000 tags"), std::string::npos) << m.status().message();
+  SiteMapSpec small;
+  small.tags.push_back({"a", {0, 0}, 0});
+  small.tag_grids.push_back(TagGrid{.rows = 4, .cols = 5});
+  small.tag_grids.push_back(TagGrid{.rows = 0, .cols = 7});  // an empty grid counts nothing
+  EXPECT_EQ(small.DeclaredTagCount(), 21);
+}
+
 TEST(SiteMap, HugeCoordinatesAreNotUndefined) {
   SiteMapSpec far;
   far.tags.push_back({"far", {1e300, -1e300}, 0});
