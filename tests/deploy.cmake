@@ -21,3 +21,10 @@ add_test(NAME deploy_bench_durable_smoke
                  TENANTS=2 OUT=${PROJECT_BINARY_DIR}/bench-durable-smoke ${PROJECT_SOURCE_DIR}/deploy/bench-durable.sh)
 set_tests_properties(deploy_bench_durable_smoke PROPERTIES TIMEOUT 120
                      PASS_REGULAR_EXPRESSION "20 vehicles: median rate ratio durable/ephemeral [0-9.]+")
+# The estimators' robustness sweep, short (deploy/accuracy_sweep.py; docs/accuracy.md has the
+# full run): five hard variants, one run each; fails on a crash, a failed event or a NaN.
+add_test(NAME accuracy_sweep_smoke
+         COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/deploy/accuracy_sweep.py --locsim $<TARGET_FILE:locsim> --runs 1
+                 "--only=1.5 m/s|0.5 m|rectangle 0.3 x 0.1 m, rotated 30 deg|30 %|4x noise"
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+set_tests_properties(accuracy_sweep_smoke PROPERTIES TIMEOUT 300)
