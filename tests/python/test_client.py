@@ -156,6 +156,9 @@ def test_watch_pose_updates_and_zone_events(client, site):
         drive(s, "agv-2", base, 60)  # 0 -> 3 m: enters "dock" at x > 2
         s.flush(server_flush=True)
     assert entered.wait(30), f"no ENTER zone event; errors {errors}, got {got}"
+    # Zone events and poses are separate queues (poses conflate and may come after the zone
+    # event): the contract is that the latest pose arrives, so wait for it before cancelling.
+    wait_until(lambda: any(isinstance(u, locd.Pose) and u.x > 2.0 for u in got), what="a pose inside the dock")
     w.cancel()
     th.join(10)
     assert not th.is_alive(), "watch iteration did not end after cancel()"
