@@ -111,8 +111,9 @@ def test_set_pose_ingest_pose_and_history(client, site):
     at = client.list_poses(site, time=mid)
     assert [q.device for q in at] == [name]
     assert at[0].t == client.get_pose_at(name, mid).t and at[0].x == pytest.approx(client.get_pose_at(name, mid).x)
-    assert at[0].x < 4.0 and client.missing_poses == 1
-    assert len(client.list_poses(site)) == 2 and client.missing_poses == 0
+    assert at[0].x < 4.0 and at.missing == 1 and isinstance(at, locd.PoseList)
+    latest = client.list_poses(site)
+    assert len(latest) == 2 and latest.missing == 0
 
     stats = client.device_stats(name)
     assert stats.accepted_seq == 100 and stats.events_applied == 100

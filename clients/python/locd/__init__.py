@@ -10,14 +10,14 @@ proto/ by the CMake build); the API here returns plain dataclasses.
 """
 
 from .errors import Error
-from .types import (Device, DeviceAck, DeviceStats, IngestAck, IngestStats, Pose,
+from .types import (Device, DeviceAck, DeviceStats, IngestAck, IngestStats, Pose, PoseList,
                     RejectedEvent, Trajectory, ZoneEvent)
 from .client import Client, Watch, site_of, tenant_of
 from .ingest import IngestSession
 
 __all__ = [
     "Client", "Error", "Watch", "IngestSession", "Pose", "ZoneEvent", "Device", "DeviceAck",
-    "DeviceStats", "IngestAck", "IngestStats", "RejectedEvent", "Trajectory", "site_of",
+    "DeviceStats", "IngestAck", "IngestStats", "PoseList", "RejectedEvent", "Trajectory", "site_of",
     "tenant_of",
 ]
 __version__ = "0.1.0"

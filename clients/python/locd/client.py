@@ -68,7 +68,6 @@ class Client:
         self._key = key
         self._tenant = tenant
         self.timeout = timeout
-        self.missing_poses = 0  # devices without a pose at the time of the last list_poses(time=...)
         options = [("grpc.max_receive_message_length", _MAX_MESSAGE),
                    ("grpc.max_reconnect_backoff_ms", 2000),
                    ("grpc.max_send_message_length", _MAX_MESSAGE)]
@@ -203,11 +202,12 @@ class Client:
         return conv.pose(self._call(self._query.GetPose, query_pb2.GetPoseRequest(device=name), name))
 
     def list_poses(self, site: str, zone: str = "", status: str = "",
-                   time: Optional[conv.TimeLike] = None) -> List[types.Pose]:
+                   time: Optional[conv.TimeLike] = None) -> types.PoseList:
         """Latest pose of every device of a site (optionally inside ``zone`` / with ``status``).
         With ``time``: each device's pose at that device time (as ``get_pose_at``), the filters
-        applied to it; devices without a pose then are left out (``missing_poses`` counts them)."""
-        out: List[types.Pose] = []
+        applied to it; devices without a pose then are left out (the list's ``missing`` counts
+        them)."""
+        out = types.PoseList()
         token = ""
         while True:
             req = query_pb2.ListPosesRequest(site=site, zone=zone, page_size=1000, page_token=token)
@@ -217,7 +217,7 @@ class Client:
                 conv.to_timestamp(time, req.time)
             r = self._call(self._query.ListPoses, req, site)
             if not token:
-                self.missing_poses = r.missing   # of the whole site, in the first page
+                out.missing = r.missing   # of the whole site, in the first page
             out.extend(conv.pose(p) for p in r.poses)
             token = r.next_page_token
             if not token:

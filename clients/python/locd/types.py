@@ -89,6 +89,15 @@ class Trajectory:
         return self.poses[i]
 
 
+class PoseList(list):
+    """ListPoses: a list of Pose, sorted by device name. ``missing``: with a ``time``, the
+    devices of the site (all pages) that had no pose at that time (0 for the latest poses)."""
+
+    def __init__(self, poses=(), missing: int = 0):
+        super().__init__(poses)
+        self.missing = missing
+
+
 @dataclass(frozen=True)
 class DeviceAck:
     device: str
