@@ -162,7 +162,8 @@ StatusOr<std::unique_ptr<Store>> Store::Open(const StoreOptions& options) {
     co.OptimizeForPointLookup(16);
     co.write_buffer_size = 32 << 20;
     // The log family is written once and deleted behind the next snapshot round: LZ4 (in
-    // Debian's RocksDB) compresses its flushes at a fraction of Snappy's CPU at saturation.
+    // Debian's RocksDB) compresses its flushes for ~2/3 of Snappy's CPU, same size
+    // (docs/performance.md "Durable ingest").
     if (std::string_view(name) == kFamilies[WriteSet::kLog]) co.compression = rocksdb::kLZ4Compression;
     cfs.emplace_back(name, co);
   }
