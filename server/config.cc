@@ -66,6 +66,21 @@ StatusOr<std::string> ReadFile(const std::string& path, const std::string& what)
   return ss.str();
 }
 
+// A PEM file given by `flag`: its bytes, or the error naming the flag, the file and what is
+// missing. `key` = a private key (-----BEGIN ... PRIVATE KEY-----), else certificates.
+StatusOr<std::string> ReadPem(const std::string& path, const std::string& flag, bool key) {
+  auto data = ReadFile(path, flag);
+  if (!data.ok()) return data;
+  const bool ok = key ? data->find("-----BEGIN") != std::string::npos && data->find("PRIVATE KEY-----") != std::string::npos
+                      : data->find("-----BEGIN CERTIFICATE-----") != std::string::npos;
+  if (!ok)
+    return Status::InvalidArgument(flag + " '" + path + "': no PEM " +
+                                   (key ? "private key (-----BEGIN ... PRIVATE KEY-----)"
+                                        : "certificate (-----BEGIN CERTIFICATE-----)") +
+                                   " in it");
+  return data;
+}
+
 // A message formatter that writes the payload as an escaped JSON string body.
 class JsonMessageFlag : public spdlog::custom_flag_formatter {
  public:
@@ -292,13 +307,8 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   s.webhook_retry_max = std::chrono::milliseconds(webhook_retry_max_ms);
   s.webhook_retry_min = std::min(s.webhook_retry_min, s.webhook_retry_max);
   if (!s.webhook_ca_file.empty()) {
-    auto ca = ReadFile(s.webhook_ca_file, "--webhook-ca-file");
-    if (!ca.ok()) {
+    if (auto ca = ReadPem(s.webhook_ca_file, "--webhook-ca-file", false); !ca.ok()) {
       *message = "locd: " + ca.status().message();
-      return 2;
-    }
-    if (ca->find("-----BEGIN CERTIFICATE-----") == std::string::npos) {
-      *message = "locd: --webhook-ca-file '" + s.webhook_ca_file + "': no PEM certificate (-----BEGIN CERTIFICATE-----) in it";
       return 2;
     }
   }
@@ -341,24 +351,16 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
       *message = "locd: --tls-cert and --tls-key go together";
       return 2;
     }
-    auto c = ReadFile(tls_cert, "--tls-cert");
-    auto k = ReadFile(tls_key, "--tls-key");
+    auto c = ReadPem(tls_cert, "--tls-cert", false);
+    auto k = ReadPem(tls_key, "--tls-key", true);
     if (!c.ok() || !k.ok()) {
       *message = "locd: " + (!c.ok() ? c.status() : k.status()).message();
-      return 2;
-    }
-    if (c->find("-----BEGIN CERTIFICATE-----") == std::string::npos) {
-      *message = "locd: --tls-cert '" + tls_cert + "': no PEM certificate (-----BEGIN CERTIFICATE-----) in it";
-      return 2;
-    }
-    if (k->find("-----BEGIN") == std::string::npos || k->find("PRIVATE KEY-----") == std::string::npos) {
-      *message = "locd: --tls-key '" + tls_key + "': no PEM private key (-----BEGIN ... PRIVATE KEY-----) in it";
       return 2;
     }
     s.tls_cert_pem = *c;
     s.tls_key_pem = *k;
     if (!tls_client_ca.empty()) {
-      auto ca = ReadFile(tls_client_ca, "--tls-client-ca");
+      auto ca = ReadPem(tls_client_ca, "--tls-client-ca", false);
       if (!ca.ok()) {
         *message = "locd: " + ca.status().message();
         return 2;

@@ -694,14 +694,17 @@ TEST(HardeningConfigTest, InsecureDevAndPlaintextOnlyOnLoopbackUnlessAllowed) {
       << m;
 }
 
-TEST(HardeningConfigTest, WebhookCaFileMustBeAReadablePemBundle) {
+TEST(HardeningConfigTest, PemFilesMustBeReadableAndPem) {
   std::string m;
   EXPECT_EQ(Parse({"--insecure-dev", "--webhook-ca-file", "/nonexistent/ca.pem"}, &m), 2);
   EXPECT_NE(m.find("--webhook-ca-file: cannot open '/nonexistent/ca.pem'"), std::string::npos) << m;
   const std::string not_pem = ::testing::TempDir() + "/locd_not_a_ca.pem";
   { std::ofstream(not_pem) << "hello\n"; }
   EXPECT_EQ(Parse({"--insecure-dev", "--webhook-ca-file", not_pem}, &m), 2);
-  EXPECT_NE(m.find("no PEM certificate"), std::string::npos) << m;
+  EXPECT_NE(m.find("--webhook-ca-file '" + not_pem + "': no PEM certificate"), std::string::npos) << m;
+  // One PEM check for every PEM flag (config.cc ReadPem; --tls-client-ca had none before).
+  EXPECT_EQ(Parse({"--insecure-dev", "--tls-cert", not_pem, "--tls-key", not_pem}, &m), 2);
+  EXPECT_NE(m.find("--tls-cert '" + not_pem + "': no PEM certificate"), std::string::npos) << m;
   std::remove(not_pem.c_str());
 }
 
