@@ -131,6 +131,15 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
                  "beyond it a stream is refused with 429 RESOURCE_EXHAUSTED")
       ->check(CLI::Range(0, 4096))
       ->capture_default_str();
+  app.add_option("--http-tenant-requests", s.http_tenant_requests,
+                 "JSON API requests one tenant (the caller's key; the global admin counts as one) may have in "
+                 "progress at a time, each holding an HTTP worker until its response is written; beyond it 429 "
+                 "RESOURCE_EXHAUSTED. Default: half of --http-threads (at least 1)")
+      ->check(CLI::Range(1, 256));
+  app.add_option("--http-tenant-streams", s.http_tenant_streams,
+                 "SSE streams one tenant may have open at a time (of --http-max-streams); beyond it 429 "
+                 "RESOURCE_EXHAUSTED. Default: a quarter of --http-max-streams (at least 1)")
+      ->check(CLI::Range(1, 4096));
   bool allow_plaintext = false;
   app.add_flag("--allow-plaintext", allow_plaintext,
                "serve without TLS on a non-loopback --listen or --http-listen (a mesh or ingress terminates TLS, "

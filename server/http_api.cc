@@ -17,6 +17,7 @@
 #include "core/common/text.h"
 #include "server/convert.h"
 #include "server/json.h"
+#include "server/key_limiter.h"
 #include "server/metrics.h"
 #include "server/names.h"
 #include "server/ordering.h"
@@ -311,9 +312,40 @@ class SseSession final : public WatchWriter {
 
 class HttpApi {
  public:
-  HttpApi(const ServiceEnv& env, HttpApiOptions options) : env_(env), options_(options) {}
+  HttpApi(const ServiceEnv& env, HttpApiOptions options)
+      : env_(env), options_(options), requests_(options.tenant_requests), streams_(options.tenant_streams) {}
 
+  // Serves `req` within the caller's share of the HTTP workers: an authenticated caller's
+  // tenant (the global admin counts as one) holds at most tenant_requests requests and
+  // tenant_streams SSE streams at a time, the slot kept until the response is written or the
+  // stream ends (HttpResponse::hold). A caller without valid credentials takes no slot: its
+  // request is refused before any work.
   HttpResponse Serve(const HttpRequest& req) const {
+    const std::string* x_tenant = req.Header("x-tenant");
+    const Caller caller = CallerFromHeaders(req.Header("authorization"), x_tenant ? *x_tenant : "", env_);
+    if (!caller.principal.ok()) return Route(req, caller);
+    const server::Principal& p = *caller.principal;
+    const std::string key = p.global ? std::string() : p.tenant;
+    const bool stream = req.path.size() > 7 && req.path.compare(req.path.size() - 7, 7, "/events") == 0;
+    KeyLimiter& limiter = stream ? streams_ : requests_;
+    std::shared_ptr<const void> slot = limiter.TryAcquire(key, options_.tenant_grace);
+    if (slot == nullptr) {
+      const std::string who = p.global ? std::string("the global admin") : "tenant '" + EscapeForMessage(p.tenant) + "'";
+      HttpResponse r = JsonError(Status::ResourceExhausted(
+          who + " already has " + std::to_string(limiter.limit()) +
+          (stream ? " SSE streams open on this server (the limit per tenant, --http-tenant-streams)"
+                  : " HTTP API requests in progress on this server (the limit per tenant, --http-tenant-requests)") +
+          "; retry when one has finished"));
+      r.headers.emplace_back("Retry-After", "1");
+      return r;
+    }
+    HttpResponse resp = Route(req, caller);
+    resp.hold = std::move(slot);
+    return resp;
+  }
+
+ private:
+  HttpResponse Route(const HttpRequest& req, const Caller& caller) const {
     std::vector<std::string> seg;
     std::string_view rest = std::string_view(req.path).substr(std::string_view("/v1/").size());
     while (true) {
@@ -322,8 +354,6 @@ class HttpApi {
       if (slash == std::string_view::npos) break;
       rest.remove_prefix(slash + 1);
     }
-    const std::string* x_tenant = req.Header("x-tenant");
-    const Caller caller = CallerFromHeaders(req.Header("authorization"), x_tenant ? *x_tenant : "", env_);
     const size_t n = seg.size();
     auto is = [&](size_t i, const char* s) { return i < n && seg[i] == s; };
     if (n == 1 && is(0, "principal")) return Principal(req, caller);
@@ -354,7 +384,6 @@ class HttpApi {
                                       " (docs/api.md \"HTTP/JSON API\" lists them)"));
   }
 
- private:
   HttpResponse Principal(const HttpRequest& req, const Caller& caller) const {
     LOCD_PARAMS(params, req);
     if (!caller.principal.ok()) return JsonError(caller.principal.status());
@@ -508,6 +537,8 @@ class HttpApi {
 
   const ServiceEnv env_;
   const HttpApiOptions options_;
+  mutable KeyLimiter requests_;  // JSON API requests per tenant
+  mutable KeyLimiter streams_;   // SSE streams per tenant
 };
 
 }  // namespace

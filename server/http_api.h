@@ -21,6 +21,14 @@ namespace locd::server {
 
 struct HttpApiOptions {
   std::chrono::milliseconds keepalive{15000};  // an SSE ": keepalive" comment when idle this long
+  // What one caller's tenant (the global admin counts as one) may hold of the HTTP server's
+  // workers at a time: requests being served or written, and SSE streams open. Beyond it a
+  // request is answered 429 RESOURCE_EXHAUSTED naming the flag, with Retry-After.
+  int tenant_requests = 2;
+  int tenant_streams = 16;
+  // How long one request of a tenant at its limit may wait for a slot (server/key_limiter.h):
+  // a client's next request can arrive before the worker of its last one has let go.
+  std::chrono::milliseconds tenant_grace{20};
 };
 
 // Registers the API under /v1/ on `http` (before Start). `env` is copied.

@@ -83,6 +83,9 @@ struct HttpResponse {
   std::vector<std::pair<std::string, std::string>> headers;  // extra response headers
   // Set: a streaming response (body ignored); called on the worker thread after the headers.
   std::function<void(HttpStream&)> stream;
+  // Kept by the server until the response is written (a stream: until it ends), then released:
+  // what the request holds while it occupies a worker (a tenant's slot, server/key_limiter.h).
+  std::shared_ptr<const void> hold;
 };
 
 using HttpHandler = std::function<HttpResponse(const HttpRequest&)>;

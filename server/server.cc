@@ -234,6 +234,10 @@ Status LocdServer::Start() {
     // The read-side JSON API and its SSE stream (server/http_api.h), same keys as gRPC.
     HttpApiOptions ao;
     ao.keepalive = options_.http_keepalive;
+    ao.tenant_requests = options_.http_tenant_requests > 0 ? options_.http_tenant_requests
+                                                           : std::max(1, options_.http_threads / 2);
+    ao.tenant_streams = options_.http_tenant_streams > 0 ? options_.http_tenant_streams
+                                                         : std::max(1, options_.http_max_streams / 4);
     RegisterHttpApi(http_.get(), env, ao);
     http_->Handle("/metrics", [this](const HttpRequest&) {
       return HttpResponse{200, "text/plain; version=0.0.4; charset=utf-8",

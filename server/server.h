@@ -40,6 +40,10 @@ struct ServerOptions {
   std::string http_listen;
   int http_threads = 4;       // HTTP workers for requests (/metrics, JSON API)
   int http_max_streams = 64;  // concurrent SSE streams (each holds one more HTTP worker)
+  // Per tenant (the caller's key): JSON API requests running and SSE streams open at a time;
+  // 0 = the default, max(1, http_threads / 2) and max(1, http_max_streams / 4).
+  int http_tenant_requests = 0;
+  int http_tenant_streams = 0;
   std::chrono::milliseconds http_keepalive{15000};  // SSE keep-alive comment interval
   std::chrono::milliseconds http_stream_write_timeout{10000};  // a stream blocked this long is closed
   bool insecure_dev = false;             // allow calls without a key (as global admin)

@@ -8,7 +8,7 @@ if(LOCD_BUILD_SERVER)
   add_executable(store_bench bench/store_bench.cc)
   target_link_libraries(store_bench PRIVATE locd_server locd_client locd_proto locd_warnings)
   # HTTP/JSON API against gRPC in the same run (docs/performance.md "HTTP/JSON API").
-  find_library(CPP_HTTPLIB_LIBRARY NAMES cpp-httplib REQUIRED)
+  # cpp-httplib with its -DCPPHTTPLIB_* flags (PkgConfig::HTTPLIB, tests/server.cmake).
   add_executable(http_bench bench/http_bench.cc)
-  target_link_libraries(http_bench PRIVATE locd_server locd_proto ${CPP_HTTPLIB_LIBRARY} locd_warnings)
+  target_link_libraries(http_bench PRIVATE locd_server locd_proto PkgConfig::HTTPLIB locd_warnings)
 endif()

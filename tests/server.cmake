@@ -22,11 +22,11 @@ endif()
 locd_add_test(server_bad_input_test SOURCES server/server_bad_input_test.cc LIBS locd_server locd_proto)
 # /metrics of the real `locd` scraped with curl while the real `locctl simulate` feeds it; the
 # --http-listen and --admin-key-file flags.
-# The HTTP/JSON API and SSE with a real HTTP client: Debian's cpp-httplib (a header and a shared
-# library, found with find_library: Debian ships no CMake package for it).
-find_library(CPP_HTTPLIB_LIBRARY NAMES cpp-httplib REQUIRED)
+# The HTTP/JSON API and SSE with a real HTTP client: Debian's cpp-httplib, through its pkg-config
+# target (server/CMakeLists.txt), which carries the -DCPPHTTPLIB_* flags the shared library was
+# built with: without them the header's classes have another layout than the library's code.
 locd_add_test(server_http_api_test SOURCES server/server_http_api_test.cc
-              LIBS locd_server locd_proto nlohmann_json::nlohmann_json ${CPP_HTTPLIB_LIBRARY})
+              LIBS locd_server locd_proto nlohmann_json::nlohmann_json PkgConfig::HTTPLIB)
 locd_add_test(server_metrics_test SOURCES server/server_metrics_test.cc LIBS locd_server locd_client nlohmann_json::nlohmann_json)
 target_compile_definitions(server_metrics_test PRIVATE LOCD_BIN="$<TARGET_FILE:locd>" LOCCTL_BIN="$<TARGET_FILE:locctl>")
 add_dependencies(server_metrics_test locd locctl)

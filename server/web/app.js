@@ -184,8 +184,19 @@
     }
   }
   const authHeaders = (accept) => ({ Authorization: 'Bearer ' + S.key, Accept: accept || 'application/json' });
+  // A 429 RESOURCE_EXHAUSTED naming --http-tenant-requests means the tenant's share of the
+  // server's HTTP workers is busy (several requests of this page at once, or other users of the
+  // tenant): retried with a growing, jittered delay (50 ms doubling to 1.6 s, ~3 s in all) before
+  // it is shown. Other 429s (a quota) are shown at once.
   async function api(path, signal) {
-    const r = await fetch(path, { headers: authHeaders(), cache: 'no-store', signal });
+    let r;
+    for (let attempt = 0; ; attempt++) {
+      r = await fetch(path, { headers: authHeaders(), cache: 'no-store', signal });
+      if (r.status !== 429 || attempt >= 6) break;
+      const peek = await r.clone().text();
+      if (!peek.includes('--http-tenant-requests')) break;
+      await new Promise((res) => setTimeout(res, (50 << attempt) * (0.5 + Math.random())));
+    }
     const text = await r.text();
     let body = null;
     try { body = text ? JSON.parse(text) : null; } catch (e) { body = null; }

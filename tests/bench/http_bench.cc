@@ -32,6 +32,10 @@
 #include <thread>
 #include <vector>
 
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include "locd/v1/admin.grpc.pb.h"
 #include "locd/v1/ingest.grpc.pb.h"
 #include "locd/v1/query.grpc.pb.h"
@@ -106,6 +110,139 @@ Load Hammer(int clients, double seconds, Fn one) {
   for (auto& t : threads) t.join();
   if (errors.load() > 0) std::fprintf(stderr, "http_bench: %llu failed requests\n", (unsigned long long)errors.load());
   return Load{Now() - t0, n.load(), client_cpu.load(), ProcessCpu() - p0};
+}
+
+// 3. One tenant's share of the HTTP workers (--http-tenant-requests). A daemon of its own with
+// --http-threads 4 and two tenants: "quiet" reads its site (a small body) in a loop, one request
+// at a time, while "flood" either does nothing, reads its large map (250,000 tags, ~15 MB of JSON: more than the kernel buffers a non-reading client)
+// from 8 threads as fast as it can, or opens 80 connections that ask for the map and never read
+// the answer (each blocks a worker writing it until civetweb's 10 s request timeout; the pool is
+// --http-threads + --http-max-streams = 68 workers). Quiet's latency per request, flood's answers.
+struct ShareRun {
+  std::vector<double> quiet_ms;  // latency of each of quiet's requests
+  uint64_t quiet_failed = 0;
+  uint64_t flood_ok = 0, flood_refused = 0;
+  double seconds = 0;
+};
+
+std::string CreateTenantWithKey(v1::Admin::Stub* admin, const std::string& t, int map_tags) {
+  {
+    grpc::ClientContext c;
+    Auth(&c);
+    v1::CreateTenantRequest r;
+    r.set_tenant_id(t);
+    v1::Tenant out;
+    Check(admin->CreateTenant(&c, r, &out), "CreateTenant");
+  }
+  {
+    grpc::ClientContext c;
+    Auth(&c);
+    v1::CreateSiteRequest r;
+    r.set_parent("tenants/" + t);
+    r.set_site_id("hall");
+    for (int i = 0; i < map_tags; ++i) {
+      v1::Tag* tag = r.mutable_map()->add_tags();
+      tag->set_id("tag-" + std::to_string(i));
+      tag->set_x(0.25 * (i % 400));
+      tag->set_y(0.25 * (i / 400));
+    }
+    if (map_tags == 0) {
+      auto* g = r.mutable_map()->add_tag_grids();
+      g->set_id_prefix("T");
+      g->set_pitch(1);
+      g->set_rows(10);
+      g->set_cols(10);
+    }
+    v1::Site out;
+    Check(admin->CreateSite(&c, r, &out), "CreateSite");
+  }
+  grpc::ClientContext c;
+  Auth(&c);
+  v1::CreateApiKeyRequest r;
+  r.set_parent("tenants/" + t);
+  r.mutable_api_key()->set_role(v1::ROLE_READ);
+  v1::CreateApiKeyResponse out;
+  Check(admin->CreateApiKey(&c, r, &out), "CreateApiKey");
+  return out.secret();
+}
+
+ShareRun TenantShare(int tenant_requests, const std::string& flood, int flood_clients, double seconds) {
+  locd::server::ServerOptions o;
+  o.listen = "127.0.0.1:0";
+  o.http_listen = "127.0.0.1:0";
+  o.admin_key = kKey;
+  o.engine.workers = 2;
+  o.http_threads = 4;
+  o.http_tenant_requests = tenant_requests;
+  locd::server::LocdServer server(o);
+  if (auto st = server.Start(); !st.ok()) {
+    std::fprintf(stderr, "http_bench: %s\n", st.ToString().c_str());
+    std::exit(1);
+  }
+  auto admin = v1::Admin::NewStub(grpc::CreateChannel(server.loopback_address(), grpc::InsecureChannelCredentials()));
+  const std::string quiet_key = CreateTenantWithKey(admin.get(), "quiet", 0);
+  const std::string flood_key = CreateTenantWithKey(admin.get(), "flood", 250'000);
+  const int port = server.http_port();
+  const std::string map_path = "/v1/tenants/flood/sites/hall/map";
+  ShareRun out;
+  std::atomic<bool> stop{false};
+  std::atomic<uint64_t> ok{0}, refused{0};
+  std::vector<std::thread> flooders;
+  std::vector<int> stalled;
+  if (flood == "reads") {
+    for (int i = 0; i < flood_clients; ++i)
+      flooders.emplace_back([&] {
+        while (!stop.load()) {
+          httplib::Client cli("127.0.0.1", port);
+          cli.set_read_timeout(15, 0);
+          auto res = cli.Get(map_path, {{"Authorization", "Bearer " + flood_key}});
+          if (res && res->status == 200) ok.fetch_add(1);
+          if (res && res->status == 429) refused.fetch_add(1);
+        }
+      });
+  } else if (flood == "stalled") {
+    for (int i = 0; i < flood_clients; ++i) {
+      const int fd = socket(AF_INET, SOCK_STREAM, 0);
+      int small = 2048;
+      setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &small, sizeof small);
+      sockaddr_in addr{};
+      addr.sin_family = AF_INET;
+      addr.sin_port = htons(static_cast<uint16_t>(port));
+      addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+      if (connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) std::exit(1);
+      const std::string req = "GET " + map_path + " HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer " + flood_key + "\r\n\r\n";
+      if (send(fd, req.data(), req.size(), 0) != static_cast<ssize_t>(req.size())) std::exit(1);
+      stalled.push_back(fd);
+    }
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // the flood under way
+  const double t0 = Now();
+  while (Now() - t0 < seconds) {
+    httplib::Client cli("127.0.0.1", port);
+    cli.set_read_timeout(15, 0);
+    const double r0 = Now();
+    auto res = cli.Get("/v1/tenants/quiet/sites/hall", {{"Authorization", "Bearer " + quiet_key}});
+    if (res && res->status == 200) {
+      out.quiet_ms.push_back(1e3 * (Now() - r0));
+    } else {
+      ++out.quiet_failed;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  out.seconds = Now() - t0;
+  stop.store(true);
+  for (auto& t : flooders) t.join();
+  for (int fd : stalled) close(fd);
+  out.flood_ok = ok.load();
+  out.flood_refused = refused.load();
+  server.Shutdown();
+  return out;
+}
+
+double Percentile(std::vector<double> v, double q) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  return v[std::min(v.size() - 1, static_cast<size_t>(q * static_cast<double>(v.size())))];
 }
 
 }  // namespace
@@ -363,5 +500,34 @@ int main(int argc, char** argv) {
                     ((runs[1].cpu - runs[1].client_cpu - base) / runs[1].messages));
   }
   server.Shutdown();
+
+  // 3. A tenant's share of the HTTP workers.
+  {
+    std::printf("\n| tenant share (--http-threads 4), flood | quiet requests | quiet p50 ms | "
+                "quiet p99 ms | quiet max ms | quiet failed | flood 200/s | flood 429/s |\n"
+                "|---|---|---|---|---|---|---|---|\n");
+    std::pair<double, double> base{0, 0};  // quiet p50, p99 without flood
+    std::vector<std::pair<std::string, std::pair<double, double>>> ratios;
+    for (const char* flood : {"none", "reads", "stalled"})
+      for (int share : {256, 0}) {
+        if (std::string(flood) == "none" && share == 256) continue;
+        const ShareRun r = TenantShare(share, flood, std::string(flood) == "stalled" ? 80 : 8, seconds);
+        const double p50 = Percentile(r.quiet_ms, 0.5), p99 = Percentile(r.quiet_ms, 0.99);
+        if (std::string(flood) == "none") base = {p50, p99};
+        const std::string name = std::string(share == 256 ? "no share (256)" : "share 2 (default)") + ", " +
+                                 (std::string(flood) == "none" ? "no flood"
+                                  : std::string(flood) == "reads" ? "8 clients read the map"
+                                                                  : "80 clients never read the map");
+        std::printf("| %s | %zu | %.2f | %.2f | %.1f | %llu | %.1f | %.1f |\n", name.c_str(), r.quiet_ms.size(), p50,
+                    p99, r.quiet_ms.empty() ? 0.0 : *std::max_element(r.quiet_ms.begin(), r.quiet_ms.end()),
+                    (unsigned long long)r.quiet_failed, r.flood_ok / r.seconds, r.flood_refused / r.seconds);
+        if (std::string(flood) != "none") ratios.emplace_back(name, std::make_pair(p50, p99));
+      }
+    std::printf("\nquiet p50 and p99 under flood / without flood:");
+    for (const auto& [name, p] : ratios)
+      std::printf(" %s: %.1f, %.1f;", name.c_str(), base.first > 0 ? p.first / base.first : 0,
+                  base.second > 0 ? p.second / base.second : 0);
+    std::printf("\n");
+  }
   return 0;
 }

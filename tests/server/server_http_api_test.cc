@@ -37,6 +37,7 @@ struct Reply {
   json body;
   std::string raw;
   std::string www_authenticate;
+  std::string retry_after;
 };
 
 // One SSE stream read on its own thread; events parsed as they arrive.
@@ -128,6 +129,9 @@ class HttpApiTest : public ServerTest {
     o->http_max_streams = kMaxStreams;
     o->http_keepalive = std::chrono::milliseconds(100);  // a closed client is noticed fast
     o->http_stream_write_timeout = std::chrono::milliseconds(1500);
+    // These tests are about the server's limits, not a tenant's share (TenantShareTest).
+    o->http_tenant_requests = 8;
+    o->http_tenant_streams = kMaxStreams + 1;
   }
 
   int port() const { return server_->http_port(); }
@@ -146,6 +150,7 @@ class HttpApiTest : public ServerTest {
     r.status = res->status;
     r.raw = res->body;
     r.www_authenticate = res->get_header_value("WWW-Authenticate");
+    r.retry_after = res->get_header_value("Retry-After");
     if (res->get_header_value("Content-Type").rfind("application/json", 0) == 0)
       r.body = json::parse(res->body, nullptr, false);
     return r;
@@ -174,10 +179,10 @@ class HttpApiTest : public ServerTest {
     }
   }
 
-  // A client that opens a stream and never reads (tiny receive buffer), and poses until the
-  // server's write to it blocks: nothing more is written for 300 ms while poses keep coming.
-  // Returns its socket (-1 on failure, reported).
-  int OpenStalledStream() {
+  // A client that asks for `path` and never reads the answer (tiny receive buffer): once the
+  // kernel's buffers are full, the server's write of the body blocks and holds its worker until
+  // the client goes away or the request times out. Returns the socket.
+  int OpenUnreadRequest(const std::string& path, const std::string& key) {
     const int fd = socket(AF_INET, SOCK_STREAM, 0);
     if (fd < 0) return -1;
     int small = 2048;
@@ -187,9 +192,17 @@ class HttpApiTest : public ServerTest {
     addr.sin_port = htons(static_cast<uint16_t>(port()));
     addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
     EXPECT_EQ(connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr), 0);
-    const std::string req = "GET " + V1("/events") + " HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer " + acme_.read +
-                            "\r\n\r\n";
+    const std::string req = "GET " + path + " HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer " + key + "\r\n\r\n";
     EXPECT_EQ(send(fd, req.data(), req.size(), 0), static_cast<ssize_t>(req.size()));
+    return fd;
+  }
+
+  // A client that opens a stream and never reads (tiny receive buffer), and poses until the
+  // server's write to it blocks: nothing more is written for 300 ms while poses keep coming.
+  // Returns its socket (-1 on failure, reported).
+  int OpenStalledStream() {
+    const int fd = OpenUnreadRequest(V1("/events"), acme_.read);
+    if (fd < 0) return -1;
     EXPECT_TRUE(WaitFor([&] { return server_->http_open_streams() == 1; }));
     // Poses until the stream's writes stall (the kernel's buffers are full): nothing more is
     // written for 300 ms while poses keep coming.
@@ -664,6 +677,104 @@ TEST(HttpQueryTest, DecodesAndRefusesDuplicates) {
   EXPECT_EQ(server::ParseQuery("a=1&a=2").status().code(), StatusCode::kInvalidArgument);
   EXPECT_EQ(server::ParseQuery("a=%4").status().code(), StatusCode::kInvalidArgument);
   EXPECT_EQ(server::ParseQuery("=1").status().code(), StatusCode::kInvalidArgument);
+}
+
+// One tenant's share of the HTTP workers (--http-tenant-requests / --http-tenant-streams): a
+// tenant whose requests hold workers (slow reads, a client that stops reading its response)
+// cannot take the workers another tenant's requests and the scrape need.
+class TenantShareTest : public HttpApiTest {
+ protected:
+  void Configure(server::ServerOptions* o) override {
+    HttpApiTest::Configure(o);
+    o->http_threads = 2;
+    o->http_tenant_requests = 1;
+    o->http_tenant_streams = 1;
+  }
+
+  // Site "big" of acme with `tags` explicit tags: its /map is a large JSON body (~60 B per tag).
+  void CreateBigSite(int tags) {
+    grpc::ClientContext c;
+    Auth(&c, acme_.admin);
+    v1::CreateSiteRequest cs;
+    cs.set_parent("tenants/acme");
+    cs.set_site_id("big");
+    v1::SiteMap* m = cs.mutable_map();
+    m->set_name("tenants/acme/sites/big/map");
+    for (int i = 0; i < tags; ++i) {
+      v1::Tag* t = m->add_tags();
+      t->set_id("tag-" + std::to_string(i));
+      t->set_x(0.25 * (i % 400));
+      t->set_y(0.25 * (i / 400));
+    }
+    v1::Site site;
+    grpc::Status st = admin_->CreateSite(&c, cs, &site);
+    ASSERT_TRUE(st.ok()) << st.error_message();
+  }
+};
+
+TEST_F(TenantShareTest, ATenantsUnreadResponsesCannotTakeTheOtherTenantsWorkers) {
+  CreateBigSite(250'000);  // ~15 MB of JSON: more than the socket buffers of a client that does not read
+  TenantKeys beta;
+  ProvisionTenant("beta", &beta);
+  // acme's clients ask for the big map and stop reading, on more connections than the server
+  // has workers (--http-threads + --http-max-streams): without a share per tenant every worker
+  // would block writing an answer nobody reads, and beta would wait for the request timeout.
+  std::vector<int> stalled;
+  for (int i = 0; i < 2 + kMaxStreams + 1; ++i)
+    stalled.push_back(OpenUnreadRequest("/v1/tenants/acme/sites/big/map", acme_.read));
+  // acme's next request is refused at once, naming the limit.
+  Reply refused;
+  ASSERT_TRUE(WaitFor([&] {
+    refused = Get(V1("/devices"), acme_.read);
+    return refused.status == 429;
+  })) << "acme's request was never refused: " << refused.status << " " << refused.raw;
+  ExpectError(refused, 429, 8, "RESOURCE_EXHAUSTED", "--http-tenant-requests");
+  EXPECT_NE(refused.body.value("message", "").find("tenant 'acme'"), std::string::npos) << refused.raw;
+  EXPECT_EQ(refused.retry_after, "1");
+  // The unread answer keeps its worker and acme's slot for as long as it is not written.
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  ExpectError(Get(V1("/devices"), acme_.read), 429, 8, "RESOURCE_EXHAUSTED", "--http-tenant-requests");
+  // Meanwhile beta, the global admin and the scrape are served — each of them, several times.
+  for (int i = 0; i < 5; ++i) {
+    Reply b = Get("/v1/tenants/beta/sites/hall/devices", beta.read);
+    EXPECT_EQ(b.status, 200) << b.raw;
+    EXPECT_EQ(Get("/v1/tenants", kGlobalKey).status, 200);
+    httplib::Client cli("127.0.0.1", port());
+    cli.set_read_timeout(5, 0);
+    auto m = cli.Get("/metrics");
+    ASSERT_TRUE(m);
+    EXPECT_EQ(m->status, 200);
+  }
+  // A request without valid credentials takes no slot and is answered as before.
+  EXPECT_EQ(Get(V1("/devices"), "").status, 401);
+  // The clients go away: the worker and acme's slot are free again.
+  for (int fd : stalled) close(fd);
+  Reply again;
+  EXPECT_TRUE(WaitFor([&] {
+    again = Get(V1("/devices"), acme_.read);
+    return again.status == 200;
+  }, std::chrono::seconds(15))) << again.status << " " << again.raw;
+}
+
+TEST_F(TenantShareTest, ATenantsStreamsAreCappedAndTheOthersStillOpenTheirs) {
+  TenantKeys beta;
+  ProvisionTenant("beta", &beta);
+  SseClient a(port(), V1("/events"), acme_.read);
+  ASSERT_TRUE(WaitFor([&] { return server_->hub().subscriber_count() == 1; }));
+  Reply r = Get(V1("/events"), acme_.read);
+  ExpectError(r, 429, 8, "RESOURCE_EXHAUSTED", "--http-tenant-streams");
+  EXPECT_EQ(r.retry_after, "1");
+  // A stream does not use up the tenant's share of requests.
+  EXPECT_EQ(Get(V1("/devices"), acme_.read).status, 200);
+  SseClient b(port(), "/v1/tenants/beta/sites/hall/events", beta.read);
+  ASSERT_TRUE(WaitFor([&] { return server_->hub().subscriber_count() == 2; }));
+  EXPECT_TRUE(WaitFor([&] { return b.status() == 200; }));
+  // acme's stream ends: its slot is back.
+  a.Stop();
+  ASSERT_TRUE(WaitFor([&] { return server_->hub().subscriber_count() == 1; }, std::chrono::seconds(5)));
+  SseClient next(port(), V1("/events"), acme_.read);
+  ASSERT_TRUE(WaitFor([&] { return server_->hub().subscriber_count() == 2; }));
+  EXPECT_TRUE(WaitFor([&] { return next.status() == 200; }));
 }
 
 }  // namespace

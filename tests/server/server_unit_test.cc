@@ -6,14 +6,17 @@
 #include <cstdio>
 #include <fstream>
 #include <functional>
+#include <memory>
 #include <mutex>
 #include <set>
 #include <thread>
+#include <vector>
 
 #include "server/auth.h"
 #include "server/config.h"
 #include "server/device.h"
 #include "server/device_pipeline.h"
+#include "server/key_limiter.h"
 #include "server/names.h"
 #include "server/quota.h"
 #include "server/watch_hub.h"
@@ -348,6 +351,90 @@ TEST(ConfigTest, FlagsBeatEnvironmentBeatFile) {
   LocdConfig cfg4;
   EXPECT_EQ(ParseConfig(4, argv4, {}, &cfg4, &msg), 2);
   std::remove(path.c_str());
+}
+
+TEST(ConfigTest, TenantShareOfTheHttpWorkers) {
+  std::string msg;
+  const char* argv[] = {"locd", "--insecure-dev", "--http-tenant-requests", "3"};
+  LocdConfig cfg;
+  ASSERT_EQ(ParseConfig(4, argv, {{"LOCD_HTTP_TENANT_STREAMS", "5"}}, &cfg, &msg), -1) << msg;
+  EXPECT_EQ(cfg.server.http_tenant_requests, 3);
+  EXPECT_EQ(cfg.server.http_tenant_streams, 5);
+  const char* unset[] = {"locd", "--insecure-dev"};
+  LocdConfig cfg2;
+  ASSERT_EQ(ParseConfig(2, unset, {}, &cfg2, &msg), -1) << msg;
+  EXPECT_EQ(cfg2.server.http_tenant_requests, 0);  // 0 = derived from --http-threads at start
+  const char* zero[] = {"locd", "--insecure-dev", "--http-tenant-requests", "0"};
+  LocdConfig cfg3;
+  EXPECT_EQ(ParseConfig(4, zero, {}, &cfg3, &msg), 2);
+  EXPECT_NE(msg.find("--http-tenant-requests"), std::string::npos) << msg;
+}
+
+TEST(KeyLimiterTest, AtMostLimitSlotsPerKeyReleasedWithTheLastCopy) {
+  KeyLimiter lim(2);
+  auto a1 = lim.TryAcquire("tenants/a");
+  auto a2 = lim.TryAcquire("tenants/a");
+  ASSERT_NE(a1, nullptr);
+  ASSERT_NE(a2, nullptr);
+  EXPECT_EQ(lim.TryAcquire("tenants/a"), nullptr);  // a holds its two
+  auto b = lim.TryAcquire("tenants/b");               // b is not affected
+  EXPECT_NE(b, nullptr);
+  EXPECT_NE(lim.TryAcquire(""), nullptr);             // the global admin is a key of its own
+  auto copy = a1;                                     // a slot kept by two owners (a stream)
+  a1.reset();
+  EXPECT_EQ(lim.TryAcquire("tenants/a"), nullptr);
+  copy.reset();
+  EXPECT_NE(lim.TryAcquire("tenants/a"), nullptr);
+  EXPECT_EQ(KeyLimiter(0).limit(), 1);  // never less than one
+}
+
+TEST(KeyLimiterTest, OneRequestMayWaitBrieflyForASlotOthersAreRefusedAtOnce) {
+  using std::chrono::milliseconds;
+  KeyLimiter lim(1);
+  auto held = lim.TryAcquire("t");
+  ASSERT_NE(held, nullptr);
+  EXPECT_EQ(lim.TryAcquire("t", milliseconds(30)), nullptr);  // nobody lets go: refused after the grace
+  std::atomic<bool> got{false};
+  std::thread waiter([&] { got.store(lim.TryAcquire("t", milliseconds(10'000)) != nullptr); });
+  // While one waits, a second is refused at once (no second worker spent waiting).
+  for (int i = 0; i < 10'000 && lim.waiting("t") == 0; ++i) std::this_thread::sleep_for(milliseconds(1));
+  ASSERT_EQ(lim.waiting("t"), 1);
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(lim.TryAcquire("t", milliseconds(5'000)), nullptr);
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, milliseconds(2'000));
+  held.reset();  // the waiter gets the slot
+  waiter.join();
+  EXPECT_TRUE(got.load());
+}
+
+TEST(KeyLimiterTest, SlotsOutliveTheLimiterAndConcurrentUseStaysWithinTheLimit) {
+  std::shared_ptr<const void> kept;
+  {
+    KeyLimiter lim(1);
+    kept = lim.TryAcquire("k");
+  }
+  kept.reset();  // releases into the limiter's state, which the slot keeps alive
+  KeyLimiter lim(3);
+  std::atomic<int> inside{0}, peak{0}, refused{0};
+  std::vector<std::thread> threads;
+  for (int i = 0; i < 8; ++i)
+    threads.emplace_back([&] {
+      for (int j = 0; j < 2000; ++j) {
+        auto slot = lim.TryAcquire("t");
+        if (!slot) {
+          refused.fetch_add(1);
+          continue;
+        }
+        const int now = inside.fetch_add(1) + 1;
+        int p = peak.load();
+        while (now > p && !peak.compare_exchange_weak(p, now)) {
+        }
+        inside.fetch_sub(1);
+      }
+    });
+  for (auto& t : threads) t.join();
+  EXPECT_LE(peak.load(), 3);
+  EXPECT_NE(lim.TryAcquire("t"), nullptr);  // everything was given back
 }
 
 }  // namespace

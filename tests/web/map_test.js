@@ -32,10 +32,14 @@ function check(cond, what) {
   if (!cond) failures.push(what);
 }
 
-// Starts locd --demo and resolves with {proc, url, devices} once the banner is printed.
+// Starts locd --demo and resolves with {proc, url, devices} once the banner is printed. With the
+// tightest share of the HTTP workers (--http-tenant-requests 1): the page loads the map, the
+// devices and the poses at once and must still work (the server lets one request wait 20 ms
+// for a slot; app.js api() retries a refusal that names the flag).
 function startLocd(bin, logFile) {
   const adminKey = 'locd_admin_' + Math.random().toString(16).slice(2).padEnd(16, '0');
-  const proc = spawn(bin, ['--demo', '--listen', '127.0.0.1:0', '--http-listen', '127.0.0.1:0', '--admin-key', adminKey, '--log-level', 'warn'], {
+  const proc = spawn(bin, ['--demo', '--listen', '127.0.0.1:0', '--http-listen', '127.0.0.1:0', '--http-tenant-requests', '1',
+    '--admin-key', adminKey, '--log-level', 'warn'], {
     stdio: ['ignore', 'pipe', 'pipe'],
   });
   const log = logFile ? fs.createWriteStream(logFile) : null;
