@@ -46,16 +46,13 @@ run() {
   "$LOCD" --listen "127.0.0.1:$port" --insecure-dev --log-level warn "${state[@]}" > "$OUT/locd.log" 2>&1 &
   LOCD_PID=$!
   wait_port "$port" || { echo "bench-durable: locd did not start" >&2; cat "$OUT/locd.log" >&2; exit 1; }
-  local c0 c1 t0 t1 k pids=()
+  local c0 c1 t0 t1 k
   rm -f "$OUT"/run_*.json
   c0=$(cpu_s "$LOCD_PID"); t0=$(date +%s.%N)
-  # One generator per tenant, in parallel (one tenant's ingest quota is 500 k events/s).
-  for k in $(seq "$TENANTS"); do
-    "$LOCCTL" --server "127.0.0.1:$port" --json simulate --vehicles $((n / TENANTS)) --duration "$DURATION" \
-      --streams $(((STREAMS + TENANTS - 1) / TENANTS)) --tenant "bench-$k" > "$OUT/run_$k.json" &
-    pids+=($!)
-  done
-  for k in "${pids[@]}"; do
+  # One generator per tenant, in parallel.
+  simulate_tenants "$LOCCTL" "$port" "$TENANTS" "$n" bench "$OUT/run" --duration "$DURATION" \
+    --streams $(((STREAMS + TENANTS - 1) / TENANTS))
+  for k in "${SIM_PIDS[@]}"; do
     wait "$k" || { echo "bench-durable: locctl simulate failed ($mode, $n vehicles):" >&2; cat "$OUT"/run_*.json >&2; exit 1; }
   done
   t1=$(date +%s.%N); c1=$(cpu_s "$LOCD_PID")

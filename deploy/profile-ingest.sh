@@ -38,18 +38,13 @@ port=$(free_port)
 pid=$!
 trap 'kill $pid 2>/dev/null || true; wait 2>/dev/null || true' EXIT
 wait_port "$port" || { echo "profile-ingest: locd did not start" >&2; cat "$OUT/locd.log" >&2; exit 1; }
-args=(--vehicles "$VEHICLES" --duration "$DURATION" --streams 4)
+args=(--duration "$DURATION" --streams 4)
 [ "$WATCHERS" -gt 0 ] && args+=(--extra-watchers "$WATCHERS")
 # Past one tenant's 500 k events/s quota, split the fleet over two tenants.
 tenants=1
 [ $((VEHICLES * 383)) -gt 450000 ] && tenants=2
-sims=()
-for k in $(seq "$tenants"); do
-  a=("${args[@]}")
-  a[1]=$((VEHICLES / tenants))
-  "$BUILD/clients/locctl" --server "127.0.0.1:$port" --json simulate "${a[@]}" --tenant "prof-$k" > "$OUT/sim_$k.json" &
-  sims+=($!)
-done
+simulate_tenants "$BUILD/clients/locctl" "$port" "$tenants" "$VEHICLES" prof "$OUT/sim" "${args[@]}"
+sims=("${SIM_PIDS[@]}")
 sleep $(((DURATION - PERF_SECONDS) / 2))
 perf record -F 999 -g -p "$pid" -o "$OUT/perf.data" -- sleep "$PERF_SECONDS" > /dev/null 2>&1
 for s in "${sims[@]}"; do wait "$s" || true; done
