@@ -461,9 +461,9 @@ StatusOr<DeviceInfo> Catalog::CreateDevice(const std::string& tenant, const std:
   LOCD_ASSIGN_OR_RETURN(auto site, FindSite(tenant, site_id));
   LOCD_RETURN_IF_ERROR(CheckDeviceQuota(*site->usage, spec));
   std::lock_guard<std::mutex> w(site->write_mu_);
-  std::lock_guard<std::mutex> admission(site->usage->admission_mu());  // until the device is counted
-  const int64_t max_devices = site->usage->quota().max_devices;
-  if (CountDevices(tenant) >= max_devices) return QuotaExceeded(tenant, "max_devices", max_devices);
+  // A place under max_devices until the device is counted (Publish below), or given back.
+  LOCD_ASSIGN_OR_RETURN(auto place, site->usage->Reserve("max_devices", site->usage->quota().max_devices,
+                                                         [&] { return CountDevices(tenant); }));
   MapInfo map;
   {
     std::lock_guard<std::mutex> l(site->mu_);
@@ -483,8 +483,10 @@ StatusOr<DeviceInfo> Catalog::CreateDevice(const std::string& tenant, const std:
                                                 dev->install_lsn.store(lsn);
                                                 PutDevice(*dev, spec, now, lsn, w);
                                               }));
-  std::lock_guard<std::mutex> l(site->mu_);
-  site->devices_.emplace(id, dev);
+  place.Publish([&] {
+    std::lock_guard<std::mutex> l(site->mu_);
+    site->devices_.emplace(id, dev);
+  });
   return DeviceInfo{dev, spec, now};
 }
 
@@ -558,13 +560,12 @@ StatusOr<WebhookSpec> Catalog::CreateWebhook(WebhookSpec spec) {
   }
   if (webhooks_->Get(spec.name(), nullptr, nullptr))
     return Status::AlreadyExists("webhook '" + spec.name() + "' already exists");
-  std::lock_guard<std::mutex> admission(site->usage->admission_mu());  // until Add() counts it
-  const int64_t max_webhooks = site->usage->quota().max_webhooks;
-  if (webhooks_->CountTenant(spec.tenant) >= max_webhooks)
-    return QuotaExceeded(spec.tenant, "max_webhooks", max_webhooks);
+  // A place under max_webhooks until Add() counts the webhook, or given back.
+  LOCD_ASSIGN_OR_RETURN(auto place, site->usage->Reserve("max_webhooks", site->usage->quota().max_webhooks,
+                                                         [&] { return webhooks_->CountTenant(spec.tenant); }));
   spec.create_ns = WallNowNs();
   LOCD_RETURN_IF_ERROR(engine_->WriteCatalog([&](uint64_t, WriteSet* w) { PutWebhook(spec, w); }));
-  webhooks_->Add(spec, site->usage);
+  place.Publish([&] { webhooks_->Add(spec, site->usage); });
   return spec;
 }
 

@@ -13,6 +13,29 @@ Status QuotaExceeded(const std::string& tenant, const char* quota, int64_t limit
                                    "; the global admin raises it with SetTenantQuota");
 }
 
+StatusOr<TenantUsage::Reservation> TenantUsage::Reserve(const char* quota, int64_t limit,
+                                                         const std::function<int64_t()>& count) const {
+  std::lock_guard<std::mutex> l(admission_mu_);
+  int64_t& held = reserved_[quota];
+  if (count() + held >= limit) return QuotaExceeded(tenant_, quota, limit);
+  ++held;
+  return Reservation(this, quota);
+}
+
+int64_t TenantUsage::reserved(const char* quota) const {
+  std::lock_guard<std::mutex> l(admission_mu_);
+  auto it = reserved_.find(quota);
+  return it == reserved_.end() ? 0 : it->second;
+}
+
+void TenantUsage::Reservation::Publish(const std::function<void()>& fn) {
+  if (usage_ == nullptr) return;
+  std::lock_guard<std::mutex> l(usage_->admission_mu_);
+  fn();
+  --usage_->reserved_[quota_];
+  usage_ = nullptr;
+}
+
 double TenantUsage::Bucket::Refill(double rate) {
   const auto now = std::chrono::steady_clock::now();
   if (tokens < 0) {

@@ -12,6 +12,8 @@
 #include <atomic>
 #include <chrono>
 #include <cstdint>
+#include <functional>
+#include <map>
 #include <mutex>
 #include <string>
 
@@ -49,10 +51,34 @@ class TenantUsage {
     quota_ = q;
   }
 
-  // Held from a count-then-commit quota check (max_devices, max_webhooks) until the new object
-  // is counted: creations in different sites of one tenant (a tenant admin's beside the global
-  // admin's) cannot both pass the check. Taken after the site's write lock, never before it.
-  std::mutex& admission_mu() const { return admission_mu_; }
+  // A count-then-commit quota (max_devices, max_webhooks) kept exact without holding a lock
+  // across the commit (an fsync with --sync always): Reserve checks `count()` plus the places
+  // held by creations in progress against `limit` and holds one place; the creation builds and
+  // commits meanwhile, then Publish(fn) runs `fn` — which makes count() include the new object —
+  // and lets the place go in one step. A Reservation dropped unpublished (the creation failed)
+  // gives its place back. So creations in different sites of one tenant (a tenant admin's
+  // beside the global admin's) cannot both pass the check, and none waits for another's commit.
+  class Reservation {
+   public:
+    Reservation(Reservation&& o) noexcept : usage_(o.usage_), quota_(o.quota_) { o.usage_ = nullptr; }
+    Reservation(const Reservation&) = delete;
+    Reservation& operator=(const Reservation&) = delete;
+    Reservation& operator=(Reservation&&) = delete;
+    ~Reservation() { Publish([] {}); }
+    void Publish(const std::function<void()>& fn);
+
+   private:
+    friend class TenantUsage;
+    Reservation(const TenantUsage* usage, const char* quota) : usage_(usage), quota_(quota) {}
+    const TenantUsage* usage_;  // null once published
+    const char* quota_;
+  };
+  // RESOURCE_EXHAUSTED naming `quota` and `limit` if count() + the places reserved for `quota`
+  // reach `limit`. count() runs under the reservation mutex (take no lock there that is held
+  // around a Reserve or a Publish).
+  StatusOr<Reservation> Reserve(const char* quota, int64_t limit, const std::function<int64_t()>& count) const;
+  // Places of `quota` held now (tests).
+  int64_t reserved(const char* quota) const;
 
   // Ingest rate: takes `events` tokens from a bucket refilled at max_ingest_events_per_s
   // (capacity one second's worth). RESOURCE_EXHAUSTED if not enough are there.
@@ -80,6 +106,7 @@ class TenantUsage {
   const std::string tenant_;
   mutable std::mutex mu_;
   mutable std::mutex admission_mu_;
+  mutable std::map<std::string, int64_t> reserved_;  // per quota name; protected by admission_mu_
   struct Bucket {
     double tokens = -1;  // < 0: full (first use)
     std::chrono::steady_clock::time_point refill;

@@ -370,6 +370,34 @@ TEST(ConfigTest, TenantShareOfTheHttpWorkers) {
   EXPECT_NE(msg.find("--http-tenant-requests"), std::string::npos) << msg;
 }
 
+TEST(TenantUsageTest, ReservationsKeepACountThenCommitQuotaExactWithoutHoldingALock) {
+  TenantUsage usage("tenants/t");
+  int64_t objects = 1;  // what count() sees: one object exists
+  auto count = [&] { return objects; };
+  auto a = usage.Reserve("max_devices", 3, count);
+  ASSERT_TRUE(a.ok());
+  // A second creation is admitted while the first one is still committing (nothing held).
+  auto b = usage.Reserve("max_devices", 3, count);
+  ASSERT_TRUE(b.ok());
+  EXPECT_EQ(usage.reserved("max_devices"), 2);
+  // 1 object + 2 places: the quota of 3 is reached.
+  auto c = usage.Reserve("max_devices", 3, count);
+  ASSERT_FALSE(c.ok());
+  EXPECT_EQ(c.status().code(), StatusCode::kResourceExhausted);
+  EXPECT_NE(c.status().message().find("max_devices (3)"), std::string::npos) << c.status().message();
+  // Another quota of the tenant is counted apart.
+  EXPECT_TRUE(usage.Reserve("max_webhooks", 1, [] { return int64_t{0}; }).ok());
+  // a commits: its object is counted and its place let go in one step.
+  a->Publish([&] { ++objects; });
+  EXPECT_EQ(usage.reserved("max_devices"), 1);
+  EXPECT_FALSE(usage.Reserve("max_devices", 3, count).ok());  // 2 objects + 1 place
+  // b fails: dropped unpublished, its place is back.
+  { auto gone = std::move(b).value(); }
+  EXPECT_EQ(usage.reserved("max_devices"), 0);
+  EXPECT_TRUE(usage.Reserve("max_devices", 3, count).ok());
+  EXPECT_EQ(usage.reserved("max_devices"), 0);  // that one was dropped at once too
+}
+
 TEST(KeyLimiterTest, AtMostLimitSlotsPerKeyReleasedWithTheLastCopy) {
   KeyLimiter lim(2);
   auto a1 = lim.TryAcquire("tenants/a");
