@@ -10,6 +10,7 @@
 #include <map>
 #include <memory>
 #include <optional>
+#include <set>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -315,12 +316,56 @@ class HttpApi {
   HttpApi(const ServiceEnv& env, HttpApiOptions options)
       : env_(env), options_(options), requests_(options.tenant_requests), streams_(options.tenant_streams) {}
 
+  // Serves `req` (ServeInShare) and counts it in locd_http_requests_total.
+  HttpResponse Serve(const HttpRequest& req) const {
+    HttpResponse resp = ServeInShare(req);
+    if (env_.metrics != nullptr) {
+      const std::vector<std::string> seg = Segments(req.path);
+      std::string tenant = seg.size() >= 2 && seg[0] == "tenants" ? seg[1] : "";
+      if (!tenant.empty() && !env_.catalog->Usage(tenant).ok()) tenant.clear();  // bounded: known tenants only
+      env_.metrics->CountHttp(tenant, RouteTemplate(seg), resp.status);
+    }
+    return resp;
+  }
+
+ private:
+  // The path's segments after "/v1/".
+  static std::vector<std::string> Segments(const std::string& path) {
+    std::vector<std::string> seg;
+    std::string_view rest = std::string_view(path).substr(std::string_view("/v1/").size());
+    while (true) {
+      const size_t slash = rest.find('/');
+      seg.emplace_back(rest.substr(0, slash));
+      if (slash == std::string_view::npos) break;
+      rest.remove_prefix(slash + 1);
+    }
+    return seg;
+  }
+  // The route of `seg` as a template ("/v1/tenants/{tenant}/sites/{site}/poses"), "other" if it
+  // is none of Route's: the metric's label set stays bounded whatever paths clients send.
+  static std::string RouteTemplate(const std::vector<std::string>& seg) {
+    static const char* const kIds[] = {nullptr, "{tenant}", nullptr, "{site}", nullptr, "{device}"};
+    static const std::set<std::string> kRoutes = {
+        "/v1/principal", "/v1/tenants", "/v1/tenants/{tenant}", "/v1/tenants/{tenant}/sites",
+        "/v1/tenants/{tenant}/sites/{site}", "/v1/tenants/{tenant}/sites/{site}/map",
+        "/v1/tenants/{tenant}/sites/{site}/zones", "/v1/tenants/{tenant}/sites/{site}/devices",
+        "/v1/tenants/{tenant}/sites/{site}/poses", "/v1/tenants/{tenant}/sites/{site}/events",
+        "/v1/tenants/{tenant}/sites/{site}/devices/{device}",
+        "/v1/tenants/{tenant}/sites/{site}/devices/{device}/pose",
+        "/v1/tenants/{tenant}/sites/{site}/devices/{device}/trajectory",
+        "/v1/tenants/{tenant}/sites/{site}/devices/{device}/stats",
+        "/v1/tenants/{tenant}/sites/{site}/devices/{device}/vda5050"};
+    std::string t = "/v1";
+    for (size_t i = 0; i < seg.size(); ++i) t += "/" + (i < 6 && kIds[i] != nullptr ? std::string(kIds[i]) : seg[i]);
+    return kRoutes.count(t) ? t : "other";
+  }
+
   // Serves `req` within the caller's share of the HTTP workers: an authenticated caller's
   // tenant (the global admin counts as one) holds at most tenant_requests requests and
   // tenant_streams SSE streams at a time, the slot kept until the response is written or the
   // stream ends (HttpResponse::hold). A caller without valid credentials takes no slot: its
   // request is refused before any work.
-  HttpResponse Serve(const HttpRequest& req) const {
+  HttpResponse ServeInShare(const HttpRequest& req) const {
     const std::string* x_tenant = req.Header("x-tenant");
     const Caller caller = CallerFromHeaders(req.Header("authorization"), x_tenant ? *x_tenant : "", env_);
     if (!caller.principal.ok()) return Route(req, caller);
@@ -344,16 +389,8 @@ class HttpApi {
     return resp;
   }
 
- private:
   HttpResponse Route(const HttpRequest& req, const Caller& caller) const {
-    std::vector<std::string> seg;
-    std::string_view rest = std::string_view(req.path).substr(std::string_view("/v1/").size());
-    while (true) {
-      const size_t slash = rest.find('/');
-      seg.emplace_back(rest.substr(0, slash));
-      if (slash == std::string_view::npos) break;
-      rest.remove_prefix(slash + 1);
-    }
+    const std::vector<std::string> seg = Segments(req.path);
     const size_t n = seg.size();
     auto is = [&](size_t i, const char* s) { return i < n && seg[i] == s; };
     if (n == 1 && is(0, "principal")) return Principal(req, caller);

@@ -133,6 +133,11 @@ void Metrics::CountRpc(const std::string& tenant, const std::string& method, int
   ++rpcs_[{tenant, method, code}];
 }
 
+void Metrics::CountHttp(const std::string& tenant, const std::string& route, int status) {
+  MutexLock l(&mu_);
+  ++http_[{tenant, route, status}];
+}
+
 std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* store, bool ready) const {
   std::vector<MetricFamily> out;
 
@@ -218,6 +223,19 @@ std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* 
     for (const auto& [k, n] : rpcs_) {
       const auto& [tenant, method, code] = k;
       AddCounter(&f, {{"tenant", tenant}, {"method", method}, {"code", std::to_string(code)}},
+                 static_cast<double>(n));
+    }
+    out.push_back(std::move(f));
+  }
+  {
+    MetricFamily f = Family("locd_http_requests_total",
+                            "Answered requests of the HTTP/JSON API (/v1/...) by tenant (of the path, if known), "
+                            "route template and HTTP status; 429 with the tenant's share of the workers taken",
+                            MetricType::Counter);
+    MutexLock l(&mu_);
+    for (const auto& [k, n] : http_) {
+      const auto& [tenant, route, status] = k;
+      AddCounter(&f, {{"tenant", tenant}, {"route", route}, {"code", std::to_string(status)}},
                  static_cast<double>(n));
     }
     out.push_back(std::move(f));

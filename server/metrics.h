@@ -99,6 +99,10 @@ class Metrics {
   // One finished RPC: full method name ("/locd.v1.Query/GetPose"), gRPC code number, and the
   // tenant it was for ("" when unknown; the caller checks the tenant exists).
   void CountRpc(const std::string& tenant, const std::string& method, int code);
+  // One answered request of the HTTP/JSON API: the tenant it was for ("" when unknown), the
+  // route's template ("/v1/tenants/{tenant}/sites/{site}/poses", "other" for an unknown path:
+  // the label set stays bounded) and the HTTP status.
+  void CountHttp(const std::string& tenant, const std::string& route, int status);
 
   // Every metric family: the recorded ones, the catalog's per-tenant aggregates, the store's
   // sizes (store may be null: ephemeral) and the process metrics.
@@ -109,6 +113,7 @@ class Metrics {
  private:
   mutable Mutex mu_;
   std::map<std::tuple<std::string, std::string, int>, uint64_t> rpcs_ LOCD_GUARDED_BY(mu_);
+  std::map<std::tuple<std::string, std::string, int>, uint64_t> http_ LOCD_GUARDED_BY(mu_);
 };
 
 // The process_* metrics of the Prometheus client conventions, read from /proc/self.

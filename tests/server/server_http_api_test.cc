@@ -754,6 +754,23 @@ TEST_F(TenantShareTest, ATenantsUnreadResponsesCannotTakeTheOtherTenantsWorkers)
     again = Get(V1("/devices"), acme_.read);
     return again.status == 200;
   }, std::chrono::seconds(15))) << again.status << " " << again.raw;
+  // /metrics counts the answers by tenant, route template and status; an unknown path is
+  // "other", whatever it was.
+  EXPECT_EQ(Get("/v1/no/such/thing-" + std::string(40, 'x'), beta.read).status, 404);
+  httplib::Client cli("127.0.0.1", port());
+  auto m = cli.Get("/metrics");
+  ASSERT_TRUE(m);
+  auto counter = [&](const std::string& labels) {
+    const std::string key = "locd_http_requests_total{" + labels + "} ";
+    const size_t at = m->body.find(key);
+    return at == std::string::npos ? -1.0 : std::stod(m->body.substr(at + key.size()));
+  };
+  EXPECT_GE(counter("tenant=\"acme\",route=\"/v1/tenants/{tenant}/sites/{site}/devices\",code=\"429\""), 2);
+  EXPECT_GE(counter("tenant=\"acme\",route=\"/v1/tenants/{tenant}/sites/{site}/devices\",code=\"200\""), 1);
+  EXPECT_GE(counter("tenant=\"beta\",route=\"/v1/tenants/{tenant}/sites/{site}/devices\",code=\"200\""), 5);
+  EXPECT_GE(counter("tenant=\"\",route=\"/v1/tenants\",code=\"200\""), 5);
+  EXPECT_GE(counter("tenant=\"\",route=\"other\",code=\"404\""), 1);
+  EXPECT_EQ(m->body.find("thing-"), std::string::npos);
 }
 
 TEST_F(TenantShareTest, ATenantsStreamsAreCappedAndTheOthersStillOpenTheirs) {
