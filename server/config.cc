@@ -140,6 +140,14 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
                  "SSE streams one tenant may have open at a time (of --http-max-streams); beyond it 429 "
                  "RESOURCE_EXHAUSTED. Default: a quarter of --http-max-streams (at least 1)")
       ->check(CLI::Range(1, 4096));
+  app.add_option("--query-threads", s.query_threads,
+                 "threads that run Query calls (GetPose, ListPoses, GetTrajectory, ...), fair between tenants. "
+                 "Default: max(4, cores)")
+      ->check(CLI::Range(1, 256));
+  app.add_option("--query-tenant-calls", s.query_tenant_calls,
+                 "Query calls of one tenant (the caller's key; the global admin counts as one) running at a time; "
+                 "more wait in the tenant's queue. Default: half of --query-threads (at least 1)")
+      ->check(CLI::Range(1, 256));
   bool allow_plaintext = false;
   app.add_flag("--allow-plaintext", allow_plaintext,
                "serve without TLS on a non-loopback --listen or --http-listen (a mesh or ingress terminates TLS, "

@@ -34,6 +34,7 @@ struct ServiceEnv {
   WatchHub* hub = nullptr;
   StreamRegistry* streams = nullptr;
   FairExecutor* admin_executor = nullptr;  // admin calls run here (null: inline)
+  FairExecutor* query_executor = nullptr;  // Query calls run here (null: inline)
   Metrics* metrics = nullptr;              // null: no --http-listen, nothing recorded
   bool insecure_dev = false;
   size_t max_batch_events = 10000;

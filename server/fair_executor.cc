@@ -4,20 +4,26 @@
 
 namespace locd::server {
 
-FairExecutor::FairExecutor(int threads) {
+FairExecutor::FairExecutor(int threads, int per_key) : per_key_(std::max(1, per_key)) {
   for (int i = 0; i < std::max(1, threads); ++i) threads_.emplace_back([this] { Run(); });
 }
 
 FairExecutor::~FairExecutor() { Stop(); }
 
+void FairExecutor::MaybeReady(const std::string& name, Key& k) {
+  if (k.ready || k.jobs.empty() || k.running >= per_key_) return;
+  k.ready = true;
+  ready_.push_back(name);
+  cv_.notify_one();
+}
+
 void FairExecutor::Submit(const std::string& key, std::function<void()> job) {
   {
     std::lock_guard<std::mutex> l(mu_);
     if (!stop_) {
-      auto& q = queues_[key];
-      q.push_back(std::move(job));
-      if (q.size() == 1 && running_.count(key) == 0) ready_.push_back(key);
-      cv_.notify_one();
+      Key& k = keys_[key];
+      k.jobs.push_back(std::move(job));
+      MaybeReady(key, k);
       return;
     }
   }
@@ -39,26 +45,26 @@ void FairExecutor::Stop() {
 void FairExecutor::Run() {
   std::unique_lock<std::mutex> l(mu_);
   while (true) {
-    cv_.wait(l, [&] { return !ready_.empty() || (stop_ && queues_.empty()); });
+    cv_.wait(l, [&] { return !ready_.empty() || (stop_ && keys_.empty()); });
     if (ready_.empty()) return;  // stopping and nothing left
-    std::string key = std::move(ready_.front());
+    const std::string name = std::move(ready_.front());
     ready_.pop_front();
-    auto it = queues_.find(key);
-    std::function<void()> job = std::move(it->second.front());
-    it->second.pop_front();
-    running_[key] = true;
+    Key& k = keys_.at(name);  // std::map: the reference stays valid while the key is in it
+    k.ready = false;
+    std::function<void()> job = std::move(k.jobs.front());
+    k.jobs.pop_front();
+    ++k.running;
+    MaybeReady(name, k);  // behind the other keys that wait: round robin
     l.unlock();
     job();
     l.lock();
-    running_.erase(key);
-    it = queues_.find(key);
-    if (it->second.empty()) {
-      queues_.erase(it);
+    --k.running;
+    if (k.jobs.empty() && k.running == 0) {
+      keys_.erase(name);
     } else {
-      ready_.push_back(key);  // behind the other keys that wait: round robin
-      cv_.notify_one();
+      MaybeReady(name, k);
     }
-    if (stop_ && queues_.empty()) cv_.notify_all();
+    if (stop_ && keys_.empty()) cv_.notify_all();
   }
 }
 

@@ -22,6 +22,7 @@
 #include "server/metrics.h"
 #include "server/names.h"
 #include "server/ordering.h"
+#include "server/quota.h"
 #include "server/reads.h"
 #include "server/thread_annotations.h"
 #include "server/watch_hub.h"
@@ -384,7 +385,13 @@ class HttpApi {
       r.headers.emplace_back("Retry-After", "1");
       return r;
     }
-    HttpResponse resp = Route(req, caller);
+    HttpResponse resp;
+    std::shared_ptr<TenantUsage> usage;  // a tenant's reads are metered (max_query_cpu_ms_per_s), not its streams
+    if (auto u = env_.catalog->Usage(p.tenant); !p.global && !stream && u.ok()) usage = *u;
+    if (Status admitted = MeteredRead(usage.get(), [&] { resp = Route(req, caller); }); !admitted.ok()) {
+      resp = JsonError(admitted);
+      resp.headers.emplace_back("Retry-After", "1");
+    }
     resp.hold = std::move(slot);
     return resp;
   }

@@ -3,11 +3,14 @@
 
 #include <limits>
 #include <memory>
+#include <string>
 
 #include "locd/v1/query.grpc.pb.h"
 #include "server/catalog.h"
 #include "server/convert.h"
+#include "server/fair_executor.h"
 #include "server/names.h"
+#include "server/quota.h"
 #include "server/raw_call.h"
 #include "server/reads.h"
 #include "server/services.h"
@@ -191,11 +194,26 @@ class QueryService final : public RawService<v1::Query::CallbackService> {
  public:
   explicit QueryService(const ServiceEnv& env) : env_(env) {
     // Registered raw (server/raw_call.h): undecodable requests are INVALID_ARGUMENT.
-#define LOCD_SYNC_UNARY(Method, Req, Resp)                                                                 \
-  RegisterRawUnary<Req, Resp>(this, "locd.v1.Query", #Method,                                               \
-                              [this](UnaryCall<Req, Resp>* c) {                             \
-                                c->Done(reads::Method(env_, CallerOf(c->ctx(), env_), c->req, &c->resp)); \
-                              });
+    // They run on the query executor, keyed by the caller's tenant (server/fair_executor.h): one
+    // tenant's many or costly reads wait for each other, not for — or in front of — another
+    // tenant's; their CPU is the tenant's max_query_cpu_ms_per_s (MeteredRead). A caller without
+    // valid credentials is answered at once.
+#define LOCD_SYNC_UNARY(Method, Req, Resp)                                                              \
+  RegisterRawUnary<Req, Resp>(this, "locd.v1.Query", #Method, [this](UnaryCall<Req, Resp>* c) {         \
+    Caller caller = CallerOf(c->ctx(), env_);                                                            \
+    if (env_.query_executor == nullptr || !caller.principal.ok()) {                                      \
+      c->Done(reads::Method(env_, caller, c->req, &c->resp));                                            \
+      return;                                                                                            \
+    }                                                                                                    \
+    const std::string key = caller.principal->global ? std::string() : caller.principal->tenant;         \
+    std::shared_ptr<TenantUsage> usage;                                                                  \
+    if (auto u = env_.catalog->Usage(key); !key.empty() && u.ok()) usage = *u;                          \
+    env_.query_executor->Submit(key, [this, c, caller = std::move(caller), usage] {                      \
+      Status admitted =                                                                                  \
+          MeteredRead(usage.get(), [&] { c->Done(reads::Method(env_, caller, c->req, &c->resp)); });     \
+      if (!admitted.ok()) c->Done(admitted);                                                             \
+    });                                                                                                  \
+  });
     LOCD_SYNC_UNARY(GetPose, v1::GetPoseRequest, v1::Pose)
     LOCD_SYNC_UNARY(ListPoses, v1::ListPosesRequest, v1::ListPosesResponse)
     LOCD_SYNC_UNARY(GetPoseAt, v1::GetPoseAtRequest, v1::Pose)

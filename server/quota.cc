@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <ctime>
 
 #include "locd/v1/resources.pb.h"
 
@@ -47,6 +48,52 @@ double TenantUsage::Bucket::Refill(double rate) {
   return tokens;
 }
 
+void TenantUsage::RefillQuery() {
+  const auto now = std::chrono::steady_clock::now();
+  const double rate = static_cast<double>(quota_.max_query_cpu_ms_per_s);
+  if (!query_started_) {
+    query_started_ = true;
+    query_ms_ = rate;
+  } else {
+    query_ms_ = std::min(rate, query_ms_ + rate * std::chrono::duration<double>(now - query_refill_).count());
+  }
+  query_refill_ = now;
+}
+
+Status TenantUsage::AdmitQuery() {
+  std::lock_guard<std::mutex> l(mu_);
+  RefillQuery();
+  if (query_ms_ > 0) return Status::Ok();
+  const double rate = static_cast<double>(quota_.max_query_cpu_ms_per_s);
+  const std::string when = rate > 0 ? "retry in " + std::to_string(static_cast<int64_t>(std::ceil(1e3 * (-query_ms_ + 1e-3) / rate))) + " ms"
+                                    : "no reads are allowed";
+  return QuotaExceeded(tenant_, "max_query_cpu_ms_per_s", quota_.max_query_cpu_ms_per_s,
+                       "the tenant's reads used their CPU budget; " + when);
+}
+
+void TenantUsage::ChargeQuery(double cpu_ms) {
+  std::lock_guard<std::mutex> l(mu_);
+  RefillQuery();
+  query_ms_ -= cpu_ms;
+}
+
+Status MeteredRead(TenantUsage* usage, const std::function<void()>& read) {
+  if (usage == nullptr) {
+    read();
+    return Status::Ok();
+  }
+  LOCD_RETURN_IF_ERROR(usage->AdmitQuery());
+  auto cpu_ms = [] {
+    timespec ts{};
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return 1e3 * static_cast<double>(ts.tv_sec) + 1e-6 * static_cast<double>(ts.tv_nsec);
+  };
+  const double t0 = cpu_ms();
+  read();
+  usage->ChargeQuery(cpu_ms() - t0);
+  return Status::Ok();
+}
+
 Status TenantUsage::TakeIngestTokens(int64_t events) {
   std::lock_guard<std::mutex> l(mu_);
   if (static_cast<double>(events) > ingest_.Refill(static_cast<double>(quota_.max_ingest_events_per_s)))
@@ -85,6 +132,7 @@ void TenantUsage::RefundWatchToken() {
   X(max_ingest_events_per_s) \
   X(max_queued_events)       \
   X(max_watch_updates_per_s) \
+  X(max_query_cpu_ms_per_s) \
   X(max_webhooks)
 
 void QuotaToProto(const TenantQuota& q, v1::TenantQuota* out) {

@@ -32,6 +32,7 @@ struct TenantQuota {
   int64_t max_queued_events = 200'000;     // queued for the workers and held for reordering
   int64_t max_watch_updates_per_s = 20'000;  // poses written to all its Watch streams
   int64_t max_webhooks = 20;               // over all the tenant's sites (one delivery thread each)
+  int64_t max_query_cpu_ms_per_s = 500;    // CPU of its reads (Query calls, HTTP API): half a core
 };
 
 // The quota's field names, as in the API and error messages.
@@ -87,6 +88,12 @@ class TenantUsage {
   // there is none, returns false and sets *retry_after to when the next one is there.
   bool TakeWatchToken(std::chrono::nanoseconds* retry_after);
   void RefundWatchToken();
+  // Reads (Query calls, HTTP API requests): a read may start while the tenant's bucket of CPU
+  // milliseconds (refilled at max_query_cpu_ms_per_s, capacity one second's worth) is above
+  // zero, else RESOURCE_EXHAUSTED naming the quota and when to retry; ChargeQuery takes the CPU
+  // the read measured afterwards, so a costly read leaves a debt the next ones wait out.
+  Status AdmitQuery();
+  void ChargeQuery(double cpu_ms);
 
   // Events of this tenant queued or buffered: admission against max_queued_events.
   std::atomic<int64_t> queued_events{0};
@@ -116,7 +123,17 @@ class TenantUsage {
   TenantQuota quota_;  // protected by mu_
   Bucket ingest_;      // protected by mu_
   Bucket watch_;       // protected by mu_
+  // Query CPU, ms; may go below zero (a debt). Protected by mu_.
+  double query_ms_ = 0;
+  bool query_started_ = false;
+  std::chrono::steady_clock::time_point query_refill_;
+  void RefillQuery();  // requires mu_
 };
+
+// Runs `read`, one read of `usage`'s tenant (null: not metered — the global admin's): while the
+// tenant's max_query_cpu_ms_per_s budget is spent it is not run and AdmitQuery's refusal is
+// returned; else the calling thread's CPU time during `read` is charged.
+Status MeteredRead(TenantUsage* usage, const std::function<void()>& read);
 
 }  // namespace locd::server
 

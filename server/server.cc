@@ -94,6 +94,11 @@ LocdServer::LocdServer(ServerOptions options) : options_(std::move(options)) {
   hub_ = std::make_unique<WatchHub>(ho);
   streams_ = std::make_unique<StreamRegistry>();
   admin_executor_ = std::make_unique<FairExecutor>(4);
+  const int query_threads = options_.query_threads > 0
+                                ? options_.query_threads
+                                : std::max(4, static_cast<int>(std::thread::hardware_concurrency()));
+  query_executor_ = std::make_unique<FairExecutor>(
+      query_threads, options_.query_tenant_calls > 0 ? options_.query_tenant_calls : std::max(1, query_threads / 2));
 }
 
 LocdServer::~LocdServer() { Shutdown(); }
@@ -170,6 +175,7 @@ Status LocdServer::Start() {
   env.hub = hub_.get();
   env.streams = streams_.get();
   env.admin_executor = admin_executor_.get();
+  env.query_executor = query_executor_.get();
   env.metrics = metrics_.get();
   env.insecure_dev = options_.insecure_dev;
   env.max_batch_events = options_.max_batch_events;
@@ -338,6 +344,7 @@ void LocdServer::Shutdown() {
     server_->Shutdown(std::chrono::system_clock::now() + options_.shutdown_grace);
     server_->Wait();
     admin_executor_->Stop();
+    query_executor_->Stop();
     spdlog::info("shutdown: gRPC server stopped after {} ms",
                  std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - t0).count());
   }

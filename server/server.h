@@ -44,6 +44,10 @@ struct ServerOptions {
   // 0 = the default, max(1, http_threads / 2) and max(1, http_max_streams / 4).
   int http_tenant_requests = 0;
   int http_tenant_streams = 0;
+  // Query calls run on a pool of query_threads (0 = max(4, cores)), at most query_tenant_calls
+  // of one tenant at a time (0 = max(1, query_threads / 2)), tenants round robin.
+  int query_threads = 0;
+  int query_tenant_calls = 0;
   std::chrono::milliseconds http_keepalive{15000};  // SSE keep-alive comment interval
   std::chrono::milliseconds http_stream_write_timeout{10000};  // a stream blocked this long is closed
   bool insecure_dev = false;             // allow calls without a key (as global admin)
@@ -142,6 +146,7 @@ class LocdServer {
   std::unique_ptr<Catalog> catalog_;
   std::unique_ptr<StreamRegistry> streams_;
   std::unique_ptr<FairExecutor> admin_executor_;
+  std::unique_ptr<FairExecutor> query_executor_;
   int abandoned_shards_ = 0;
   std::vector<std::unique_ptr<grpc::Service>> services_;
   std::unique_ptr<grpc::Server> server_;

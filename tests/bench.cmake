@@ -11,4 +11,8 @@ if(LOCD_BUILD_SERVER)
   # cpp-httplib with its -DCPPHTTPLIB_* flags (PkgConfig::HTTPLIB, tests/server.cmake).
   add_executable(http_bench bench/http_bench.cc)
   target_link_libraries(http_bench PRIVATE locd_server locd_proto PkgConfig::HTTPLIB locd_warnings)
+  # Section 4 floods from a Python process of its own (tests/bench/grpc_flood.py, the stubs of
+  # build/clients/python).
+  target_compile_definitions(http_bench PRIVATE LOCD_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                                LOCD_PYTHONPATH="${PROJECT_BINARY_DIR}/clients/python")
 endif()

@@ -112,6 +112,22 @@ Load Hammer(int clients, double seconds, Fn one) {
   return Load{Now() - t0, n.load(), client_cpu.load(), ProcessCpu() - p0};
 }
 
+// The options every daemon of the bench starts from: ephemeral, loopback, the bench's admin key.
+locd::server::ServerOptions BenchOptions() {
+  locd::server::ServerOptions o;
+  o.listen = "127.0.0.1:0";
+  o.admin_key = kKey;
+  o.engine.workers = 2;
+  return o;
+}
+
+void StartOrExit(locd::server::LocdServer& server) {
+  if (auto st = server.Start(); !st.ok()) {
+    std::fprintf(stderr, "http_bench: %s\n", st.ToString().c_str());
+    std::exit(1);
+  }
+}
+
 // 3. One tenant's share of the HTTP workers (--http-tenant-requests). A daemon of its own with
 // --http-threads 4 and two tenants: "quiet" reads its site (a small body) in a loop, one request
 // at a time, while "flood" either does nothing, reads its large map (250,000 tags, ~15 MB of JSON: more than the kernel buffers a non-reading client)
@@ -125,12 +141,15 @@ struct ShareRun {
   double seconds = 0;
 };
 
-std::string CreateTenantWithKey(v1::Admin::Stub* admin, const std::string& t, int map_tags) {
+// Tenant `t` with site "hall" (`map_tags` explicit tags, or a 10 x 10 grid) and a read key;
+// `query_cpu_ms` its max_query_cpu_ms_per_s (0: the default).
+std::string CreateTenantWithKey(v1::Admin::Stub* admin, const std::string& t, int map_tags, int64_t query_cpu_ms = 0) {
   {
     grpc::ClientContext c;
     Auth(&c);
     v1::CreateTenantRequest r;
     r.set_tenant_id(t);
+    if (query_cpu_ms > 0) r.mutable_tenant()->mutable_quota()->set_max_query_cpu_ms_per_s(query_cpu_ms);
     v1::Tenant out;
     Check(admin->CreateTenant(&c, r, &out), "CreateTenant");
   }
@@ -167,21 +186,16 @@ std::string CreateTenantWithKey(v1::Admin::Stub* admin, const std::string& t, in
 }
 
 ShareRun TenantShare(int tenant_requests, const std::string& flood, int flood_clients, double seconds) {
-  locd::server::ServerOptions o;
-  o.listen = "127.0.0.1:0";
+  locd::server::ServerOptions o = BenchOptions();
   o.http_listen = "127.0.0.1:0";
-  o.admin_key = kKey;
-  o.engine.workers = 2;
   o.http_threads = 4;
   o.http_tenant_requests = tenant_requests;
   locd::server::LocdServer server(o);
-  if (auto st = server.Start(); !st.ok()) {
-    std::fprintf(stderr, "http_bench: %s\n", st.ToString().c_str());
-    std::exit(1);
-  }
+  StartOrExit(server);
   auto admin = v1::Admin::NewStub(grpc::CreateChannel(server.loopback_address(), grpc::InsecureChannelCredentials()));
   const std::string quiet_key = CreateTenantWithKey(admin.get(), "quiet", 0);
-  const std::string flood_key = CreateTenantWithKey(admin.get(), "flood", 250'000);
+  // flood's CPU quota for reads off: this section measures the share of the workers alone.
+  const std::string flood_key = CreateTenantWithKey(admin.get(), "flood", 250'000, 1'000'000);
   const int port = server.http_port();
   const std::string map_path = "/v1/tenants/flood/sites/hall/map";
   ShareRun out;
@@ -239,6 +253,121 @@ ShareRun TenantShare(int tenant_requests, const std::string& flood, int flood_cl
   return out;
 }
 
+// Pins the calling thread to CPU `cpu` (no-op on a 1-core machine).
+void PinTo(int cpu) {
+  if (std::thread::hardware_concurrency() < 2) return;
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  CPU_SET(cpu, &set);
+  pthread_setaffinity_np(pthread_self(), sizeof set, &set);
+}
+
+// 4. The same question over gRPC Query calls (which run on the query executor: --query-threads
+// 4 here, at most `tenant_calls` of a tenant at a time): "quiet" reads one pose (GetPose) in a
+// loop, one call at a time with 10 ms between them, while "flood" does nothing or lists the
+// poses of its 1000-device site (ListPoses, pageSize 1000: ~7 ms of daemon CPU each) from
+// `flood_clients` threads as fast as it can. The daemon (every thread it starts) and quiet run
+// on CPU 0, flood's client threads on CPU 1 — their parsing of 370 kB answers would otherwise
+// take the daemon's CPU, which remote clients do not.
+ShareRun GrpcShare(int tenant_calls, int64_t flood_query_cpu_ms, int flood_clients, double seconds) {
+  PinTo(0);
+  locd::server::ServerOptions o = BenchOptions();
+  o.query_threads = 4;
+  o.query_tenant_calls = tenant_calls;
+  locd::server::LocdServer server(o);
+  StartOrExit(server);
+  auto channel = grpc::CreateChannel(server.loopback_address(), grpc::InsecureChannelCredentials());
+  auto admin = v1::Admin::NewStub(channel);
+  auto ingest = v1::Ingest::NewStub(channel);
+  (void)CreateTenantWithKey(admin.get(), "quiet", 0);
+  const std::string flood_key = CreateTenantWithKey(admin.get(), "flood", 0, flood_query_cpu_ms);
+  auto add_devices = [&](const std::string& t, int n) {
+    v1::EventBatch b;
+    b.set_site("tenants/" + t + "/sites/hall");
+    for (int i = 0; i < n; ++i) {
+      grpc::ClientContext c;
+      Auth(&c);
+      v1::CreateDeviceRequest r;
+      r.set_parent("tenants/" + t + "/sites/hall");
+      r.set_device_id("d" + std::to_string(i));
+      r.mutable_device()->set_kind(v1::DEVICE_KIND_VEHICLE);
+      r.mutable_device()->mutable_filter()->set_kind("odometry");
+      v1::Device d;
+      Check(admin->CreateDevice(&c, r, &d), "CreateDevice");
+      auto* e = b.add_events();
+      e->set_device("d" + std::to_string(i));
+      e->set_seq(1);
+      *e->mutable_time() = locd::convert::TimestampFromSeconds(1.0);
+      e->mutable_odometry()->set_dx(0.05);
+    }
+    b.set_flush(true);
+    grpc::ClientContext c;
+    Auth(&c);
+    v1::IngestAck ack;
+    Check(ingest->WriteEvents(&c, b, &ack), "WriteEvents");
+  };
+  add_devices("quiet", 1);
+  add_devices("flood", 1000);
+  // Each tenant's client on a connection of its own, as remote clients are (channels with the
+  // same arguments would share one HTTP/2 connection: quiet's answers queued behind flood's).
+  auto own_channel = [&] {
+    grpc::ChannelArguments args;
+    args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
+    return grpc::CreateCustomChannel(server.loopback_address(), grpc::InsecureChannelCredentials(), args);
+  };
+  auto query = v1::Query::NewStub(own_channel());
+  // flood from a process of its own on CPU 1 (tests/bench/grpc_flood.py): its gRPC library and
+  // its parsing do not share the daemon's threads and core, as a remote client's would not.
+  FILE* flood = nullptr;
+  if (flood_clients > 0) {
+    const std::string cmd = std::string("PYTHONPATH=") + LOCD_PYTHONPATH + " taskset -c 1 /usr/bin/python3 " +
+                            LOCD_SOURCE_DIR + "/tests/bench/grpc_flood.py " + server.loopback_address() + " " +
+                            flood_key + " tenants/flood/sites/hall " + std::to_string(flood_clients) + " " +
+                            std::to_string(seconds + 1.0);
+    flood = popen(cmd.c_str(), "r");
+    if (flood == nullptr) std::exit(1);
+    std::this_thread::sleep_for(std::chrono::milliseconds(700));  // python started, the flood under way
+  }
+  ShareRun out;
+  const double t0 = Now();
+  while (Now() - t0 < seconds) {
+    grpc::ClientContext c;
+    Auth(&c);
+    v1::GetPoseRequest r;
+    r.set_device("tenants/quiet/sites/hall/devices/d0");
+    v1::Pose pose;
+    const double r0 = Now();
+    if (query->GetPose(&c, r, &pose).ok()) {
+      out.quiet_ms.push_back(1e3 * (Now() - r0));
+    } else {
+      ++out.quiet_failed;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  out.seconds = Now() - t0;
+  if (flood != nullptr) {
+    char line[256] = {0};
+    const bool got = std::fgets(line, sizeof line, flood) != nullptr;
+    pclose(flood);
+    const char* ok_at = got ? std::strstr(line, "\"ok\": ") : nullptr;
+    const char* refused_at = got ? std::strstr(line, "\"refused\": ") : nullptr;
+    const char* secs_at = got ? std::strstr(line, "\"seconds\": ") : nullptr;
+    if (ok_at == nullptr || refused_at == nullptr || secs_at == nullptr) {
+      std::fprintf(stderr, "http_bench: grpc_flood.py printed '%s'\n", line);
+      std::exit(1);
+    }
+    const double flood_s = std::atof(secs_at + 11);
+    out.flood_ok = static_cast<uint64_t>(std::atof(ok_at + 6) * out.seconds / flood_s);
+    out.flood_refused = static_cast<uint64_t>(std::atof(refused_at + 11) * out.seconds / flood_s);
+  }
+  server.Shutdown();
+  cpu_set_t all;
+  CPU_ZERO(&all);
+  for (unsigned c = 0; c < std::thread::hardware_concurrency(); ++c) CPU_SET(c, &all);
+  pthread_setaffinity_np(pthread_self(), sizeof all, &all);
+  return out;
+}
+
 double Percentile(std::vector<double> v, double q) {
   if (v.empty()) return 0;
   std::sort(v.begin(), v.end());
@@ -262,17 +391,11 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
-  locd::server::ServerOptions o;
-  o.listen = "127.0.0.1:0";
+  locd::server::ServerOptions o = BenchOptions();
   o.http_listen = "127.0.0.1:0";
-  o.admin_key = kKey;
-  o.engine.workers = 2;
   o.http_max_streams = watchers + 4;
   locd::server::LocdServer server(o);
-  if (auto st = server.Start(); !st.ok()) {
-    std::fprintf(stderr, "http_bench: %s\n", st.ToString().c_str());
-    return 1;
-  }
+  StartOrExit(server);
   auto channel = grpc::CreateChannel(server.loopback_address(), grpc::InsecureChannelCredentials());
   auto admin = v1::Admin::NewStub(channel);
   auto query = v1::Query::NewStub(channel);
@@ -528,6 +651,33 @@ int main(int argc, char** argv) {
       std::printf(" %s: %.1f, %.1f;", name.c_str(), base.first > 0 ? p.first / base.first : 0,
                   base.second > 0 ? p.second / base.second : 0);
     std::printf("\n");
+  }
+  // 4. The same over gRPC Query calls.
+  {
+    std::printf("\n| gRPC Query (--query-threads 4), flood by ListPoses of 1000 poses | quiet GetPose calls | quiet p50 ms | "
+                "quiet p99 ms | quiet max ms | quiet failed | flood answered/s | flood refused/s |\n"
+                "|---|---|---|---|---|---|---|---|\n");
+    std::pair<double, double> base{0, 0};
+    struct Config {
+      int calls;
+      int64_t cpu_ms;  // flood's max_query_cpu_ms_per_s; 0 = the default (500)
+      int clients;
+    };
+    for (const Config& k : {Config{2, 0, 0}, Config{256, 1'000'000, 16}, Config{2, 1'000'000, 16}, Config{2, 0, 16}}) {
+      const ShareRun r = GrpcShare(k.calls, k.cpu_ms, k.clients, seconds);
+      const double p50 = Percentile(r.quiet_ms, 0.5), p99 = Percentile(r.quiet_ms, 0.99);
+      const int clients = k.clients;
+      if (clients == 0) base = {p50, p99};
+      const std::string name = std::string(k.calls == 256 ? "no share (256)" : "share 2 (default)") + ", " +
+                               (k.cpu_ms > 0 ? "no CPU quota" : "CPU quota 500 ms/s (default)") + ", " +
+                               std::to_string(clients) + " flood clients";
+      std::printf("| %s | %zu | %.2f | %.2f | %.1f | %llu | %.1f | %.1f |\n", name.c_str(), r.quiet_ms.size(), p50,
+                  p99, r.quiet_ms.empty() ? 0.0 : *std::max_element(r.quiet_ms.begin(), r.quiet_ms.end()),
+                  (unsigned long long)r.quiet_failed, r.flood_ok / r.seconds, r.flood_refused / r.seconds);
+      if (clients > 0)
+        std::printf("\nquiet p50 and p99, %s / no flood: %.1f, %.1f\n\n", name.c_str(),
+                    base.first > 0 ? p50 / base.first : 0, base.second > 0 ? p99 / base.second : 0);
+    }
   }
   return 0;
 }

@@ -559,6 +559,47 @@ TEST_F(HardeningTest, TenantQuotasAreEnforcedNamedAndSettableByTheGlobalAdmin) {
 // tenant both pass. A tenant's own admin calls run one at a time (FairExecutor), but the global
 // admin's run beside them: half the creating threads use the global key. Now the tenant's
 // admission lock spans the check and the commit.
+// A tenant's reads take at most max_query_cpu_ms_per_s of CPU: beyond it its Query calls are
+// refused naming the quota, until the budget has refilled; another tenant and the global admin
+// read on (a flood of one tenant's costly reads cannot take the daemon's CPU from the others).
+TEST_F(HardeningTest, QueryCpuQuotaRefusesOneTenantsReadsAndNotTheOthers) {
+  {
+    grpc::ClientContext c;
+    Auth(&c, kGlobalKey);
+    v1::SetTenantQuotaRequest r;
+    r.set_name("tenants/acme");
+    r.mutable_quota()->set_max_query_cpu_ms_per_s(1);  // 1 ms of CPU per second
+    v1::Tenant t;
+    ASSERT_TRUE(admin_->SetTenantQuota(&c, r, &t).ok());
+    EXPECT_EQ(t.quota().max_query_cpu_ms_per_s(), 1);
+    EXPECT_EQ(t.quota().max_devices(), 10'000);
+  }
+  TenantKeys beta;
+  ProvisionTenant("beta", &beta);
+  auto list = [&](const std::string& tenant, const std::string& key) {
+    grpc::ClientContext c;
+    Auth(&c, key);
+    v1::ListPosesRequest r;
+    r.set_site(Site(tenant));
+    v1::ListPosesResponse resp;
+    return query_->ListPoses(&c, r, &resp);
+  };
+  grpc::Status refused;
+  for (int i = 0; i < 100'000 && refused.ok(); ++i) refused = list("acme", acme_.read);
+  ASSERT_EQ(refused.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << refused.error_message();
+  EXPECT_NE(refused.error_message().find("tenant 'acme': quota max_query_cpu_ms_per_s (1) exceeded"),
+            std::string::npos)
+      << refused.error_message();
+  EXPECT_NE(refused.error_message().find("retry in"), std::string::npos) << refused.error_message();
+  // While acme is refused, beta and the global admin are served.
+  for (int i = 0; i < 20; ++i) {
+    EXPECT_TRUE(list("beta", beta.read).ok());
+    EXPECT_TRUE(list("acme", kGlobalKey).ok());
+  }
+  // The budget refills: acme reads again.
+  EXPECT_TRUE(WaitFor([&] { return list("acme", acme_.read).ok(); }, std::chrono::seconds(10)));
+}
+
 TEST_F(HardeningTest, ConcurrentCreatesInSeveralSitesCannotExceedTheDeviceQuota) {
   constexpr int kSites = 4, kPerSite = 12, kMax = 20;
   for (int s = 1; s < kSites; ++s) {

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <condition_variable>
 #include <cstdio>
 #include <fstream>
 #include <functional>
@@ -16,6 +17,7 @@
 #include "server/config.h"
 #include "server/device.h"
 #include "server/device_pipeline.h"
+#include "server/fair_executor.h"
 #include "server/key_limiter.h"
 #include "server/names.h"
 #include "server/quota.h"
@@ -368,6 +370,78 @@ TEST(ConfigTest, TenantShareOfTheHttpWorkers) {
   LocdConfig cfg3;
   EXPECT_EQ(ParseConfig(4, zero, {}, &cfg3, &msg), 2);
   EXPECT_NE(msg.find("--http-tenant-requests"), std::string::npos) << msg;
+  const char* query[] = {"locd", "--insecure-dev", "--query-threads", "6", "--query-tenant-calls", "2"};
+  LocdConfig cfg4;
+  ASSERT_EQ(ParseConfig(6, query, {}, &cfg4, &msg), -1) << msg;
+  EXPECT_EQ(cfg4.server.query_threads, 6);
+  EXPECT_EQ(cfg4.server.query_tenant_calls, 2);
+  const char* no_threads[] = {"locd", "--insecure-dev", "--query-threads", "0"};
+  LocdConfig cfg5;
+  EXPECT_EQ(ParseConfig(4, no_threads, {}, &cfg5, &msg), 2);
+  EXPECT_NE(msg.find("--query-threads"), std::string::npos) << msg;
+}
+
+// --- FairExecutor: a tenant's jobs never take more than its share of the pool --------------
+
+TEST(FairExecutorTest, AtMostPerKeyJobsOfAKeyRunAndAnotherKeyStartsMeanwhile) {
+  FairExecutor ex(4, 2);
+  std::mutex mu;
+  std::condition_variable cv;
+  bool release = false;
+  std::atomic<int> a_running{0}, a_peak{0}, a_done{0};
+  for (int i = 0; i < 8; ++i)
+    ex.Submit("tenants/a", [&] {
+      const int now = a_running.fetch_add(1) + 1;
+      int p = a_peak.load();
+      while (now > p && !a_peak.compare_exchange_weak(p, now)) {
+      }
+      std::unique_lock<std::mutex> l(mu);
+      cv.wait(l, [&] { return release; });
+      a_running.fetch_sub(1);
+      a_done.fetch_add(1);
+    });
+  // a's two running jobs block; its six others wait. b's job starts at once on a free thread.
+  for (int i = 0; i < 5000 && a_running.load() < 2; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  EXPECT_EQ(a_running.load(), 2);  // (no ASSERT: the blocked jobs must be released below)
+  std::atomic<bool> b_ran{false};
+  ex.Submit("tenants/b", [&] { b_ran.store(true); });
+  for (int i = 0; i < 5000 && !b_ran.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  EXPECT_TRUE(b_ran.load());
+  EXPECT_EQ(a_running.load(), 2);
+  {
+    std::lock_guard<std::mutex> l(mu);
+    release = true;
+  }
+  cv.notify_all();
+  ex.Stop();  // runs what is queued
+  EXPECT_EQ(a_done.load(), 8);
+  EXPECT_EQ(a_peak.load(), 2);
+}
+
+TEST(FairExecutorTest, OnePerKeyRunsAKeysJobsInOrderAndAfterStopInline) {
+  FairExecutor ex(3);
+  std::mutex mu;
+  std::vector<int> order;
+  std::atomic<int> running{0}, peak{0};
+  for (int i = 0; i < 50; ++i)
+    ex.Submit("k", [&, i] {
+      const int now = running.fetch_add(1) + 1;
+      int p = peak.load();
+      while (now > p && !peak.compare_exchange_weak(p, now)) {
+      }
+      {
+        std::lock_guard<std::mutex> l(mu);
+        order.push_back(i);
+      }
+      running.fetch_sub(1);
+    });
+  ex.Stop();
+  ASSERT_EQ(order.size(), 50u);
+  for (int i = 0; i < 50; ++i) EXPECT_EQ(order[i], i);
+  EXPECT_EQ(peak.load(), 1);
+  bool inline_ran = false;
+  ex.Submit("k", [&] { inline_ran = true; });
+  EXPECT_TRUE(inline_ran);
 }
 
 TEST(TenantUsageTest, ReservationsKeepACountThenCommitQuotaExactWithoutHoldingALock) {
