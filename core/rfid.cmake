@@ -11,6 +11,7 @@ target_sources(locd_rfid PRIVATE
   ${CMAKE_CURRENT_LIST_DIR}/filters/dead_reckoning.cc
   ${CMAKE_CURRENT_LIST_DIR}/filters/cekf.cc
   ${CMAKE_CURRENT_LIST_DIR}/filters/cekf_ht.cc
+  ${CMAKE_CURRENT_LIST_DIR}/filters/cekf_mh.cc
   ${CMAKE_CURRENT_LIST_DIR}/filters/qekf.cc
   ${CMAKE_CURRENT_LIST_DIR}/filters/pf_random.cc
   ${CMAKE_CURRENT_LIST_DIR}/filters/particle_filter.cc

@@ -15,7 +15,7 @@ failed to apply an event or produced a non-finite figure (silent divergences are
 fail only with --strict).
 
 Usage: deploy/accuracy_sweep.py [--locsim build/clients/locsim] [--runs 5] [--seed 1]
-                                [--filters qekf,cekf,cekf_ht,cekf_pass,pf:100,pf:1000] [--only 'NAME|...']
+                                [--filters qekf,cekf,cekf_ht,cekf_pass,cekf_mh,pf:100,pf:1000] [--only 'NAME|...']
 Standard library only.
 """
 import argparse
@@ -125,7 +125,7 @@ def main():
     ap.add_argument("--locsim", default="build/clients/locsim")
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--filters", default="qekf,cekf,cekf_ht,cekf_pass,pf:100,pf:1000")
+    ap.add_argument("--filters", default="qekf,cekf,cekf_ht,cekf_pass,cekf_mh,pf:100,pf:1000")
     ap.add_argument("--only", default="", help="variant names separated by '|' (default: all)")
     ap.add_argument("--silent-s", type=float, default=5.0, help="longest tolerated silent divergence, s")
     ap.add_argument("--strict", action="store_true", help="exit 1 on a silent divergence too")

@@ -4,3 +4,4 @@ locd_add_test(rfid_global_localization_test SOURCES core/rfid_global_localizatio
 locd_add_test(rfid_cekf_test SOURCES core/rfid_cekf_test.cc LIBS locd_rfid)
 locd_add_test(rfid_filters_test SOURCES core/rfid_filters_test.cc LIBS locd_rfid)
 locd_add_test(rfid_cekf_ht_test SOURCES core/rfid_cekf_ht_test.cc LIBS locd_rfid)
+locd_add_test(rfid_cekf_mh_test SOURCES core/rfid_cekf_mh_test.cc LIBS locd_rfid locd_filters)

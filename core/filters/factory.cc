@@ -2,6 +2,7 @@
 
 #include "core/filters/cekf.h"
 #include "core/filters/cekf_ht.h"
+#include "core/filters/cekf_mh.h"
 #include "core/filters/dead_reckoning.h"
 #include "core/filters/ekf_wifi.h"
 #include "core/filters/ekf_wifi_bias.h"
@@ -18,6 +19,7 @@ StatusOr<std::unique_ptr<Estimator>> MakeEstimator(const DeviceConfig& cfg, std:
   if (k == "cekf") return Cekf::Create(std::move(map), cfg);
   if (k == "cekf_ht") return CekfHt::Create(std::move(map), cfg);
   if (k == "cekf_pass") return CekfHt::CreateOncePerPass(std::move(map), cfg);
+  if (k == "cekf_mh") return CekfMh::Create(std::move(map), cfg);
   if (k == "qekf") return Qekf::Create(std::move(map), cfg);
   if (k == "pf") return ParticleFilter::Create(std::move(map), cfg);
   if (k == "ekf_wifi") return EkfWifi::Create(std::move(map), cfg);

@@ -6,7 +6,7 @@
 namespace locd {
 
 std::vector<std::string> KnownFilterKinds() {
-  return {"odometry", "cekf", "cekf_ht", "cekf_pass", "qekf", "pf", "ekf_wifi", "ekf_wifi_mh", "ekf_wifi_bias"};
+  return {"odometry", "cekf", "cekf_ht", "cekf_pass", "cekf_mh", "qekf", "pf", "ekf_wifi", "ekf_wifi_mh", "ekf_wifi_bias"};
 }
 
 bool IsKnownFilterKind(std::string_view kind) {
@@ -48,7 +48,7 @@ StatusOr<FilterSpec> ParseFilterSpec(std::string_view spec) {
     const int64_t n = integer(arg);
     LOCD_RETURN_IF_ERROR(CheckParticleCount(n).WithPrefix(what));
     out.particles = static_cast<int>(n);
-  } else if ((kind == "cekf" || kind == "cekf_ht" || kind == "cekf_pass") && arg.substr(0, kMissReads.size()) == kMissReads) {
+  } else if ((kind == "cekf" || kind == "cekf_ht" || kind == "cekf_pass" || kind == "cekf_mh") && arg.substr(0, kMissReads.size()) == kMissReads) {
     const int64_t n = integer(arg.substr(kMissReads.size()));
     if (n < 1 || n > kMaxMissReads)
       return Status::InvalidArgument(what + ": miss_reads must be an integer in [1, " + std::to_string(kMaxMissReads) +

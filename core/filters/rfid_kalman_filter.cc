@@ -1,5 +1,6 @@
 #include "core/filters/rfid_kalman_filter.h"
 
+#include <algorithm>
 #include <cmath>
 #include <utility>
 
@@ -21,6 +22,52 @@ RfidKalmanFilter::RfidKalmanFilter(std::shared_ptr<const SiteMap> map, const Dev
 }
 
 Mat2 RfidKalmanFilter::TagR(TagIndex i) const { return TagNoise(R_, map_->tag(i)); }
+
+double RfidKalmanFilter::ReadLogLikelihood(const RfidScan& z, const std::vector<TagIndex>& prev, double kappa,
+                                           std::vector<TagIndex>* near) const {
+  constexpr double kScale = 1.0 - kBankMissRate - kBankFalseRate;
+  // Probability that tag i is inside A under the prior (probit of the linearized border
+  // function along its gradient).
+  auto p_read = [&](TagIndex i) {
+    const Vec2& t = map_->tag(i).pos;
+    const Vec2 s = region_.h(x_, t);
+    const double g = region_.g(s);
+    const RowVec2 V = region_.dg_dz(s);
+    const RowVec3 G = V * region_.dh_dx(x_, t);
+    const double var = (G * P_ * G.transpose())(0, 0) + (V * TagR(i) * V.transpose())(0, 0);
+    const double p = var > 0 ? 0.5 * std::erfc(g / std::sqrt(2.0 * var)) : (g <= 0 ? 1.0 : 0.0);
+    return kBankFalseRate + kScale * p;
+  };
+  auto in = [](const std::vector<TagIndex>& v, TagIndex i) { return std::find(v.begin(), v.end(), i) != v.end(); };
+  double ll = 0;
+  // Reads: a first read (entry) counts fully, a continued read with weight kappa.
+  for (TagIndex i : z.tags) ll += (in(prev, i) ? kappa : 1.0) * std::log(p_read(i));
+  // Exits: a tag read in the previous cycle and not in this one counts fully.
+  for (TagIndex i : prev)
+    if (!ScanHas(z, i)) ll += std::log(1.0 - p_read(i));
+  // Other unread tags the prior could have read (within the reach plus 3 sigma of the position
+  // and of the heading times the reach), with weight kappa.
+  const double reach = region_.VehicleReach();
+  const double sp = std::sqrt(std::max(0.0, P_(0, 0) + P_(1, 1)));
+  const double sth = std::sqrt(std::max(0.0, P_(2, 2)));
+  near->clear();
+  map_->TagsNear(x_.head<2>(), reach + 3.0 * sp + 3.0 * std::min(sth, 1.0) * reach, near, 64);
+  for (TagIndex i : *near)
+    if (!ScanHas(z, i) && !in(prev, i)) ll += kappa * std::log(1.0 - p_read(i));
+  return ll;
+}
+
+Status RfidKalmanFilter::SetTrackingState(const Vec3& x, const Mat3& P) {
+  if (status_ != TrackStatus::kTracking) return Status::FailedPrecondition("not tracking");
+  if (!x.allFinite()) return Status::InvalidArgument("state is not finite");
+  const Mat3 Ps = 0.5 * (P + P.transpose());
+  const Status st = CheckCovariance(Ps);
+  if (!st.ok()) return Status::InvalidArgument(st.message());
+  x_ = x;
+  x_.z() = WrapAngle(x_.z());
+  P_ = Ps;
+  return Status::Ok();
+}
 
 Estimate RfidKalmanFilter::estimate() const {
   Estimate e;

@@ -27,6 +27,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "core/common/geometry.h"
 #include "core/filters/device_config.h"
@@ -51,6 +52,29 @@ class RfidKalmanFilter : public Estimator {
   // Test hook: the next state commit (motion or measurement update) fails the health check
   // as if P had a non-finite entry. Not part of state snapshots (LoadState keeps it).
   void InjectNumericalFailureForTest() { inject_failure_ = true; }
+
+  // For banks of filters (CekfMh): the pose x_ and covariance P_ (meaningful while tracking),
+  // whether the filter tracks and its innovations are consistent, and the log-likelihood of
+  // the events of a read cycle z at the prior (x_, P_), `prev` the previous cycle's tags:
+  //   sum over first reads (i in z, not in prev)       log p_i
+  //   + kappa * sum over continued reads (in both)      log p_i
+  //   + sum over exits (i in prev, not in z)            log(1 - p_i)
+  //   + kappa * sum over other unread tags near x_      log(1 - p_i),
+  //   p_i = eps_f + (1 - eps_m - eps_f) Phi(-g(z^_i) / sigma_i),
+  //   sigma_i^2 = G P G^T + V R_i V^T (G, V as in eqs. 15-16), eps_m = kBankMissRate,
+  //   eps_f = kBankFalseRate (docs/estimators.md, "Heading-hypothesis bank"). `near` is
+  //   scratch space, reused to avoid allocations.
+  static constexpr double kBankMissRate = 0.1;
+  static constexpr double kBankFalseRate = 1e-3;
+  const Vec3& state() const { return x_; }
+  const Mat3& covariance() const { return P_; }
+  bool tracking_consistently() const { return status_ == TrackStatus::kTracking && !monitor_.inconsistent(); }
+  double ReadLogLikelihood(const RfidScan& z, const std::vector<TagIndex>& prev, double kappa,
+                           std::vector<TagIndex>* near) const;
+  // Replaces x_, P_ while tracking (a bank's split or merge); everything else is kept.
+  // FAILED_PRECONDITION unless tracking, INVALID_ARGUMENT for a non-finite x or a P that fails
+  // CheckCovariance; nothing changes then.
+  Status SetTrackingState(const Vec3& x, const Mat3& P);
 
  protected:
   // `map` must have tags and `cfg` must have passed ValidateRfidSetup (the subclasses' Create

@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "core/common/byte_io.h"
+#include "core/filters/cekf_mh.h"
 #include "core/filters/factory.h"
 #include "core/filters/particle_filter.h"
 #include "core/filters/rfid_kalman_filter.h"
@@ -308,6 +309,7 @@ TEST_P(EstimatorState, DivergedEstimatorIsRestoredExactly) {
   ASSERT_EQ(ref->estimate().status, TrackStatus::kTracking) << kind;
   if (auto* k = dynamic_cast<RfidKalmanFilter*>(ref.get())) k->InjectNumericalFailureForTest();
   if (auto* p = dynamic_cast<ParticleFilter*>(ref.get())) p->InjectNumericalFailureForTest();
+  if (auto* b = dynamic_cast<CekfMh*>(ref.get())) b->InjectNumericalFailureForTest();
   size_t from = half;
   if (IsWifi(kind)) {
     // Between two events: an IMU increment that overflows the covariance.

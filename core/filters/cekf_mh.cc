@@ -1,0 +1,351 @@
+#include "core/filters/cekf_mh.h"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "core/common/byte_io.h"
+#include "core/filters/rfid_common.h"
+#include "core/filters/state_io.h"
+#include "core/models/detection_region.h"
+
+namespace locd {
+namespace {
+
+std::unique_ptr<CekfHt> CloneComponent(const CekfHt& f) {
+  return std::unique_ptr<CekfHt>(static_cast<CekfHt*>(f.Clone().release()));
+}
+
+struct Moments {
+  Vec3 x = Vec3::Zero();
+  Mat3 P = Mat3::Zero();
+  double heading_spread = 0;  // circular std of the component means, rad
+};
+
+// Mixture moments: circular mean for theta, then mean and covariance with every component's
+// theta expressed around it (sum_j w_j (P_j + (x_j - x)(x_j - x)^T)).
+Moments Mix(const std::vector<const CekfHt*>& fs, const std::vector<double>& w) {
+  double C = 0, S = 0;
+  for (size_t j = 0; j < fs.size(); ++j) {
+    C += w[j] * std::cos(fs[j]->state().z());
+    S += w[j] * std::sin(fs[j]->state().z());
+  }
+  const double theta_bar = std::atan2(S, C);
+  const double Rbar = std::min(1.0, std::hypot(C, S));
+  Moments m;
+  m.heading_spread = Rbar > 0 ? std::sqrt(std::max(0.0, -2.0 * std::log(Rbar))) : INFINITY;
+  Vec3 xs[CekfMh::kHypotheses];
+  for (size_t j = 0; j < fs.size(); ++j) {
+    xs[j] = fs[j]->state();
+    xs[j].z() = theta_bar + WrapAngle(xs[j].z() - theta_bar);
+    m.x += w[j] * xs[j];
+  }
+  for (size_t j = 0; j < fs.size(); ++j) {
+    const Vec3 d = xs[j] - m.x;
+    m.P += w[j] * (fs[j]->covariance() + d * d.transpose());
+  }
+  m.P = (0.5 * (m.P + m.P.transpose())).eval();
+  m.x.z() = WrapAngle(m.x.z());
+  return m;
+}
+
+}  // namespace
+
+StatusOr<std::unique_ptr<Estimator>> CekfMh::Create(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg) {
+  LOCD_ASSIGN_OR_RETURN(std::unique_ptr<Estimator> e, CekfHt::CreateOncePerPass(map, cfg));
+  LOCD_ASSIGN_OR_RETURN(const DetectionRegion region, DetectionRegion::Create(cfg.reader));
+  const size_t num_tags = map->tags().size();
+  std::unique_ptr<CekfHt> f(static_cast<CekfHt*>(e.release()));
+  const double lever = std::hypot(region.antenna().x, region.antenna().y);
+  return std::unique_ptr<Estimator>(new CekfMh(std::move(f), 2.0 * region.BoundingRadius(), lever, num_tags));
+}
+
+CekfMh::CekfMh(std::unique_ptr<CekfHt> first, double diameter, double lever, size_t num_tags)
+    : diameter_(diameter), lever_(lever), num_tags_(num_tags) {
+  comps_.reserve(kHypotheses);
+  comps_.push_back({std::move(first), 0.0});
+}
+
+CekfMh::CekfMh(const CekfMh& o)
+    : Estimator(o), diameter_(o.diameter_), lever_(o.lever_), num_tags_(o.num_tags_), travel_(o.travel_), prev_tags_(o.prev_tags_) {
+  comps_.reserve(kHypotheses);
+  for (const Component& c : o.comps_) comps_.push_back({CloneComponent(*c.f), c.logw});
+}
+
+std::unique_ptr<Estimator> CekfMh::Clone() const { return std::unique_ptr<Estimator>(new CekfMh(*this)); }
+
+size_t CekfMh::MemoryBytes() const {
+  size_t b = sizeof(*this) + comps_.capacity() * sizeof(Component) + (near_.capacity() + prev_tags_.capacity()) * sizeof(TagIndex);
+  for (const Component& c : comps_) b += c.f->MemoryBytes();
+  return b;
+}
+
+std::vector<double> CekfMh::weights() const {
+  double mx = -INFINITY;
+  for (const Component& c : comps_) mx = std::max(mx, c.logw);
+  std::vector<double> w;
+  double sum = 0;
+  for (const Component& c : comps_) {
+    w.push_back(std::exp(c.logw - mx));
+    sum += w.back();
+  }
+  for (double& v : w) v /= sum;
+  return w;
+}
+
+std::vector<Vec3> CekfMh::means() const {
+  std::vector<Vec3> v;
+  for (const Component& c : comps_) v.push_back(c.f->state());
+  return v;
+}
+
+std::vector<Mat3> CekfMh::covariances() const {
+  std::vector<Mat3> v;
+  for (const Component& c : comps_) v.push_back(c.f->covariance());
+  return v;
+}
+
+void CekfMh::InjectNumericalFailureForTest() {
+  for (Component& c : comps_) c.f->InjectNumericalFailureForTest();
+}
+
+void CekfMh::Normalize() {
+  double mx = -INFINITY;
+  for (const Component& c : comps_) mx = std::max(mx, c.logw);
+  for (Component& c : comps_) c.logw -= mx;
+}
+
+// ---------------------------------------------------------------------------------------
+// Split, prune, merge (docs/estimators.md, "Heading-hypothesis bank (cekf_mh)").
+
+void CekfMh::MaybeSplit() {
+  if (comps_.size() != 1) return;
+  const CekfHt& f = *comps_[0].f;
+  if (!f.tracking_consistently()) return;
+  const Mat3 P = f.covariance();
+  const double var = P(2, 2);
+  if (!(var > kMinSplitStd * kMinSplitStd)) return;
+  const double sigma = std::sqrt(var);
+  const double delta = 2.0 * sigma / kSide;  // lattice covers +-2 sigma
+  const double sigma_c = 0.5 * delta;
+  const double var_c = sigma_c * sigma_c;
+  const double var_lattice = var - var_c;
+  const Vec3 x = f.state();
+  // Conditioning on theta: x | theta = x + k (theta - theta^), P | theta = P - s s^T / var,
+  // k = s / var; a component with heading std sigma_c: P_c = P|theta + var_c k k^T.
+  const Vec3 s = P.col(2);
+  const Vec3 k = s / var;
+  Mat3 Pc = P - s * s.transpose() / var + var_c * (k * k.transpose());
+  Pc = (0.5 * (Pc + Pc.transpose())).eval();
+  std::vector<Component> split;
+  split.reserve(kHypotheses);
+  for (int j = -kSide; j <= kSide; ++j) {
+    const double d = j * delta;
+    Vec3 xj = x + k * d;
+    xj.z() = WrapAngle(x.z() + d);
+    std::unique_ptr<CekfHt> c = CloneComponent(f);
+    if (!c->SetTrackingState(xj, Pc).ok()) return;  // keep the single filter
+    split.push_back({std::move(c), -0.5 * d * d / var_lattice});
+  }
+  comps_ = std::move(split);
+  Normalize();
+}
+
+void CekfMh::PruneAndMerge() {
+  if (comps_.size() <= 1) return;
+  Normalize();
+  const std::vector<double> w = weights();
+  std::vector<Component> kept;
+  std::vector<double> kw;
+  kept.reserve(kHypotheses);
+  for (size_t j = 0; j < comps_.size(); ++j)
+    if (w[j] >= kPruneWeight) {
+      kept.push_back(std::move(comps_[j]));
+      kw.push_back(w[j]);
+    }
+  comps_ = std::move(kept);
+  double sum = 0;
+  for (double v : kw) sum += v;
+  for (double& v : kw) v /= sum;
+  const size_t best = std::max_element(kw.begin(), kw.end()) - kw.begin();
+  auto keep_best = [&] {
+    Component c = std::move(comps_[best]);
+    comps_.clear();
+    comps_.push_back(std::move(c));
+    comps_[0].logw = 0;
+  };
+  if (comps_.size() == 1 || kw[best] > kCollapseWeight) return keep_best();
+  std::vector<const CekfHt*> fs;
+  for (const Component& c : comps_) fs.push_back(c.f.get());
+  const Moments m = Mix(fs, kw);
+  if (m.heading_spread < kMergeStd && comps_[best].f->SetTrackingState(m.x, m.P).ok()) keep_best();
+}
+
+// ---------------------------------------------------------------------------------------
+// Events
+
+Status CekfMh::ApplyToAll(const ResolvedEvent& e, const RfidScan* z) {
+  const size_t n = comps_.size();
+  double dll[kHypotheses] = {};
+  bool failed[kHypotheses] = {};
+  bool was_tracking[kHypotheses] = {};
+  Status internal;
+  const double kappa = std::min(1.0, travel_ / diameter_);
+  for (size_t j = 0; j < n; ++j) {
+    CekfHt& f = *comps_[j].f;
+    was_tracking[j] = f.tracking_consistently();
+    // Predictive likelihood at the prior; computed before Apply, used only if Apply succeeds.
+    const double ll = (z && n > 1 && was_tracking[j]) ? f.ReadLogLikelihood(*z, prev_tags_, kappa, &near_) : 0.0;
+    Status st = f.Apply(e);
+    if (!st.ok()) {
+      // Input errors do not depend on the state: the first component reports them before any
+      // other is touched.
+      if (j == 0 && st.code() != StatusCode::kInternal) return st;
+      failed[j] = true;
+      if (internal.ok()) internal = st;
+      continue;
+    }
+    dll[j] = ll;
+  }
+  if (z) {
+    travel_ = 0;
+    prev_tags_.assign(z->tags.begin(), z->tags.end());
+  }
+  size_t alive = 0, consistent = 0;
+  for (size_t j = 0; j < n; ++j) {
+    alive += failed[j] ? 0 : 1;
+    consistent += !failed[j] && comps_[j].f->tracking_consistently() ? 1 : 0;
+  }
+  if (alive == 0) {
+    // Every hypothesis failed (each kept its state and is diverged): keep the most likely one,
+    // which re-runs global localization like cekf_pass.
+    size_t best = 0;
+    for (size_t j = 1; j < n; ++j)
+      if (comps_[j].logw > comps_[best].logw) best = j;
+    Component c = std::move(comps_[best]);
+    comps_.clear();
+    comps_.push_back(std::move(c));
+    comps_[0].logw = 0;
+    return internal;
+  }
+  const bool single_started = n == 1 && !was_tracking[0] && consistent == 1;
+  std::vector<Component> next;
+  next.reserve(kHypotheses);
+  size_t best_alive = n;
+  for (size_t j = 0; j < n; ++j) {
+    if (failed[j]) continue;
+    if (best_alive == n || comps_[j].logw + dll[j] > comps_[best_alive].logw + dll[best_alive]) best_alive = j;
+  }
+  for (size_t j = 0; j < n; ++j) {
+    if (failed[j]) continue;
+    // While another hypothesis tracks consistently, one that does not is dropped; if none does,
+    // the most likely is kept (it re-initializes from the next two-tag fix).
+    const bool ok = comps_[j].f->tracking_consistently();
+    if (consistent > 0 ? !ok : j != best_alive) continue;
+    comps_[j].logw += dll[j];
+    next.push_back(std::move(comps_[j]));
+  }
+  comps_ = std::move(next);
+  PruneAndMerge();
+  if (single_started) MaybeSplit();
+  return Status::Ok();
+}
+
+Status CekfMh::Predict(double t, const OdometryIncrement& u) {
+  const double travel = travel_ + std::hypot(u.dx, u.dy) + std::fabs(u.dtheta) * lever_;
+  Status st = ApplyToAll({t, u}, nullptr);
+  // Input errors left everything unchanged; otherwise the motion happened.
+  if (st.ok() || st.code() == StatusCode::kInternal) travel_ = travel;
+  return st;
+}
+
+Status CekfMh::Correct(double t, const RfidScan& z) {
+  // Validated here too: the likelihoods are evaluated before the first component sees z.
+  LOCD_RETURN_IF_ERROR(ValidateScan(z, num_tags_));
+  return ApplyToAll({t, z}, &z);
+}
+
+Status CekfMh::DoSetPose(double t, const Vec3& pose, const Mat3& cov) {
+  std::unique_ptr<CekfHt> f = CloneComponent(*comps_[0].f);
+  LOCD_RETURN_IF_ERROR(f->SetPose(t, pose, cov));
+  comps_.clear();
+  comps_.push_back({std::move(f), 0.0});
+  MaybeSplit();
+  return Status::Ok();
+}
+
+void CekfMh::DoReset() {
+  comps_.resize(1);
+  comps_[0].f->Reset();
+  comps_[0].logw = 0;
+  travel_ = 0;
+  prev_tags_.clear();
+}
+
+// ---------------------------------------------------------------------------------------
+// Snapshots. Record: travel (f64), previous read cycle's tags (u32 count + u32 each), u32 n (1..kHypotheses), then per hypothesis its log
+// weight (f64) and its cekf_pass state record (str, Estimator::SaveState).
+
+void CekfMh::DoSaveState(ByteWriter& w) const {
+  w.F64(travel_);
+  WriteIndices(w, prev_tags_);
+  w.U32(static_cast<uint32_t>(comps_.size()));
+  std::string rec;
+  for (const Component& c : comps_) {
+    w.F64(c.logw);
+    rec.clear();
+    c.f->SaveState(&rec);
+    w.Str(rec);
+  }
+}
+
+Status CekfMh::DoLoadState(ByteReader& r) {
+  double travel = 0;
+  if (!ReadFinite(r, &travel, "travel")) return r.status();
+  if (travel < 0) return Status::InvalidArgument("travel: negative");
+  std::vector<TagIndex> prev;
+  if (!ReadIndices(r, num_tags_, &prev, "previous tags")) return r.status();
+  uint32_t n = 0;
+  if (!r.Count(&n, kHypotheses, 12, "hypotheses")) return r.status();
+  if (n == 0) return Status::InvalidArgument("hypotheses: none");
+  std::vector<Component> comps;
+  comps.reserve(kHypotheses);
+  std::string rec;
+  for (uint32_t j = 0; j < n; ++j) {
+    double logw = 0;
+    if (!ReadFinite(r, &logw, "hypothesis " + std::to_string(j) + " log weight") || !r.Str(&rec)) return r.status();
+    std::unique_ptr<CekfHt> f = CloneComponent(*comps_[0].f);  // same configuration
+    LOCD_RETURN_IF_ERROR(f->LoadState(rec).WithPrefix("hypothesis " + std::to_string(j)));
+    comps.push_back({std::move(f), logw});
+  }
+  comps_ = std::move(comps);
+  travel_ = travel;
+  prev_tags_ = std::move(prev);
+  return Status::Ok();
+}
+
+Status CekfMh::AdoptState(Estimator& loaded) {
+  LOCD_RETURN_IF_ERROR(CheckAdoptable(typeid(CekfMh), loaded));
+  *this = std::move(static_cast<CekfMh&>(loaded));
+  return Status::Ok();
+}
+
+// ---------------------------------------------------------------------------------------
+// Output
+
+Estimate CekfMh::estimate() const {
+  if (comps_.size() == 1) return comps_[0].f->estimate();
+  const std::vector<double> w = weights();
+  std::vector<const CekfHt*> fs;
+  for (const Component& c : comps_) fs.push_back(c.f.get());
+  const Moments m = Mix(fs, w);
+  Estimate e = comps_[0].f->estimate();  // time
+  e.pose = m.x;
+  e.cov = m.P;
+  e.status = TrackStatus::kTracking;
+  e.reason = std::to_string(comps_.size()) + " heading hypotheses (best weight " +
+             std::to_string(*std::max_element(w.begin(), w.end())) + ")";
+  return e;
+}
+
+}  // namespace locd
