@@ -144,7 +144,7 @@ void CekfMh::MaybeSplit() {
     Vec3 xj = x + k * d;
     xj.z() = WrapAngle(x.z() + d);
     std::unique_ptr<CekfHt> c = CloneComponent(f);
-    if (!c->SetTrackingState(xj, Pc).ok()) return;  // keep the single filter
+    if (!c->ReplaceState(xj, Pc).ok()) return;  // keep the single filter
     split.push_back({std::move(c), -0.5 * d * d / var_lattice});
   }
   comps_ = std::move(split);
@@ -178,7 +178,7 @@ void CekfMh::PruneAndMerge() {
   std::vector<const CekfHt*> fs;
   for (const Component& c : comps_) fs.push_back(c.f.get());
   const Moments m = Mix(fs, kw);
-  if (m.heading_spread < kMergeStd && comps_[best].f->SetTrackingState(m.x, m.P).ok()) keep_best();
+  if (m.heading_spread < kMergeStd && comps_[best].f->ReplaceState(m.x, m.P).ok()) keep_best();
 }
 
 // ---------------------------------------------------------------------------------------
@@ -218,10 +218,17 @@ Status CekfMh::ApplyToAll(const ResolvedEvent& e, const RfidScan* z) {
   }
   if (alive == 0) {
     // Every hypothesis failed (each kept its state and is diverged): keep the most likely one,
-    // which re-runs global localization like cekf_pass.
+    // which re-runs global localization like cekf_pass, holding the mixture's moments (the
+    // bank's last estimate, so that the reported pose does not change).
     size_t best = 0;
     for (size_t j = 1; j < n; ++j)
       if (comps_[j].logw > comps_[best].logw) best = j;
+    if (n > 1) {
+      std::vector<const CekfHt*> fs;
+      for (const Component& c : comps_) fs.push_back(c.f.get());
+      const Moments m = Mix(fs, weights());
+      (void)comps_[best].f->ReplaceState(m.x, m.P);  // on failure: the component's own state
+    }
     Component c = std::move(comps_[best]);
     comps_.clear();
     comps_.push_back(std::move(c));

@@ -57,8 +57,8 @@ double RfidKalmanFilter::ReadLogLikelihood(const RfidScan& z, const std::vector<
   return ll;
 }
 
-Status RfidKalmanFilter::SetTrackingState(const Vec3& x, const Mat3& P) {
-  if (status_ != TrackStatus::kTracking) return Status::FailedPrecondition("not tracking");
+Status RfidKalmanFilter::ReplaceState(const Vec3& x, const Mat3& P) {
+  if (status_ == TrackStatus::kInitializing) return Status::FailedPrecondition("initializing");
   if (!x.allFinite()) return Status::InvalidArgument("state is not finite");
   const Mat3 Ps = 0.5 * (P + P.transpose());
   const Status st = CheckCovariance(Ps);

@@ -71,10 +71,11 @@ class RfidKalmanFilter : public Estimator {
   bool tracking_consistently() const { return status_ == TrackStatus::kTracking && !monitor_.inconsistent(); }
   double ReadLogLikelihood(const RfidScan& z, const std::vector<TagIndex>& prev, double kappa,
                            std::vector<TagIndex>* near) const;
-  // Replaces x_, P_ while tracking (a bank's split or merge); everything else is kept.
-  // FAILED_PRECONDITION unless tracking, INVALID_ARGUMENT for a non-finite x or a P that fails
+  // Replaces x_, P_ while tracking or diverged (a bank's split, merge, or its collapse after a
+  // numerical failure of every hypothesis); everything else is kept.
+  // FAILED_PRECONDITION while initializing, INVALID_ARGUMENT for a non-finite x or a P that fails
   // CheckCovariance; nothing changes then.
-  Status SetTrackingState(const Vec3& x, const Mat3& P);
+  Status ReplaceState(const Vec3& x, const Mat3& P);
 
  protected:
   // `map` must have tags and `cfg` must have passed ValidateRfidSetup (the subclasses' Create

@@ -12,6 +12,7 @@
 
 #include "core/filters/cekf.h"
 #include "core/filters/cekf_ht.h"
+#include "core/filters/cekf_mh.h"
 #include "core/filters/dead_reckoning.h"
 #include "core/filters/particle_filter.h"
 #include "core/filters/qekf.h"
@@ -33,6 +34,7 @@ std::vector<Kind> Kinds() {
           {"cekf", [](auto m, const auto& c) { return Cekf::Create(std::move(m), c); }},
           {"cekf_ht", [](auto m, const auto& c) { return CekfHt::Create(std::move(m), c); }},
           {"cekf_pass", CekfHt::CreateOncePerPass},
+          {"cekf_mh", CekfMh::Create},
           {"qekf", Qekf::Create},
           {"pf", ParticleFilter::Create}};
 }
@@ -161,6 +163,7 @@ TEST_P(RfidFilters, InjectedNumericalFailureDivergesKeepsStateAndRelocalizes) {
   const Estimate before = e->estimate();
   if (auto* k = dynamic_cast<RfidKalmanFilter*>(e.get())) k->InjectNumericalFailureForTest();
   if (auto* p = dynamic_cast<ParticleFilter*>(e.get())) p->InjectNumericalFailureForTest();
+  if (auto* b = dynamic_cast<CekfMh*>(e.get())) b->InjectNumericalFailureForTest();
   const Status st = e->Apply(testing::Odo(before.t + 0.003, 0.0003, 0, 0));
   EXPECT_EQ(st.code(), StatusCode::kInternal) << st.ToString();
   const Estimate after = e->estimate();
