@@ -69,6 +69,8 @@ class CekfMh final : public Estimator {
   // The components' poses and covariances, in component order (tests).
   std::vector<Vec3> means() const;
   std::vector<Mat3> covariances() const;
+  // The innovation monitor of the first hypothesis (of the only one when collapsed).
+  const InnovationMonitor& monitor() const { return comps_[0].f->monitor(); }
   // Test hook: the next state commit of every component fails (RfidKalmanFilter's hook).
   void InjectNumericalFailureForTest();
 

@@ -271,8 +271,9 @@ TEST_P(RfidFilters, DivergenceIsDetectedFromTheInnovationsAndRecovered) {
   const Estimate end = e->estimate();
   const double err = (end.pose.head<2>() - sim_.truth.head<2>()).norm();
   const double head_err = std::fabs(WrapAngle(end.pose.z() - sim_.truth.z()));
-  const InnovationMonitor& mon = k.name == std::string("pf") ? dynamic_cast<ParticleFilter*>(e.get())->monitor()
-                                                              : dynamic_cast<RfidKalmanFilter*>(e.get())->monitor();
+  const InnovationMonitor& mon = k.name == std::string("pf")        ? dynamic_cast<ParticleFilter*>(e.get())->monitor()
+                                 : k.name == std::string("cekf_mh") ? dynamic_cast<CekfMh*>(e.get())->monitor()
+                                                                    : dynamic_cast<RfidKalmanFilter*>(e.get())->monitor();
   const int64_t recoveries = mon.recoveries();
   if (k.name == std::string("odometry")) {  // reports, never re-localizes
     EXPECT_TRUE(reported);
