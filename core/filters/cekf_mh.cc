@@ -57,17 +57,23 @@ StatusOr<std::unique_ptr<Estimator>> CekfMh::Create(std::shared_ptr<const SiteMa
   const size_t num_tags = map->tags().size();
   std::unique_ptr<CekfHt> f(static_cast<CekfHt*>(e.release()));
   const double lever = std::hypot(region.antenna().x, region.antenna().y);
-  return std::unique_ptr<Estimator>(new CekfMh(std::move(f), 2.0 * region.BoundingRadius(), lever, num_tags));
+  return std::unique_ptr<Estimator>(
+      new CekfMh(std::move(f), 2.0 * region.BoundingRadius(), lever, num_tags, region.BoundingRadius() / kResplitDistance));
 }
 
-CekfMh::CekfMh(std::unique_ptr<CekfHt> first, double diameter, double lever, size_t num_tags)
-    : diameter_(diameter), lever_(lever), num_tags_(num_tags) {
+CekfMh::CekfMh(std::unique_ptr<CekfHt> first, double diameter, double lever, size_t num_tags, double resplit_std)
+    : diameter_(diameter), lever_(lever), num_tags_(num_tags), resplit_std_(resplit_std) {
   comps_.reserve(kHypotheses);
   comps_.push_back({std::move(first), 0.0});
 }
 
 CekfMh::CekfMh(const CekfMh& o)
-    : Estimator(o), diameter_(o.diameter_), lever_(o.lever_), num_tags_(o.num_tags_), travel_(o.travel_), prev_tags_(o.prev_tags_) {
+    : Estimator(o),
+      diameter_(o.diameter_),
+      lever_(o.lever_),
+      num_tags_(o.num_tags_),
+      resplit_std_(o.resplit_std_),
+      travel_(o.travel_), prev_tags_(o.prev_tags_) {
   comps_.reserve(kHypotheses);
   for (const Component& c : o.comps_) comps_.push_back({CloneComponent(*c.f), c.logw});
 }
@@ -254,7 +260,11 @@ Status CekfMh::ApplyToAll(const ResolvedEvent& e, const RfidScan* z) {
   }
   comps_ = std::move(next);
   PruneAndMerge();
-  if (single_started) MaybeSplit();
+  // Split after a (re)initialization, or when the single filter's heading std has grown
+  // beyond resplit_std_ (real odometry on turns).
+  if (single_started || (comps_.size() == 1 && comps_[0].f->tracking_consistently() &&
+                         comps_[0].f->covariance()(2, 2) > resplit_std_ * resplit_std_))
+    MaybeSplit();
   return Status::Ok();
 }
 

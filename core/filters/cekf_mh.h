@@ -9,7 +9,8 @@
 // the next tag column; one Gaussian must sit between the two and learns the sign slowly.
 //
 // * Split: when the single filter starts tracking (initial localization, a re-initialization
-//   after a divergence, SetPose) with sigma_theta > kMinSplitStd, it is replaced by
+//   after a divergence, SetPose) with sigma_theta > kMinSplitStd, or when a single tracking
+//   filter's sigma_theta has grown beyond r / kResplitDistance, it is replaced by
 //   N = 2M+1 = kHypotheses copies at theta^ + j*Delta, j = -M..M, Delta = 2 sigma_theta / M
 //   (the bank covers +-2 sigma_theta), each with heading std sigma_c = Delta / 2 and the rest
 //   of the pose conditioned on its heading; prior weights N(j*Delta; 0, sigma_theta^2 -
@@ -53,6 +54,10 @@ class CekfMh final : public Estimator {
   static constexpr double kMergeStd = 0.017453292519943295;    // 1 deg in rad
   static constexpr double kPruneWeight = 1e-3;
   static constexpr double kCollapseWeight = 0.99;
+  // A single tracking filter splits again when its heading std exceeds r / kResplitDistance
+  // (r = DetectionRegion::BoundingRadius()): its lateral uncertainty one kResplitDistance ahead
+  // is then larger than the detection region.
+  static constexpr double kResplitDistance = 1.0;  // m
 
   // As CekfHt::CreateOncePerPass (same errors).
   static StatusOr<std::unique_ptr<Estimator>> Create(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg);
@@ -89,7 +94,7 @@ class CekfMh final : public Estimator {
     double logw = 0;  // log weight (unnormalized; the best is 0 after Normalize)
   };
 
-  CekfMh(std::unique_ptr<CekfHt> first, double diameter, double lever, size_t num_tags);
+  CekfMh(std::unique_ptr<CekfHt> first, double diameter, double lever, size_t num_tags, double resplit_std);
   CekfMh(const CekfMh& o);
   CekfMh& operator=(CekfMh&&) = default;
 
@@ -104,6 +109,7 @@ class CekfMh final : public Estimator {
   double diameter_ = 0.2;  // 2 x DetectionRegion::BoundingRadius()
   double lever_ = 0;       // |antenna offset| from the vehicle origin
   size_t num_tags_ = 0;
+  double resplit_std_ = 0.1;  // BoundingRadius() / kResplitDistance (rad)
 
   // State.
   std::vector<Component> comps_;
