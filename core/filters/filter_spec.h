@@ -9,7 +9,7 @@
 //     gate FilterConfig::wifi_gate_chi2, X >= 0, 0 = off), separated by ':', e.g.
 //     "ekf_wifi_bias:unconstrained:gate=9"; "ekf_wifi_bias" also takes "radio_map"
 //     (FilterConfig::wifi_use_radio_map);
-//   - for "cekf" and "cekf_ht": "miss_reads=N", N a decimal integer in [1, kMaxMissReads]
+//   - for "cekf", "cekf_ht", "cekf_pass" and "cekf_mh": "miss_reads=N", N a decimal integer in [1, kMaxMissReads]
 //     (FilterConfig::miss_reads);
 // no other kind takes an option. Case-sensitive, no white space.
 //
