@@ -8,6 +8,7 @@
 // The filter is globally localized before timing starts.
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <string>
@@ -85,6 +86,33 @@ void BM_Step(benchmark::State& state, const std::string& spec) {
   SetLabel(state, *e);
 }
 
+// The same step from the moment tracking starts, restarted from that moment every 500 steps
+// (1.5 s of driving): for cekf_mh, the cost while its heading hypotheses are alive (they live
+// several seconds after a two-tag fix). `bytes` is the largest MemoryBytes() seen.
+void BM_StepAfterFix(benchmark::State& state, const std::string& spec) {
+  Drive d0;
+  auto e0 = Tracking(spec, &d0);
+  if (!e0) return state.SkipWithError(("cannot initialize " + spec).c_str());
+  auto d = std::make_unique<Drive>(d0);
+  std::unique_ptr<Estimator> e = e0->Clone();
+  size_t bytes = e->MemoryBytes();
+  int k = 0;
+  for (auto _ : state) {
+    if (++k == 500) {
+      state.PauseTiming();
+      bytes = std::max(bytes, e->MemoryBytes());
+      k = 0;
+      d = std::make_unique<Drive>(d0);
+      e = e0->Clone();
+      state.ResumeTiming();
+    }
+    const OdometryIncrement u = d->Step();
+    benchmark::DoNotOptimize(e->Apply({d->t, u}));
+    benchmark::DoNotOptimize(e->Apply({d->t, d->Scan()}));
+  }
+  state.counters["bytes"] = static_cast<double>(std::max(bytes, e->MemoryBytes()));
+}
+
 void BM_Motion(benchmark::State& state, const std::string& spec) {
   Drive d;
   auto e = Tracking(spec, &d);
@@ -137,6 +165,7 @@ int Register() {
       specs.push_back(k);  // improved variants
   for (const std::string& s : specs) {
     benchmark::RegisterBenchmark(("step/" + s).c_str(), BM_Step, s)->Unit(benchmark::kMicrosecond);
+    benchmark::RegisterBenchmark(("step_after_fix/" + s).c_str(), BM_StepAfterFix, s)->Unit(benchmark::kMicrosecond);
     benchmark::RegisterBenchmark(("motion/" + s).c_str(), BM_Motion, s)->Unit(benchmark::kMicrosecond);
     benchmark::RegisterBenchmark(("measure_tag/" + s).c_str(), BM_MeasurementWithTag, s)
         ->Unit(benchmark::kMicrosecond);
