@@ -16,10 +16,11 @@
 //   of the pose conditioned on its heading; prior weights N(j*Delta; 0, sigma_theta^2 -
 //   sigma_c^2) (so that lattice spread + sigma_c^2 ~ sigma_theta^2).
 // * Every component runs the unmodified cekf_pass. Weights are multiplied by each component's
-//   predictive likelihood of a read cycle (RfidKalmanFilter::ReadLogLikelihood: read tags
-//   inside A, unread tags near the estimate outside it), tempered by kappa = antenna travel
-//   since the previous read cycle / the region's diameter (capped at 1): the reads of one pass
-//   are the same information repeated every cycle, so a pass counts about once.
+//   likelihood of a read cycle at its prior (RfidKalmanFilter::ReadLogLikelihood: read tags
+//   inside A, unread tags near the estimate outside it): first reads and exits count fully,
+//   reads and non-reads that repeat the previous cycle are tempered by kappa = antenna travel
+//   since the previous read cycle / the region's diameter (capped at 1), since the reads of one
+//   pass are the same information repeated every cycle (a pass counts about once).
 // * Prune below kPruneWeight; a component that is no longer tracking consistently (its
 //   innovation monitor found it inconsistent) is dropped while another one tracks; collapse to
 //   the best when its weight exceeds kCollapseWeight, or to the moment-matched mixture when
