@@ -12,6 +12,7 @@
 
 #include "core/filters/cekf.h"
 #include "core/filters/cekf_ht.h"
+#include "core/filters/cekf_mh.h"
 #include "core/filters/dead_reckoning.h"
 #include "core/filters/particle_filter.h"
 #include "core/filters/qekf.h"
@@ -33,6 +34,7 @@ std::vector<Kind> Kinds() {
           {"cekf", [](auto m, const auto& c) { return Cekf::Create(std::move(m), c); }},
           {"cekf_ht", [](auto m, const auto& c) { return CekfHt::Create(std::move(m), c); }},
           {"cekf_pass", CekfHt::CreateOncePerPass},
+          {"cekf_mh", CekfMh::Create},
           {"qekf", Qekf::Create},
           {"pf", ParticleFilter::Create}};
 }
@@ -161,6 +163,7 @@ TEST_P(RfidFilters, InjectedNumericalFailureDivergesKeepsStateAndRelocalizes) {
   const Estimate before = e->estimate();
   if (auto* k = dynamic_cast<RfidKalmanFilter*>(e.get())) k->InjectNumericalFailureForTest();
   if (auto* p = dynamic_cast<ParticleFilter*>(e.get())) p->InjectNumericalFailureForTest();
+  if (auto* b = dynamic_cast<CekfMh*>(e.get())) b->InjectNumericalFailureForTest();
   const Status st = e->Apply(testing::Odo(before.t + 0.003, 0.0003, 0, 0));
   EXPECT_EQ(st.code(), StatusCode::kInternal) << st.ToString();
   const Estimate after = e->estimate();
@@ -268,8 +271,9 @@ TEST_P(RfidFilters, DivergenceIsDetectedFromTheInnovationsAndRecovered) {
   const Estimate end = e->estimate();
   const double err = (end.pose.head<2>() - sim_.truth.head<2>()).norm();
   const double head_err = std::fabs(WrapAngle(end.pose.z() - sim_.truth.z()));
-  const InnovationMonitor& mon = k.name == std::string("pf") ? dynamic_cast<ParticleFilter*>(e.get())->monitor()
-                                                              : dynamic_cast<RfidKalmanFilter*>(e.get())->monitor();
+  const InnovationMonitor& mon = k.name == std::string("pf")        ? dynamic_cast<ParticleFilter*>(e.get())->monitor()
+                                 : k.name == std::string("cekf_mh") ? dynamic_cast<CekfMh*>(e.get())->monitor()
+                                                                    : dynamic_cast<RfidKalmanFilter*>(e.get())->monitor();
   const int64_t recoveries = mon.recoveries();
   if (k.name == std::string("odometry")) {  // reports, never re-localizes
     EXPECT_TRUE(reported);
