@@ -25,6 +25,8 @@ cmake -S . -B "$dir" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DLOCD_BUILD_BENCHMARKS=O
 # detect_leaks: leaks at process exit fail the test; abort_on_error gives a core-style exit code.
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1:strict_string_checks=1:detect_stack_use_after_return=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
+# Leaks in third-party libraries at exit, each explained in the file (none of locd's own).
+export LSAN_OPTIONS=${LSAN_OPTIONS:-suppressions=$PWD/tests/lsan.supp:print_suppressions=0}
 if [ -n "${LOCD_ASAN_TARGETS:-}" ]; then
   read -ra targets <<<"$LOCD_ASAN_TARGETS"
   "${nice_cmd[@]}" cmake --build "$dir" -j"$jobs" --target "${targets[@]}"
