@@ -387,7 +387,8 @@ class HttpApi {
     }
     HttpResponse resp;
     std::shared_ptr<TenantUsage> usage;  // a tenant's reads are metered (max_query_cpu_ms_per_s), not its streams
-    if (auto u = env_.catalog->Usage(p.tenant); !p.global && !stream && u.ok()) usage = *u;
+    if (!p.global && !stream)
+      if (auto u = env_.catalog->Usage(p.tenant); u.ok()) usage = *u;
     if (Status admitted = MeteredRead(usage.get(), [&] { resp = Route(req, caller); }); !admitted.ok()) {
       resp = JsonError(admitted);
       resp.headers.emplace_back("Retry-After", "1");

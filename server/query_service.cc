@@ -207,7 +207,8 @@ class QueryService final : public RawService<v1::Query::CallbackService> {
     }                                                                                                    \
     const std::string key = caller.principal->global ? std::string() : caller.principal->tenant;         \
     std::shared_ptr<TenantUsage> usage;                                                                  \
-    if (auto u = env_.catalog->Usage(key); !key.empty() && u.ok()) usage = *u;                          \
+    if (!key.empty())                                                                                    \
+      if (auto u = env_.catalog->Usage(key); u.ok()) usage = *u;                                         \
     env_.query_executor->Submit(key, [this, c, caller = std::move(caller), usage] {                      \
       Status admitted =                                                                                  \
           MeteredRead(usage.get(), [&] { c->Done(reads::Method(env_, caller, c->req, &c->resp)); });     \
