@@ -15,4 +15,13 @@ if(LOCD_BUILD_SERVER)
   # build/clients/python).
   target_compile_definitions(http_bench PRIVATE LOCD_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                                 LOCD_PYTHONPATH="${PROJECT_BINARY_DIR}/clients/python")
+  # A short run of every section in CI, so the bench cannot rot unnoticed (it crashed once on
+  # an ABI mismatch nobody saw); the figures in docs come from deploy/bench-http.sh.
+  add_test(NAME http_bench_smoke
+           COMMAND http_bench --devices 20 --seconds 0.5 --clients 1 --watchers 2)
+  set_tests_properties(http_bench_smoke PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE
+                       PASS_REGULAR_EXPRESSION "quiet p50 and p99, share 2 \\(default\\), CPU quota")
+  if(TARGET locd_python)
+    add_dependencies(http_bench locd_python)
+  endif()
 endif()

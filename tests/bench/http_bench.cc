@@ -320,7 +320,8 @@ ShareRun GrpcShare(int tenant_calls, int64_t flood_query_cpu_ms, int flood_clien
   // its parsing do not share the daemon's threads and core, as a remote client's would not.
   FILE* flood = nullptr;
   if (flood_clients > 0) {
-    const std::string cmd = std::string("PYTHONPATH=") + LOCD_PYTHONPATH + " taskset -c 1 /usr/bin/python3 " +
+    const std::string pin = std::thread::hardware_concurrency() >= 2 ? "taskset -c 1 " : "";
+    const std::string cmd = std::string("PYTHONPATH=") + LOCD_PYTHONPATH + " " + pin + "/usr/bin/python3 " +
                             LOCD_SOURCE_DIR + "/tests/bench/grpc_flood.py " + server.loopback_address() + " " +
                             flood_key + " tenants/flood/sites/hall " + std::to_string(flood_clients) + " " +
                             std::to_string(seconds + 1.0);
