@@ -12,10 +12,6 @@
 namespace locd {
 namespace {
 
-std::unique_ptr<CekfHt> CloneComponent(const CekfHt& f) {
-  return std::unique_ptr<CekfHt>(static_cast<CekfHt*>(f.Clone().release()));
-}
-
 struct Moments {
   Vec3 x = Vec3::Zero();
   Mat3 P = Mat3::Zero();
@@ -75,7 +71,7 @@ CekfMh::CekfMh(const CekfMh& o)
       resplit_std_(o.resplit_std_),
       travel_(o.travel_), prev_tags_(o.prev_tags_) {
   comps_.reserve(kHypotheses);
-  for (const Component& c : o.comps_) comps_.push_back({CloneComponent(*c.f), c.logw});
+  for (const Component& c : o.comps_) comps_.push_back({CloneAs(*c.f), c.logw});
 }
 
 std::unique_ptr<Estimator> CekfMh::Clone() const { return std::unique_ptr<Estimator>(new CekfMh(*this)); }
@@ -86,18 +82,7 @@ size_t CekfMh::MemoryBytes() const {
   return b;
 }
 
-std::vector<double> CekfMh::weights() const {
-  double mx = -INFINITY;
-  for (const Component& c : comps_) mx = std::max(mx, c.logw);
-  std::vector<double> w;
-  double sum = 0;
-  for (const Component& c : comps_) {
-    w.push_back(std::exp(c.logw - mx));
-    sum += w.back();
-  }
-  for (double& v : w) v /= sum;
-  return w;
-}
+std::vector<double> CekfMh::weights() const { return BankWeights(comps_); }
 
 std::vector<Vec3> CekfMh::means() const {
   std::vector<Vec3> v;
@@ -115,11 +100,7 @@ void CekfMh::InjectNumericalFailureForTest() {
   for (Component& c : comps_) c.f->InjectNumericalFailureForTest();
 }
 
-void CekfMh::Normalize() {
-  double mx = -INFINITY;
-  for (const Component& c : comps_) mx = std::max(mx, c.logw);
-  for (Component& c : comps_) c.logw -= mx;
-}
+void CekfMh::Normalize() { NormalizeLogWeights(&comps_); }
 
 // ---------------------------------------------------------------------------------------
 // Split, prune, merge (docs/estimators.md, "Heading-hypothesis bank (cekf_mh)").
@@ -149,7 +130,7 @@ void CekfMh::MaybeSplit() {
     const double d = j * delta;
     Vec3 xj = x + k * d;
     xj.z() = WrapAngle(x.z() + d);
-    std::unique_ptr<CekfHt> c = CloneComponent(f);
+    std::unique_ptr<CekfHt> c = CloneAs(f);
     if (!c->ReplaceState(xj, Pc).ok()) return;  // keep the single filter
     split.push_back({std::move(c), -0.5 * d * d / var_lattice});
   }
@@ -283,7 +264,7 @@ Status CekfMh::Correct(double t, const RfidScan& z) {
 }
 
 Status CekfMh::DoSetPose(double t, const Vec3& pose, const Mat3& cov) {
-  std::unique_ptr<CekfHt> f = CloneComponent(*comps_[0].f);
+  std::unique_ptr<CekfHt> f = CloneAs(*comps_[0].f);
   LOCD_RETURN_IF_ERROR(f->SetPose(t, pose, cov));
   comps_.clear();
   comps_.push_back({std::move(f), 0.0});
@@ -306,14 +287,7 @@ void CekfMh::DoReset() {
 void CekfMh::DoSaveState(ByteWriter& w) const {
   w.F64(travel_);
   WriteIndices(w, prev_tags_);
-  w.U32(static_cast<uint32_t>(comps_.size()));
-  std::string rec;
-  for (const Component& c : comps_) {
-    w.F64(c.logw);
-    rec.clear();
-    c.f->SaveState(&rec);
-    w.Str(rec);
-  }
+  SaveHypotheses(w, comps_);
 }
 
 Status CekfMh::DoLoadState(ByteReader& r) {
@@ -322,19 +296,9 @@ Status CekfMh::DoLoadState(ByteReader& r) {
   if (travel < 0) return Status::InvalidArgument("travel: negative");
   std::vector<TagIndex> prev;
   if (!ReadIndices(r, num_tags_, &prev, "previous tags")) return r.status();
-  uint32_t n = 0;
-  if (!r.Count(&n, kHypotheses, 12, "hypotheses")) return r.status();
-  if (n == 0) return Status::InvalidArgument("hypotheses: none");
   std::vector<Component> comps;
-  comps.reserve(kHypotheses);
-  std::string rec;
-  for (uint32_t j = 0; j < n; ++j) {
-    double logw = 0;
-    if (!ReadFinite(r, &logw, "hypothesis " + std::to_string(j) + " log weight") || !r.Str(&rec)) return r.status();
-    std::unique_ptr<CekfHt> f = CloneComponent(*comps_[0].f);  // same configuration
-    LOCD_RETURN_IF_ERROR(f->LoadState(rec).WithPrefix("hypothesis " + std::to_string(j)));
-    comps.push_back({std::move(f), logw});
-  }
+  LOCD_RETURN_IF_ERROR(LoadHypotheses(r, kHypotheses, *comps_[0].f, &comps));
+  comps.reserve(kHypotheses);  // as a bank that was never saved
   comps_ = std::move(comps);
   travel_ = travel;
   prev_tags_ = std::move(prev);

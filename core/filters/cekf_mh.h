@@ -44,6 +44,7 @@
 #include <vector>
 
 #include "core/filters/cekf_ht.h"
+#include "core/filters/hypothesis_bank.h"
 
 namespace locd {
 
@@ -90,10 +91,7 @@ class CekfMh final : public Estimator {
   Status AdoptState(Estimator& loaded) override;
 
  private:
-  struct Component {
-    std::unique_ptr<CekfHt> f;
-    double logw = 0;  // log weight (unnormalized; the best is 0 after Normalize)
-  };
+  using Component = Hypothesis<CekfHt>;
 
   CekfMh(std::unique_ptr<CekfHt> first, double diameter, double lever, size_t num_tags, double resplit_std);
   CekfMh(const CekfMh& o);

@@ -14,9 +14,6 @@ namespace {
 using State = EkfWifi::State;
 using StateCov = EkfWifi::StateCov;
 
-std::unique_ptr<EkfWifi> CloneEkf(const EkfWifi& f) {
-  return std::unique_ptr<EkfWifi>(static_cast<EkfWifi*>(f.Clone().release()));
-}
 
 }  // namespace
 
@@ -40,7 +37,7 @@ EkfWifiMh::EkfWifiMh(std::unique_ptr<EkfWifi> first) { comps_.push_back({std::mo
 
 EkfWifiMh::EkfWifiMh(const EkfWifiMh& o) : Estimator(o) {
   comps_.reserve(o.comps_.size());
-  for (const Component& c : o.comps_) comps_.push_back({CloneEkf(*c.f), c.logw});
+  for (const Component& c : o.comps_) comps_.push_back({CloneAs(*c.f), c.logw});
 }
 
 std::unique_ptr<Estimator> EkfWifiMh::Clone() const { return std::unique_ptr<Estimator>(new EkfWifiMh(*this)); }
@@ -51,24 +48,9 @@ size_t EkfWifiMh::MemoryBytes() const {
   return b;
 }
 
-std::vector<double> EkfWifiMh::weights() const {
-  double mx = -INFINITY;
-  for (const Component& c : comps_) mx = std::max(mx, c.logw);
-  std::vector<double> w;
-  double sum = 0;
-  for (const Component& c : comps_) {
-    w.push_back(std::exp(c.logw - mx));
-    sum += w.back();
-  }
-  for (double& v : w) v /= sum;
-  return w;
-}
+std::vector<double> EkfWifiMh::weights() const { return BankWeights(comps_); }
 
-void EkfWifiMh::Normalize() {
-  double mx = -INFINITY;
-  for (const Component& c : comps_) mx = std::max(mx, c.logw);
-  for (Component& c : comps_) c.logw -= mx;  // the best has log weight 0
-}
+void EkfWifiMh::Normalize() { NormalizeLogWeights(&comps_); }  // the best has log weight 0
 
 // ---------------------------------------------------------------------------------------
 // Mixture moments (circular mean for θ).
@@ -137,7 +119,7 @@ void EkfWifiMh::MaybeSplit() {
     const double delta = WrapAngle(2.0 * std::numbers::pi * j / kHypotheses);
     State x_j = x + k * delta;
     x_j(4) = WrapAngle(x(4) + delta);
-    std::unique_ptr<EkfWifi> c = CloneEkf(f);
+    std::unique_ptr<EkfWifi> c = CloneAs(f);
     if (!c->SetState(x_j, S_j).ok()) return;  // keep the single filter
     split.push_back({std::move(c), -0.5 * delta * delta / var});
   }
@@ -236,7 +218,7 @@ Status EkfWifiMh::Predict(double t, double dt, const ImuIncrement& u) { return A
 Status EkfWifiMh::Correct(double t, const WifiScan& z) { return ApplyToAll({t, z}); }
 
 Status EkfWifiMh::DoSetPose(double t, const Vec3& pose, const Mat3& cov) {
-  std::unique_ptr<EkfWifi> f = CloneEkf(*comps_[0].f);
+  std::unique_ptr<EkfWifi> f = CloneAs(*comps_[0].f);
   LOCD_RETURN_IF_ERROR(f->SetPose(t, pose, cov));
   comps_.clear();
   comps_.push_back({std::move(f), 0.0});
@@ -254,31 +236,11 @@ void EkfWifiMh::DoReset() {
 // Snapshots. Record: u32 n (1..kHypotheses), then per hypothesis its log weight (f64) and
 // its EkfWifi's state record (str, Estimator::SaveState).
 
-void EkfWifiMh::DoSaveState(ByteWriter& w) const {
-  w.U32(static_cast<uint32_t>(comps_.size()));
-  std::string rec;
-  for (const Component& c : comps_) {
-    w.F64(c.logw);
-    rec.clear();
-    c.f->SaveState(&rec);
-    w.Str(rec);
-  }
-}
+void EkfWifiMh::DoSaveState(ByteWriter& w) const { SaveHypotheses(w, comps_); }
 
 Status EkfWifiMh::DoLoadState(ByteReader& r) {
-  uint32_t n = 0;
-  if (!r.Count(&n, kHypotheses, 12, "hypotheses")) return r.status();
-  if (n == 0) return Status::InvalidArgument("hypotheses: none");
   std::vector<Component> comps;
-  comps.reserve(n);
-  std::string rec;
-  for (uint32_t j = 0; j < n; ++j) {
-    double logw = 0;
-    if (!ReadFinite(r, &logw, "hypothesis " + std::to_string(j) + " log weight") || !r.Str(&rec)) return r.status();
-    std::unique_ptr<EkfWifi> f = CloneEkf(*comps_[0].f);  // same configuration
-    LOCD_RETURN_IF_ERROR(f->LoadState(rec).WithPrefix("hypothesis " + std::to_string(j)));
-    comps.push_back({std::move(f), logw});
-  }
+  LOCD_RETURN_IF_ERROR(LoadHypotheses(r, kHypotheses, *comps_[0].f, &comps));
   comps_ = std::move(comps);
   return Status::Ok();
 }

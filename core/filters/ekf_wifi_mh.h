@@ -41,6 +41,7 @@
 #include <vector>
 
 #include "core/filters/ekf_wifi.h"
+#include "core/filters/hypothesis_bank.h"
 
 namespace locd {
 
@@ -81,10 +82,7 @@ class EkfWifiMh : public Estimator {
   Status AdoptState(Estimator& loaded) override;
 
  private:
-  struct Component {
-    std::unique_ptr<EkfWifi> f;
-    double logw = 0;  // log weight (unnormalized)
-  };
+  using Component = Hypothesis<EkfWifi>;
 
   explicit EkfWifiMh(std::unique_ptr<EkfWifi> first);
   EkfWifiMh(const EkfWifiMh& o);

@@ -1,4 +1,4 @@
-#!/usr/bin/env python3
+#!/usr/bin/python3
 """A tenant that floods locd with costly reads, from a process of its own (http_bench section 4).
 
     grpc_flood.py ADDRESS KEY SITE THREADS SECONDS
