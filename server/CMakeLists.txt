@@ -28,6 +28,7 @@ target_sources(locd_server PRIVATE
   commit_log.cc
   engine.cc
   recovery.cc
+  tenant_transfer.cc
   watch_hub.cc
   catalog.cc
   convert.cc

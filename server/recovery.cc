@@ -5,6 +5,7 @@
 #include <chrono>
 #include <map>
 #include <unordered_map>
+#include <unordered_set>
 
 #include "locd/store/v1/store.pb.h"
 #include "proto/convert/convert.h"
@@ -272,7 +273,13 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
       return true;
     }
     if (rec.has_flush_all()) {
-      engine.DispatchFlushAll(lsn, now, [&](const Device* d) {
+      // Only the listed devices if it lists some (a tenant import's copy of a shutdown flush).
+      std::shared_ptr<const std::unordered_set<std::string>> only;
+      if (rec.flush_all().devices_size() > 0)
+        only = std::make_shared<const std::unordered_set<std::string>>(rec.flush_all().devices().begin(),
+                                                                         rec.flush_all().devices().end());
+      engine.DispatchFlushAll(lsn, now, [&, only](const Device* d) {
+        if (only && only->count(d->name) == 0) return false;
         RecDevice* rd = find(d->name, lsn);
         return rd != nullptr;
       });

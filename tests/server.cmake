@@ -40,3 +40,5 @@ add_dependencies(web_assets_test locd)
 find_package(OpenSSL REQUIRED)
 locd_add_test(server_webhook_test SOURCES server/server_webhook_test.cc
               LIBS locd_server locd_proto PkgConfig::HTTPLIB OpenSSL::Crypto nlohmann_json::nlohmann_json)
+# Moving a tenant between data dirs (server/tenant_transfer.h; locd-tenant).
+locd_add_test(server_tenant_transfer_test SOURCES server/server_tenant_transfer_test.cc LIBS locd_server locd_proto)

@@ -110,8 +110,17 @@ class ServerTest : public ::testing::Test {
     o.shutdown_grace = std::chrono::milliseconds(2000);
     o.estimator_factory = TestEstimatorFactory();
     Configure(&o);
+    options_ = o;
+    StartServer(o);
+    ProvisionTenant("acme", &acme_);
+  }
+
+  // (Re)starts the server with `o` (after shutting down the running one) and reconnects the stubs.
+  void StartServer(const server::ServerOptions& o) {
+    if (server_) server_->Shutdown();
     server_ = std::make_unique<server::LocdServer>(o);
-    ASSERT_TRUE(server_->Start().ok());
+    const Status st = server_->Start();
+    ASSERT_TRUE(st.ok()) << st.ToString();
     grpc::ChannelArguments args;
     ConfigureChannel(&args);
     channel_ = grpc::CreateCustomChannel(server_->loopback_address(), grpc::InsecureChannelCredentials(), args);
@@ -119,7 +128,6 @@ class ServerTest : public ::testing::Test {
     ingest_ = v1::Ingest::NewStub(channel_);
     query_ = v1::Query::NewStub(channel_);
     watch_ = v1::Watch::NewStub(channel_);
-    ProvisionTenant("acme", &acme_);
   }
 
   void TearDown() override {
@@ -171,12 +179,15 @@ class ServerTest : public ::testing::Test {
       cd.set_parent("tenants/" + t + "/sites/hall");
       cd.set_device_id(id);
       cd.mutable_device()->set_kind(kind);
-      cd.mutable_device()->mutable_filter()->set_kind("test_integrator");
+      cd.mutable_device()->mutable_filter()->set_kind(FilterFor(id));
       v1::Device d;
       st = admin_->CreateDevice(&c, cd, &d);
       ASSERT_TRUE(st.ok()) << st.error_message();
     }
   }
+
+  // The filter kind ProvisionTenant gives each device (override for real filters).
+  virtual std::string FilterFor(const std::string& /*device_id*/) { return "test_integrator"; }
 
   static void Auth(grpc::ClientContext* c, const std::string& key) {
     if (!key.empty()) c->AddMetadata("authorization", "Bearer " + key);
@@ -234,6 +245,7 @@ class ServerTest : public ::testing::Test {
     return s;
   }
 
+  server::ServerOptions options_;  // what SetUp started the server with
   std::unique_ptr<server::LocdServer> server_;
   std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<v1::Admin::Stub> admin_;
