@@ -4,7 +4,7 @@
 #   (--format docker keeps the HEALTHCHECK, which the OCI image format has no field for)
 #   deploy/container-test.sh                                               # build + smoke test
 #
-# Stage 1 builds locd and locctl with the -dev packages; stage 2 is debian:bookworm-slim with
+# Stage 1 builds locd, locctl and locd-tenant with the -dev packages; stage 2 is debian:bookworm-slim with
 # only the runtime libraries those two binaries load (found by deploy/runtime-packages.sh from
 # ldd, so the list cannot drift), a non-root user and the data volume.
 
@@ -21,9 +21,9 @@ COPY clients clients
 COPY deploy/runtime-packages.sh deploy/runtime-packages.sh
 ARG JOBS=2
 RUN cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DLOCD_BUILD_TESTS=OFF -DLOCD_BUILD_BENCHMARKS=OFF \
- && cmake --build build -j"${JOBS}" --target locd locctl \
- && strip build/server/locd build/clients/locctl \
- && deploy/runtime-packages.sh build/server/locd build/clients/locctl > build/runtime-packages.txt \
+ && cmake --build build -j"${JOBS}" --target locd locctl locd-tenant \
+ && strip build/server/locd build/clients/locctl build/server/locd-tenant \
+ && deploy/runtime-packages.sh build/server/locd build/clients/locctl build/server/locd-tenant > build/runtime-packages.txt \
  && cat build/runtime-packages.txt
 
 FROM debian:bookworm-slim
@@ -36,7 +36,7 @@ RUN apt-get update \
 RUN groupadd --system --gid 10001 locd \
  && useradd --system --uid 10001 --gid 10001 --home-dir /var/lib/locd --no-create-home --shell /usr/sbin/nologin locd \
  && mkdir -p /var/lib/locd && chown 10001:10001 /var/lib/locd
-COPY --from=build /src/build/server/locd /src/build/clients/locctl /usr/bin/
+COPY --from=build /src/build/server/locd /src/build/clients/locctl /src/build/server/locd-tenant /usr/bin/
 # Configuration is LOCD_* environment variables (every flag has one). The store lives in a
 # subdirectory of the volume: a fresh ext4 volume holds lost+found, and locd refuses a
 # non-empty directory that is not a locd store. Listening on all interfaces in plaintext needs

@@ -8,7 +8,14 @@
 #   3. queries (locctl get) and Watch (locctl watch) of every tenant work through the proxy;
 #   4. one replica killed (SIGKILL): exactly its tenants answer UNAVAILABLE through the proxy,
 #      the others still answer;
-#   5. that replica restarted on its data dir: its tenants answer again, with their devices.
+#   5. that replica restarted on its data dir: its tenants answer again, with their devices;
+#   6. growing to four replicas (docs/operations.md "Moving tenants between replicas"): nginx
+#      reloaded with a fourth upstream that is not started yet -> the tenants the hash now gives
+#      it answer UNAVAILABLE (and only they); each old replica is backed up (locctl backup), the
+#      moved tenants exported from the copies and imported into the new replica's data dir
+#      (locd-tenant); the new replica started -> every tenant answers through the proxy, each
+#      moved tenant's devices exactly as the old replica held them (locctl --json get); the
+#      moved tenants deleted from the old replicas -> each tenant on exactly one of four.
 # MEASURE=1 then drives MEASURE_VEHICLES vehicles per replica (one tenant each) through the
 # proxy for MEASURE_SECONDS and prints each replica's CPU use and vehicles per core.
 #
@@ -24,11 +31,12 @@ cd "$(dirname "$0")/.."
 BUILD=${LOCD_BUILD_DIR:-build}
 LOCD=$BUILD/server/locd
 LOCCTL=$BUILD/clients/locctl
+LOCD_TENANT=$BUILD/server/locd-tenant
 TENANTS=${TENANTS:-24}
 KEY=scale-out-admin-key-0123456789
 NGINX=$(command -v nginx || echo /usr/sbin/nginx)
-for b in "$LOCD" "$LOCCTL" "$NGINX"; do
-  [ -x "$b" ] || { echo "scale-out-test: $b missing (cmake --build $BUILD --target locd locctl; apt-get install nginx)" >&2; exit 1; }
+for b in "$LOCD" "$LOCCTL" "$LOCD_TENANT" "$NGINX"; do
+  [ -x "$b" ] || { echo "scale-out-test: $b missing (cmake --build $BUILD --target locd locctl locd-tenant; apt-get install nginx)" >&2; exit 1; }
 done
 OUT=${OUT:-$(mktemp -d /tmp/locd-scale-out.XXXXXX)}
 mkdir -p "$OUT"
@@ -78,14 +86,21 @@ for i in 0 1 2; do wait_serving "127.0.0.1:${PORT[$i]}" || { cat "$OUT/replica-$
 # nginx with the shipped proxy configuration, addresses rewritten for loopback.
 PROXY=$(free_port)
 mkdir -p "$OUT/nginx"
-sed -e "s#server locd-0:50051#server 127.0.0.1:${PORT[0]}#" \
-    -e "s#server locd-1:50051#server 127.0.0.1:${PORT[1]}#" \
-    -e "s#server locd-2:50051#server 127.0.0.1:${PORT[2]}#" \
-    -e "s#listen 50051 http2#listen 127.0.0.1:$PROXY http2#" \
-    -e "s#/tmp/#$OUT/nginx/#g" deploy/k8s/nginx.conf > "$OUT/nginx/nginx.conf"
-grep -q "127.0.0.1:${PORT[2]}" "$OUT/nginx/nginx.conf" || fail "could not rewrite deploy/k8s/nginx.conf"
+# render_nginx N: the shipped config for replicas 0..N-1 (N > 3: more server lines like locd-2's).
+render_nginx() {
+  local extra=""
+  for ((i = 3; i < $1; ++i)); do extra+="    server 127.0.0.1:${PORT[$i]} max_fails=0;\n"; done
+  sed -e "s#server locd-0:50051#server 127.0.0.1:${PORT[0]}#" \
+      -e "s#server locd-1:50051#server 127.0.0.1:${PORT[1]}#" \
+      -e "s#^\( *\)server locd-2:50051\(.*\)\$#\1server 127.0.0.1:${PORT[2]}\2\n$extra#" \
+      -e "s#listen 50051 http2#listen 127.0.0.1:$PROXY http2#" \
+      -e "s#/tmp/#$OUT/nginx/#g" deploy/k8s/nginx.conf > "$OUT/nginx/nginx.conf"
+  grep -q "127.0.0.1:${PORT[$(($1 - 1))]} " "$OUT/nginx/nginx.conf" || fail "could not rewrite deploy/k8s/nginx.conf"
+}
+render_nginx 3
 "$NGINX" -p "$OUT/nginx" -c "$OUT/nginx/nginx.conf" -g 'daemon off;' > "$OUT/nginx.log" 2>&1 &
-PIDS+=($!)
+NGINX_PID=$!
+PIDS+=($NGINX_PID)
 wait_serving "127.0.0.1:$PROXY" || { cat "$OUT/nginx.log" >&2; fail "no health through nginx"; }
 log "3 replicas (127.0.0.1:${PORT[0]}, ${PORT[1]}, ${PORT[2]}) behind nginx on 127.0.0.1:$PROXY; $OUT"
 
@@ -170,6 +185,75 @@ for ((j = 0; j < TENANTS; ++j)); do
   [ "$n" -ge 2 ] || fail "tenant $t after the restart of replica $victim: $(cat "$OUT/get.err")"
 done
 log "replica $victim restarted on its data dir: all $TENANTS tenants answer with their devices"
+
+# 6. Grow to four replicas, moving the tenants the hash gives the new one with their data.
+PORT[3]=$(free_port)
+HTTP[3]=$(free_port)
+declare -A BEFORE
+for ((j = 0; j < TENANTS; ++j)); do  # what each tenant's replica holds, read directly
+  t=$(tenant "$j")
+  BEFORE[$t]=$("$LOCCTL" --server "127.0.0.1:${PORT[${OWNER[$t]}]}" --key "$KEY" --json get "tenants/$t/sites/hall/devices/veh-0001")
+done
+render_nginx 4
+old_workers=$(pgrep -P "$NGINX_PID" | tr '\n' ' ')
+"$NGINX" -p "$OUT/nginx" -c "$OUT/nginx/nginx.conf" -s reload 2>> "$OUT/nginx.log" || fail "nginx reload"
+for _ in $(seq 100); do  # the reload is done when every worker of the old configuration has exited
+  left=0
+  for w in $old_workers; do kill -0 "$w" 2> /dev/null && left=1; done
+  [ "$left" = 0 ] && break
+  sleep 0.1
+done
+[ "$left" = 0 ] || fail "nginx's old workers still run 10 s after the reload"
+MOVED=()
+for ((j = 0; j < TENANTS; ++j)); do
+  t=$(tenant "$j")
+  if ! lc --timeout 3 get "tenants/$t/sites/hall/devices/veh-0001" > /dev/null 2> "$OUT/get.err"; then
+    grep -q UNAVAILABLE "$OUT/get.err" || fail "tenant $t after the reload: not UNAVAILABLE: $(cat "$OUT/get.err")"
+    MOVED+=("$t")
+  fi
+done
+if [ "${#MOVED[@]}" = 0 ]; then
+  log "growing to 4 replicas: the hash gives the new replica none of the $TENANTS tenants (rare); the move is not exercised"
+else
+  log "nginx reloaded with a 4th (not yet started) replica: ${#MOVED[@]} tenants routed to it answer UNAVAILABLE (${MOVED[*]})"
+  tm0=$(date +%s.%N)
+  for i in 0 1 2; do
+    "$LOCCTL" --server "127.0.0.1:${PORT[$i]}" --key "$KEY" backup "$OUT/backup-$i" > /dev/null || fail "backup of replica $i"
+  done
+  for t in "${MOVED[@]}"; do
+    "$LOCD_TENANT" export --data-dir "$OUT/backup-${OWNER[$t]}" --tenant "$t" --out "$OUT/$t.transfer" > "$OUT/export-$t.log" \
+      || fail "locd-tenant export $t: $(cat "$OUT/export-$t.log")"
+    "$LOCD_TENANT" import --data-dir "$OUT/replica-3" --in "$OUT/$t.transfer" > "$OUT/import-$t.log" \
+      || fail "locd-tenant import $t: $(cat "$OUT/import-$t.log")"
+  done
+  start_replica 3
+  wait_serving "127.0.0.1:${PORT[3]}" || { tail "$OUT/replica-3.log" >&2; fail "replica 3 did not start"; }
+  tm1=$(date +%s.%N)
+  for ((j = 0; j < TENANTS; ++j)); do
+    t=$(tenant "$j")
+    got=""
+    for _ in $(seq 50); do
+      got=$(lc --json get "tenants/$t/sites/hall/devices/veh-0001" 2> "$OUT/get.err") && break
+      sleep 0.2
+    done
+    [ -n "$got" ] || fail "tenant $t with 4 replicas: $(cat "$OUT/get.err")"
+    [ "$got" = "${BEFORE[$t]}" ] || fail "tenant $t: its device differs after the move (before: ${BEFORE[$t]}; after: $got)"
+  done
+  for t in "${MOVED[@]}"; do
+    "$LOCCTL" --server "127.0.0.1:${PORT[${OWNER[$t]}]}" --key "$KEY" delete --yes "tenants/$t" > /dev/null 2>&1 \
+      || fail "delete of moved tenant $t on replica ${OWNER[$t]}"
+  done
+  declare -A OWNER4
+  for i in 0 1 2 3; do
+    for t in $("$LOCCTL" --server "127.0.0.1:${PORT[$i]}" --key "$KEY" --json list | json_items name | cut -d/ -f2); do
+      [ -z "${OWNER4[$t]:-}" ] || fail "after the move tenant $t is on replica ${OWNER4[$t]} and on replica $i"
+      OWNER4[$t]=$i
+    done
+  done
+  for t in "${MOVED[@]}"; do [ "${OWNER4[$t]:-}" = 3 ] || fail "moved tenant $t is not (only) on replica 3"; done
+  [ "${#OWNER4[@]}" = "$TENANTS" ] || fail "${#OWNER4[@]} tenants on 4 replicas, want $TENANTS"
+  log "grown to 4 replicas: ${#MOVED[@]} tenants moved with their data (backup + export + import + start: $(/usr/bin/python3 -c "print(round($tm1 - $tm0, 1))") s), every tenant answers exactly as before, each on one replica"
+fi
 
 if [ "${MEASURE:-0}" = 1 ]; then
   V=${MEASURE_VEHICLES:-250}

@@ -374,7 +374,9 @@ StatusOr<std::vector<StoredTenant>> ListStoredTenants(const Store& store) {
     by_id[id].id = id;
     return true;
   }));
-  for (auto& [id, t] : by_id) {
+  for (auto& entry : by_id) {
+    StoredTenant& t = entry.second;
+    const std::string& id = entry.first;
     LOCD_RETURN_IF_ERROR(store.Scan(WriteSet::kCatalog, "s/" + id + "/", "", [&](std::string_view, std::string_view) {
       ++t.sites;
       return true;

@@ -5,7 +5,8 @@
 add_test(NAME deploy_k8s_manifests_test
          COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/deploy/k8s_manifests_test.py ${PROJECT_SOURCE_DIR})
 set_tests_properties(deploy_k8s_manifests_test PROPERTIES TIMEOUT 60)
-# Three real replicas behind real nginx on 127.0.0.1, 20 tenants (deploy/scale-out-test.sh; ~30 s).
+# Three real replicas behind real nginx on 127.0.0.1, 20 tenants, then grown to four with the
+# moved tenants carried over by locd-tenant (deploy/scale-out-test.sh; ~40 s).
 find_program(LOCD_NGINX nginx PATHS /usr/sbin)
 if(NOT LOCD_NGINX)
   message(FATAL_ERROR "nginx not found: deploy/install-deps.sh installs it (deploy_scale_out_test)")
