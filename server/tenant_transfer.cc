@@ -216,30 +216,66 @@ Status ExportTenant(const Store& store, const std::string& tenant, std::ostream&
 
 namespace {
 
-// Checks that an entry of the file belongs to `tenant` (a crafted or mixed-up file must not
-// write another tenant's records).
+// Checks that an entry of the file belongs to `tenant`, by its key and by what its record
+// names (recovery trusts a record's tenant field): a crafted or mixed-up file must not write
+// another tenant's records.
 Status CheckOwned(const Record::Entry& e, const std::string& tenant) {
   const std::string& k = e.key();
-  const std::string dev_prefix = TenantResource(tenant) + "/sites/";
-  bool owned = false;
+  const std::string sites = TenantResource(tenant) + "/sites/";
+  auto refuse = [&](const std::string& why) {
+    return Status::InvalidArgument("transfer file: entry '" + k + "' does not belong to tenant '" + tenant + "'" +
+                                   (why.empty() ? "" : " (" + why + ")"));
+  };
+  auto check = [&](auto* record, auto&& owned) -> Status {
+    LOCD_RETURN_IF_ERROR(Parse(e.value(), "entry '" + k + "'", record));
+    return owned(*record) ? Status::Ok() : refuse("its record names another tenant");
+  };
   switch (e.family()) {
     case Record::FAMILY_CATALOG: {
-      if (k == Catalog::TenantKey(tenant)) return Status::Ok();
-      for (const auto& p : CatalogPrefixes(tenant)) owned = owned || HasPrefix(k, p);
+      if (k == Catalog::TenantKey(tenant)) {
+        store::v1::TenantRecord r;
+        return check(&r, [&](const auto& r) { return r.id() == tenant; });
+      }
       if (HasPrefix(k, "k/")) {
         store::v1::KeyRecord r;
-        LOCD_RETURN_IF_ERROR(Parse(e.value(), "catalog key '" + k + "'", &r));
-        owned = r.tenant() == tenant;
+        return check(&r, [&](const auto& r) { return r.tenant() == tenant; });
       }
-      break;
+      if (HasPrefix(k, "s/" + tenant + "/")) {
+        store::v1::SiteRecord r;
+        return check(&r, [&](const auto& r) { return r.tenant() == tenant; });
+      }
+      if (HasPrefix(k, "d/" + tenant + "/")) {
+        store::v1::DeviceRecord r;
+        return check(&r, [&](const auto& r) { return r.tenant() == tenant; });
+      }
+      if (HasPrefix(k, "w/" + tenant + "/")) {
+        store::v1::WebhookRecord r;
+        return check(&r, [&](const auto& r) { return r.tenant() == tenant; });
+      }
+      if (HasPrefix(k, "m/" + tenant + "/")) return Status::Ok();  // a map revision names no tenant
+      return refuse("");
     }
-    case Record::FAMILY_SNAPSHOT:
-    case Record::FAMILY_HISTORY: owned = HasPrefix(k, dev_prefix); break;
-    case Record::FAMILY_LOG: owned = k.size() == 8; break;
+    case Record::FAMILY_SNAPSHOT: {
+      if (!HasPrefix(k, sites)) return refuse("");
+      store::v1::DeviceSnapshot r;
+      return check(&r, [&](const auto& r) { return r.device() == k; });
+    }
+    case Record::FAMILY_HISTORY: return HasPrefix(k, sites) ? Status::Ok() : refuse("");
+    case Record::FAMILY_LOG: {
+      if (k.size() != 8) return refuse("not a log key");
+      store::v1::LogRecord r;
+      return check(&r, [&](const store::v1::LogRecord& r) {
+        if (r.has_batch() && !HasPrefix(r.batch().site(), sites)) return false;
+        for (const auto& d : r.flush_all().devices())
+          if (!HasPrefix(d, sites)) return false;
+        if (r.has_flush_all() && r.flush_all().devices_size() == 0) return false;  // would flush every device
+        for (const auto& c : r.commands())
+          if (!HasPrefix(c.device(), sites)) return false;
+        return true;
+      });
+    }
     default: return Status::Internal("transfer file: an entry of unknown family " + std::to_string(e.family()));
   }
-  if (!owned) return Status::InvalidArgument("transfer file: entry '" + k + "' does not belong to tenant '" + tenant + "'");
-  return Status::Ok();
 }
 
 }  // namespace

@@ -7,12 +7,14 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <set>
 #include <sstream>
 
 #include <google/protobuf/io/zero_copy_stream_impl.h>
 #include <google/protobuf/util/delimited_message_util.h>
+#include <openssl/evp.h>
 
 #include "locd/store/v1/store.pb.h"
 #include "server/catalog.h"
@@ -31,6 +33,39 @@ std::string TempDir(const std::string& name) {
   const fs::path p = fs::temp_directory_path() / ("locd_transfer_" + std::to_string(getpid()) + "_" + name);
   fs::remove_all(p);
   return p.string();
+}
+
+// Rewrites a transfer file: `edit` may change each entry; the trailer's count and SHA-256 are
+// recomputed (the checksum finds damage, it does not authenticate: a forged file is valid).
+std::string Rewrite(const std::string& file, const std::function<void(store::v1::TransferRecord::Entry*)>& edit) {
+  std::istringstream in(file);
+  google::protobuf::io::IstreamInputStream raw(&in);
+  std::ostringstream out;
+  auto o = std::make_unique<google::protobuf::io::OstreamOutputStream>(&out);
+  EVP_MD_CTX* ctx = EVP_MD_CTX_new();
+  EVP_DigestInit_ex(ctx, EVP_sha256(), nullptr);
+  store::v1::TransferRecord r;
+  bool eof = false;
+  uint64_t n = 0;
+  while (google::protobuf::util::ParseDelimitedFromZeroCopyStream(&r, &raw, &eof)) {
+    if (r.has_entry()) {
+      edit(r.mutable_entry());
+      const std::string bytes = r.entry().SerializeAsString();
+      EVP_DigestUpdate(ctx, bytes.data(), bytes.size());
+      ++n;
+    }
+    if (r.has_trailer()) {
+      unsigned char md[EVP_MAX_MD_SIZE];
+      unsigned int len = 0;
+      EVP_DigestFinal_ex(ctx, md, &len);
+      r.mutable_trailer()->set_entries(n);
+      r.mutable_trailer()->set_sha256(std::string(reinterpret_cast<char*>(md), len));
+    }
+    google::protobuf::util::SerializeDelimitedToZeroCopyStream(r, o.get());
+  }
+  EVP_MD_CTX_free(ctx);
+  o.reset();  // flushes into `out`
+  return out.str();
 }
 
 class TenantTransferTest : public testing::ServerTest {
@@ -251,9 +286,13 @@ TEST_F(TenantTransferTest, AMovedTenantContinuesBitForBitAndTheTargetsTenantIsUn
 
 TEST_F(TenantTransferTest, ADamagedOrForeignFileIsRefusedAndTheTargetIsUnchanged) {
   Drive("acme", acme_.ingest, 1, 20);
+  fs::create_directories(backup_parent_);
+  ASSERT_TRUE(server_->Backup(backup_parent_ + "/copy").ok());  // before any snapshot: all in the log
   server_->Shutdown();
   server::TenantExportReport ex;
-  const std::string file = Export(source_dir_, "acme", &ex);
+  const std::string file = Export(backup_parent_ + "/copy", "acme", &ex);
+  EXPECT_EQ(ex.counts.snapshots, 0u);
+  EXPECT_GT(ex.counts.log, 0u);
   ASSERT_GT(file.size(), 200u);
   server::TenantImportReport im;
   uint64_t last = 0;
@@ -291,6 +330,33 @@ TEST_F(TenantTransferTest, ADamagedOrForeignFileIsRefusedAndTheTargetIsUnchanged
   EXPECT_EQ(st.code(), StatusCode::kInvalidArgument) << st.ToString();
   EXPECT_NE(st.message().find("does not belong to tenant 'mallory'"), std::string::npos) << st.ToString();
   EXPECT_EQ(last, 0u);
+
+  // A well-formed file (valid checksum) whose device record names another tenant: refused.
+  const std::string forged_device = Rewrite(file, [](store::v1::TransferRecord::Entry* e) {
+    if (e->family() != store::v1::TransferRecord::FAMILY_CATALOG || e->key().rfind("d/", 0) != 0) return;
+    store::v1::DeviceRecord d;
+    d.ParseFromString(e->value());
+    d.set_tenant("beta");
+    e->set_value(d.SerializeAsString());
+  });
+  st = Import(target_dir_, forged_device, &im, &last);
+  EXPECT_EQ(st.code(), StatusCode::kInvalidArgument) << st.ToString();
+  EXPECT_NE(st.message().find("names another tenant"), std::string::npos) << st.ToString();
+  EXPECT_EQ(last, 0u);
+  // ... or whose log record is another tenant's batch.
+  const std::string forged_log = Rewrite(file, [](store::v1::TransferRecord::Entry* e) {
+    if (e->family() != store::v1::TransferRecord::FAMILY_LOG) return;
+    store::v1::LogRecord rec;
+    rec.ParseFromString(e->value());
+    if (rec.has_batch()) rec.mutable_batch()->set_site("tenants/beta/sites/hall");
+    e->set_value(rec.SerializeAsString());
+  });
+  ASSERT_NE(forged_log, file);
+  st = Import(target_dir_, forged_log, &im, &last);
+  EXPECT_EQ(st.code(), StatusCode::kInvalidArgument) << st.ToString();
+  EXPECT_EQ(last, 0u);
+  EXPECT_TRUE(Import(target_dir_, Rewrite(file, [](auto*) {}), &im, &last).ok()) << "the rewrite itself is sound";
+  fs::remove_all(target_dir_);
 
   // The intact file still imports.
   st = Import(target_dir_, file, &im, &last);
