@@ -9,7 +9,10 @@
 #   HANDHELDS=500 VEHICLES=100 DURATION=30 deploy/bench-webmap.sh
 #   OPTIONS='{"trailWidth":1.5}' deploy/bench-webmap.sh   # renderer switches (app.js OPT)
 #
-# Environment: LOCD_BUILD_DIR (default build), HANDHELDS, VEHICLES, DURATION, WARMUP, OPTIONS, OUT.
+#   SERVER_CPUS=0 BROWSER_CPUS=1 deploy/bench-webmap.sh   # locd + generator on CPU 0, chromium on CPU 1
+#
+# Environment: LOCD_BUILD_DIR (default build), HANDHELDS, VEHICLES, DURATION, WARMUP, OPTIONS, OUT,
+# SERVER_CPUS / BROWSER_CPUS (taskset CPU lists: the browser's CPU apart from the daemon's).
 # Everything listens on 127.0.0.1 only and stops by itself. Headless chromium rasterizes in
 # software on the CPU the daemon and the load generator share: a pessimistic bound.
 set -euo pipefail
@@ -28,11 +31,14 @@ for b in "$LOCD" "$LOCCTL"; do
   [ -x "$b" ] || { echo "bench-webmap: $b not built (cmake --build $BUILD --target locd locctl)" >&2; exit 1; }
 done
 mkdir -p "$OUT"
+server_pin=() browser_pin=()
+[ -n "${SERVER_CPUS:-}" ] && server_pin=(taskset -c "$SERVER_CPUS")
+[ -n "${BROWSER_CPUS:-}" ] && browser_pin=(taskset -c "$BROWSER_CPUS")
 
 PORT=$(free_port)
 HTTP=$(free_port)
 KEY="locd_bench_$(od -An -N12 -tx1 /dev/urandom | tr -d ' \n')"
-"$LOCD" --listen "127.0.0.1:$PORT" --http-listen "127.0.0.1:$HTTP" --admin-key "$KEY" --ephemeral --log-level warn \
+"${server_pin[@]}" "$LOCD" --listen "127.0.0.1:$PORT" --http-listen "127.0.0.1:$HTTP" --admin-key "$KEY" --ephemeral --log-level warn \
   > "$OUT/locd.log" 2>&1 &
 LOCD_PID=$!
 SIM_PID=
@@ -48,13 +54,13 @@ SITE=tenants/bench/sites/fleet
 # Provision first (the page lists the devices), then stream for the whole measurement.
 "$LOCCTL" --server "127.0.0.1:$PORT" --key "$KEY" simulate --handhelds "$HANDHELDS" --vehicles "$VEHICLES" \
   --duration 0 --tenant bench --site "$SITE" --keep > "$OUT/provision.log" 2>&1
-"$LOCCTL" --server "127.0.0.1:$PORT" --key "$KEY" --json simulate --handhelds "$HANDHELDS" --vehicles "$VEHICLES" \
+"${server_pin[@]}" "$LOCCTL" --server "127.0.0.1:$PORT" --key "$KEY" --json simulate --handhelds "$HANDHELDS" --vehicles "$VEHICLES" \
   --duration $((DURATION + WARMUP + 120)) --tenant bench --site "$SITE" --no-provision > "$OUT/simulate.json" 2>"$OUT/simulate.log" &
 SIM_PID=$!
 
-echo "# Web map frame times, $(date -u +%Y-%m-%dT%H:%M:%SZ), $(nproc) cores (load average $(cut -d' ' -f1-3 /proc/loadavg)), $HANDHELDS handhelds + $VEHICLES vehicles, ${DURATION} s"
+echo "# Web map frame times, $(date -u +%Y-%m-%dT%H:%M:%SZ), $(nproc) cores (load average $(cut -d' ' -f1-3 /proc/loadavg))${SERVER_CPUS:+, locd + generator on CPU $SERVER_CPUS}${BROWSER_CPUS:+, chromium on CPU $BROWSER_CPUS}, $HANDHELDS handhelds + $VEHICLES vehicles, ${DURATION} s"
 # The key goes in the URL fragment, which the browser never sends to the server.
-tests/web/run.sh bench_webmap.js --url "http://127.0.0.1:$HTTP/#key=$KEY&site=$SITE" \
+"${browser_pin[@]}" tests/web/run.sh bench_webmap.js --url "http://127.0.0.1:$HTTP/#key=$KEY&site=$SITE" \
   --devices $((HANDHELDS + VEHICLES)) --seconds "$DURATION" --warmup "$WARMUP" --screenshot "$OUT/webmap.png" --options "$OPTIONS" \
   | tee "$OUT/webmap.json"
 "$PY" - "$OUT/webmap.json" <<'PYEOF'

@@ -95,7 +95,7 @@
   // Layers of the device drawing (switchable from __locdMap.options, for the benchmark).
   // Trails are 1 px wide: a hairline is rasterized far faster than a wider stroke (with
   // software rendering 1.5 px trails of 1000 devices took 200+ ms a frame, 1 px under 10 ms).
-  const OPT = { trails: true, ellipses: true, labels: true, trailWidth: 1, trailJoin: 'round' };
+  const OPT = { trails: true, ellipses: true, ellipseFill: true, labels: true, trailWidth: 1, trailJoin: 'round' };
 
   // ---------------------------------------------------------------- frame statistics
   class Ring {
@@ -1053,7 +1053,7 @@
       const dim = key.endsWith('|d');
       ctx.fillStyle = key.slice(0, 7);
       ctx.globalAlpha = dim ? 0.04 : 0.12;
-      ctx.fill();
+      if (OPT.ellipseFill) ctx.fill();
       ctx.strokeStyle = key.slice(0, 7);
       ctx.globalAlpha = dim ? 0.2 : 0.8;
       ctx.stroke();
