@@ -66,11 +66,16 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : 2;
   }
-  spdlog::set_level(spdlog::level::warn);
+  spdlog::set_level(spdlog::level::err);  // RocksDB's own warnings repeat what the error says
 
-  // An import may create a new data dir; list and export need an existing store.
+  // An import may create a new data dir (after its input opened); list and export need a store.
   if (!imp->parsed() && !std::filesystem::exists(std::filesystem::path(dir) / "CURRENT"))
     return Fail(Status::FailedPrecondition("'" + dir + "' holds no locd store"));
+  std::ifstream in_file;
+  if (imp->parsed() && in_path != "-") {
+    in_file.open(in_path, std::ios::binary);
+    if (!in_file) return Fail(Status::NotFound("cannot read '" + in_path + "'"));
+  }
   locd::server::StoreOptions so;
   so.dir = dir;
   auto store = locd::server::Store::Open(so);
@@ -107,13 +112,8 @@ int main(int argc, char** argv) {
     if (out_path != "-") PrintCounts(r.counts);
     return 0;
   }
-  std::ifstream file;
-  if (in_path != "-") {
-    file.open(in_path, std::ios::binary);
-    if (!file) return Fail(Status::NotFound("cannot read '" + in_path + "'"));
-  }
   locd::server::TenantImportReport r;
-  Status st = locd::server::ImportTenant(**store, in_path == "-" ? std::cin : file, &r);
+  Status st = locd::server::ImportTenant(**store, in_path == "-" ? std::cin : in_file, &r);
   if (!st.ok()) return Fail(st);
   std::cout << "imported tenant '" << r.tenant << "' (log records " << r.target_last_lsn_before + 1 << ".."
             << r.target_last_lsn_after << " of the target)\n";
