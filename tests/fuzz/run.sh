@@ -70,6 +70,10 @@ for t in "${targets[@]}"; do
   secs=$(($(date +%s) - start))
   execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | tail -1 | grep -o '[0-9]*$' || true)
   rate=$(grep -o 'stat::average_exec_per_sec: *[0-9]*' "$log" | tail -1 | grep -o '[0-9]*$' || true)
+  if [ -z "$execs" ]; then  # -fork=N prints no final stats: its total, and the rate over the wall time
+    execs=$(grep -o 'fuzzed for [0-9]* iterations' "$log" | tail -1 | grep -o '[0-9]*' || true)
+    [ -n "$execs" ] && ((secs > 0)) && rate=$((execs / secs))
+  fi
   cov=$(grep -o 'cov: [0-9]*' "$log" | tail -1 | grep -o '[0-9]*$' || true)
   ft=$(grep -o 'ft: [0-9]*' "$log" | tail -1 | grep -o '[0-9]*$' || true)
   corpus=$(find "$work" -type f | wc -l)
