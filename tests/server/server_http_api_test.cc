@@ -210,7 +210,9 @@ class HttpApiTest : public ServerTest {
     double t = 0;
     auto written = [&] { return server_->hub().AllStats().at(0).written; };
     bool stalled = false;
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(15);
+    // Bounded; generous because on a loaded machine (the whole suite beside compilers) the
+    // poses come slowly and the buffers take long to fill (seen: not stalled after 15 s).
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(40);
     while (!stalled && std::chrono::steady_clock::now() < deadline) {
       const uint64_t before = written();
       const auto quiet = std::chrono::steady_clock::now() + std::chrono::milliseconds(300);
