@@ -190,6 +190,7 @@ Status ExportTenant(const Store& store, const std::string& tenant, std::ostream&
         for (const auto& name : names)
           if (listed.empty() || listed.count(name)) fa->add_devices(name);
         keep = fa->devices_size() > 0;
+        if (!keep) rec.clear_flush_all();  // none of the tenant's: an empty list would mean "every device"
       }
       auto* cmds = rec.mutable_commands();
       cmds->erase(std::remove_if(cmds->begin(), cmds->end(),
