@@ -252,6 +252,11 @@ else
   done
   for t in "${MOVED[@]}"; do [ "${OWNER4[$t]:-}" = 3 ] || fail "moved tenant $t is not (only) on replica 3"; done
   [ "${#OWNER4[@]}" = "$TENANTS" ] || fail "${#OWNER4[@]} tenants on 4 replicas, want $TENANTS"
+  for ((j = 0; j < TENANTS; ++j)); do  # and the proxy still finds every one where it now is
+    t=$(tenant "$j")
+    lc get "tenants/$t/sites/hall/devices/veh-0001" > /dev/null 2> "$OUT/get.err" \
+      || fail "tenant $t through the proxy after the old copies were deleted: $(cat "$OUT/get.err")"
+  done
   log "grown to 4 replicas: ${#MOVED[@]} tenants moved with their data (backup + export + import + start: $(/usr/bin/python3 -c "print(round($tm1 - $tm0, 1))") s), every tenant answers exactly as before, each on one replica"
 fi
 
