@@ -143,6 +143,10 @@ class DevicePipeline {
   // events if anything changed).
   void Publish();
 
+  // Refuses every later event and SetPose (FAILED_PRECONDITION naming `why`) until Reset: the
+  // work budget's abort, and recovery's skip of an event that had stalled a worker.
+  void Quarantine(const std::string& why);
+
   bool has_buffered() const { return !buffer_.empty(); }
   DeviceAckRecord Ack() const;
   uint64_t applied_seq() const;
@@ -171,7 +175,6 @@ class DevicePipeline {
   void AddHistory(int64_t t_ns, const Estimate& e);
   void UpdateZones(int64_t t_ns, const Estimate& e);
   void ExitAllZones(int64_t t_ns);
-  void Quarantine(const std::string& why);
   Status QuarantineError(const std::string& what) const;
   std::shared_ptr<const std::string> InternReason(const std::string& r);
   DeviceStatsSnapshot MakeStats() const;

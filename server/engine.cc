@@ -76,6 +76,16 @@ class Engine::Shard {
     thread_.join();
     return true;
   }
+  // The device the running task is working on (set by the tasks before each device's update)
+  // and the task's LSN: what the watchdog names, and marks in the store, when the task stalls.
+  void SetCurrent(std::shared_ptr<Device> d) {
+    MutexLock l(&cur_mu_);
+    current_ = std::move(d);
+  }
+  std::pair<std::shared_ptr<Device>, uint64_t> Current() {
+    MutexLock l(&cur_mu_);
+    return {current_, busy_lsn_.load(std::memory_order_relaxed)};
+  }
   // How long the current task has run (0 when idle), steady ns.
   int64_t BusyForNs(int64_t now_ns) const {
     const int64_t since = busy_since_ns_.load(std::memory_order_relaxed);
@@ -243,9 +253,11 @@ class Engine::Shard {
         batch.swap(q_);
       }
       for (auto& it : batch) {
+        busy_lsn_.store(it.lsn, std::memory_order_relaxed);
         busy_since_ns_.store(SteadyNs(), std::memory_order_relaxed);
         it.task(*this);
         busy_since_ns_.store(0, std::memory_order_relaxed);
+        SetCurrent(nullptr);
         if (it.lsn > applied_lsn_) applied_lsn_ = it.lsn;
       }
       batch.clear();
@@ -260,6 +272,9 @@ class Engine::Shard {
   std::condition_variable cv_;
   std::condition_variable exit_cv_;
   std::atomic<int64_t> busy_since_ns_{0};  // steady ns when the running task started; 0 = idle
+  std::atomic<uint64_t> busy_lsn_{0};       // LSN of the running (or last) task
+  Mutex cur_mu_;
+  std::shared_ptr<Device> current_ LOCD_GUARDED_BY(cur_mu_);
   std::deque<Item> q_ LOCD_GUARDED_BY(mu_);
   bool stop_ LOCD_GUARDED_BY(mu_) = false;
   bool exited_ LOCD_GUARDED_BY(mu_) = false;
@@ -316,11 +331,25 @@ Engine::~Engine() { Stop(); }
 void Engine::WatchdogLoop() {
   const int64_t budget = std::chrono::duration_cast<std::chrono::nanoseconds>(options_.stall_budget).count();
   std::vector<bool> was(shards_.size(), false);
+  std::vector<std::string> marked(shards_.size());  // the store key marking a shard's stalled event
+  auto unmark = [&](size_t k) {  // the marked task returned: the event was applied after all
+    if (marked[k].empty()) return;
+    WriteSet w;
+    w.Delete(WriteSet::kMeta, marked[k]);
+    const Status st = store_->Write(w, /*sync=*/true);
+    if (!st.ok()) spdlog::error("watchdog: cannot remove the stall mark: {}", st.ToString());
+    marked[k].clear();
+  };
   while (true) {
     {
       UniqueLock l(&stats_mu_);
-      if (l.WaitFor(watchdog_cv_, std::chrono::milliseconds(100), [&]() LOCD_REQUIRES(stats_mu_) { return watchdog_stop_; }))
+      if (l.WaitFor(watchdog_cv_, std::chrono::milliseconds(100), [&]() LOCD_REQUIRES(stats_mu_) { return watchdog_stop_; })) {
+        // Stopping: marks of workers that are idle again go (a stuck worker's mark stays).
+        const int64_t now = SteadyNs();
+        for (size_t k = 0; k < shards_.size(); ++k)
+          if (shards_[k]->BusyForNs(now) == 0) unmark(k);
         return;
+      }
     }
     const int64_t now = SteadyNs();
     int stalled = 0;
@@ -329,12 +358,27 @@ void Engine::WatchdogLoop() {
       const bool is = busy > budget;
       stalled += is ? 1 : 0;
       if (is && !was[k]) {
-        stalls_total_.fetch_add(1, std::memory_order_relaxed);
-        spdlog::error("watchdog: worker {} has been running one task for {:.1f} s (budget {} ms); the devices on it "
+        auto [device, lsn] = shards_[k]->Current();
+        spdlog::error("watchdog: worker {} has been running one task for {:.1f} s (budget {} ms){}; the devices on it "
                       "wait",
-                      k, static_cast<double>(busy) / 1e9, options_.stall_budget.count());
+                      k, static_cast<double>(busy) / 1e9, options_.stall_budget.count(),
+                      device ? " on device '" + device->name + "' (log record " + std::to_string(lsn) + ")" : "");
+        if (store_ != nullptr && device && lsn > 0) {
+          // Marked durably: if the process ends before the task returns, recovery skips this
+          // device's part of the record and quarantines the device instead of stalling again.
+          WriteSet w;
+          const std::string key = Store::StuckKey(device->name, lsn);
+          w.Put(WriteSet::kMeta, key, "stalled a worker for more than " + std::to_string(options_.stall_budget.count()) + " ms");
+          const Status st = store_->Write(w, /*sync=*/true);
+          if (st.ok())
+            marked[k] = key;
+          else
+            spdlog::error("watchdog: cannot mark the stalled event in the store: {}", st.ToString());
+        }
+        stalls_total_.fetch_add(1, std::memory_order_relaxed);  // after the mark: a reader of the count sees it
       } else if (!is && was[k]) {
         spdlog::warn("watchdog: worker {} is running again", k);
+        unmark(k);
       }
       was[k] = is;
     }
@@ -451,9 +495,15 @@ void Engine::DispatchBatch(uint64_t lsn, int64_t now_ns, std::shared_ptr<BatchSt
       BatchState::Part& part = state->parts[k];
       const bool live = state->batch != nullptr;
       const auto& devices = live ? state->batch->devices : state->raw->devices;
+      const Device* current = nullptr;
+      auto at = [&](const std::shared_ptr<Device>& d) {
+        if (d.get() != current) shard.SetCurrent(d);
+        current = d.get();
+      };
       for (uint32_t i : evs) {
         if (live) {
           const ValidatedEvent& e = state->batch->events[i];
+          at(devices[e.device]);
           Device* dev = devices[e.device].get();
           DevicePipeline* p = shard.Find(dev);
           if (p == nullptr) {
@@ -463,6 +513,7 @@ void Engine::DispatchBatch(uint64_t lsn, int64_t now_ns, std::shared_ptr<BatchSt
           p->Offer(e.seq, e.t_ns, e.ev, *state->batch->map, state->batch->map_revision, now_ns, &part.outcome);
         } else {
           const RawBatch::Ev& e = state->raw->events[i];
+          at(devices[e.device]);
           DevicePipeline* p = shard.Find(devices[e.device].get());
           if (p == nullptr) continue;
           p->OfferRaw(e.seq, e.t_ns, e.ev, now_ns, &part.outcome);
@@ -472,6 +523,7 @@ void Engine::DispatchBatch(uint64_t lsn, int64_t now_ns, std::shared_ptr<BatchSt
         const Device* dev = devices[d].get();
         DevicePipeline* p = shard.Find(dev);
         if (p == nullptr) continue;
+        at(devices[d]);
         if (flush) p->FlushAll(now_ns, &part.outcome);
         p->Publish();
         part.acks.push_back(p->Ack());
@@ -500,6 +552,7 @@ void Engine::DispatchInstall(uint64_t lsn, int64_t now_ns, std::shared_ptr<Devic
                              std::shared_ptr<std::unique_ptr<Estimator>> est, std::shared_ptr<const SiteMap> map,
                              int64_t map_revision) {
   Post(device->shard, lsn, [lsn, now_ns, device, spec = std::move(spec), est, map, map_revision](Shard& s) mutable {
+    s.SetCurrent(device);
     Shard::Slot& slot = s.Install(device, std::move(spec), std::move(*est), map, map_revision, lsn);
     // The first output carries the install's time.
     slot.pipeline->FlushAll(now_ns, nullptr);
@@ -511,6 +564,7 @@ void Engine::DispatchRebind(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device
                             std::shared_ptr<std::unique_ptr<Estimator>> est, std::shared_ptr<const SiteMap> map,
                             int64_t map_revision, bool keep_pose) {
   Post(device->shard, lsn, [now_ns, device, spec = std::move(spec), est, map, map_revision, keep_pose](Shard& s) mutable {
+    s.SetCurrent(device);
     DevicePipeline* p = s.Find(device.get());
     if (p == nullptr) return;
     p->Rebind(std::move(spec), std::move(*est), map, map_revision, keep_pose, now_ns);
@@ -526,6 +580,7 @@ void Engine::DispatchRemove(uint64_t lsn, std::shared_ptr<Device> device) {
 void Engine::DispatchSetPose(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device> device,
                              std::optional<int64_t> t_ns, Vec3 pose, Mat3 cov, std::shared_ptr<PoseDone> done) {
   const bool posted = Post(device->shard, lsn, [now_ns, device, t_ns, pose, cov, done](Shard& s) {
+    s.SetCurrent(device);
     DevicePipeline* p = s.Find(device.get());
     if (p == nullptr) {
       if (done) (*done)(Status::NotFound("device '" + device->id + "' was deleted"));
@@ -546,6 +601,7 @@ void Engine::DispatchSetPose(uint64_t lsn, int64_t now_ns, std::shared_ptr<Devic
 void Engine::DispatchReset(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device> device, const ResetOptions& opts,
                            std::shared_ptr<PoseDone> done) {
   const bool posted = Post(device->shard, lsn, [now_ns, device, opts, done](Shard& s) {
+    s.SetCurrent(device);
     DevicePipeline* p = s.Find(device.get());
     if (p == nullptr) {
       if (done) (*done)(Status::NotFound("device '" + device->id + "' was deleted"));
@@ -561,11 +617,22 @@ void Engine::DispatchReset(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device>
 
 void Engine::DispatchFlush(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device> device) {
   Post(device->shard, lsn, [now_ns, device](Shard& s) {
+    s.SetCurrent(device);
     DevicePipeline* p = s.Find(device.get());
     if (p == nullptr) return;
     p->FlushAll(now_ns, nullptr);
     p->Publish();
     s.FlushDone(device.get());
+  });
+}
+
+void Engine::DispatchQuarantine(uint64_t lsn, std::shared_ptr<Device> device, std::string why) {
+  Post(device->shard, lsn, [device, why = std::move(why)](Shard& s) {
+    DevicePipeline* p = s.Find(device.get());
+    if (p == nullptr) return;
+    p->Quarantine(why);
+    p->Publish();
+    s.Touched(device.get());
   });
 }
 
@@ -576,6 +643,7 @@ void Engine::DispatchFlushAll(uint64_t lsn, int64_t now_ns, std::function<bool(c
       for (const Device* d : s.AllDevices()) {
         DevicePipeline* p = s.Find(d);
         if (!p->has_buffered() || (*inc && !(*inc)(d))) continue;
+        s.SetCurrent(s.FindSlot(d)->device);
         p->FlushAll(now_ns, nullptr);
         p->Publish();
         s.FlushDone(d);

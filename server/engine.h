@@ -140,6 +140,8 @@ class Engine {
   void DispatchReset(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device> device, const ResetOptions& opts,
                      std::shared_ptr<PoseDone> done);
   void DispatchFlush(uint64_t lsn, int64_t now_ns, std::shared_ptr<Device> device);
+  // Quarantines the device (recovery: its event at `lsn` stalled a worker before the restart).
+  void DispatchQuarantine(uint64_t lsn, std::shared_ptr<Device> device, std::string why);
   // Flushes every device that has buffered events (and passes `include`, if given).
   void DispatchFlushAll(uint64_t lsn, int64_t now_ns, std::function<bool(const Device*)> include = nullptr);
   // The LSN below which the log may be truncated once every device had a snapshot.

@@ -231,6 +231,30 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
     if (it == by_name.end() || lsn <= it->second.start_lsn) return nullptr;
     return &it->second;
   };
+  // Events that kept a worker busy beyond the stall budget before the restart (the watchdog's
+  // marks): that device's part of the record is skipped and the device quarantined, so a
+  // poison event does not stall recovery again.
+  std::unordered_map<std::string, std::unordered_set<uint64_t>> stuck;
+  LOCD_RETURN_IF_ERROR(store.Scan(WriteSet::kMeta, Store::kStuckPrefix, "", [&](std::string_view k, std::string_view) {
+    const std::string_view rest = k.substr(Store::kStuckPrefix.size());
+    const size_t nul = rest.find('\0');
+    if (nul == std::string_view::npos || rest.size() - nul - 1 != 8) return true;  // not ours
+    stuck[std::string(rest.substr(0, nul))].insert(Store::LsnFromKey(rest.substr(nul + 1)));
+    return true;
+  }));
+  auto is_stuck = [&](const std::string& name, uint64_t lsn) {
+    auto it = stuck.find(name);
+    return it != stuck.end() && it->second.count(lsn) > 0;
+  };
+  auto quarantine = [&](RecDevice* rd, uint64_t lsn) {
+    spdlog::warn("recovery: skipped log record {} for device '{}': it kept a worker busy beyond --stall-budget-ms "
+                 "before the restart; the device is quarantined",
+                 lsn, rd->device->name);
+    ++report->stuck_skipped;
+    engine.DispatchQuarantine(lsn, rd->device,
+                              "its event in log record " + std::to_string(lsn) +
+                                  " kept a worker busy beyond --stall-budget-ms before a restart and was skipped");
+  };
   Status log_status;
   LOCD_RETURN_IF_ERROR(store.Scan(WriteSet::kLog, "", Store::LsnKey(from), [&](std::string_view k, std::string_view v) {
     const uint64_t lsn = Store::LsnFromKey(k);
@@ -246,13 +270,18 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
       auto raw = std::make_shared<RawBatch>();
       raw->server_ns = now;
       raw->flush = b.flush();
-      std::unordered_map<std::string, uint32_t> idx;
+      std::unordered_map<std::string, int64_t> idx;
+      std::vector<RecDevice*> poisoned;
       auto add = [&](const std::string& id) -> int64_t {
         auto it = idx.find(id);
         if (it != idx.end()) return it->second;
         RecDevice* rd = find(b.site() + "/devices/" + id, lsn);
         if (rd == nullptr || !rd->installed) return -1;
-        idx[id] = static_cast<uint32_t>(raw->devices.size());
+        if (is_stuck(rd->device->name, lsn)) {
+          poisoned.push_back(rd);
+          return idx[id] = -1;
+        }
+        idx[id] = static_cast<int64_t>(raw->devices.size());
         raw->devices.push_back(rd->device);
         return idx[id];
       };
@@ -270,6 +299,7 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
         ++report->events_replayed;
       }
       if (!raw->devices.empty()) engine.DispatchRawBatch(lsn, std::move(raw));
+      for (RecDevice* rd : poisoned) quarantine(rd, lsn);
       return true;
     }
     if (rec.has_flush_all()) {
@@ -278,8 +308,13 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
       if (rec.flush_all().devices_size() > 0)
         only = std::make_shared<const std::unordered_set<std::string>>(rec.flush_all().devices().begin(),
                                                                          rec.flush_all().devices().end());
+      for (const auto& [name, lsns] : stuck) {
+        RecDevice* rd = lsns.count(lsn) ? find(name, lsn) : nullptr;
+        if (rd != nullptr && rd->installed) quarantine(rd, lsn);
+      }
       engine.DispatchFlushAll(lsn, now, [&, only](const Device* d) {
         if (only && only->count(d->name) == 0) return false;
+        if (is_stuck(d->name, lsn)) return false;
         RecDevice* rd = find(d->name, lsn);
         return rd != nullptr;
       });
@@ -288,6 +323,10 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
     for (const auto& c : rec.commands()) {
       RecDevice* rd = find(c.device(), lsn);
       if (rd == nullptr) continue;
+      if (c.command_case() != store::v1::DeviceCommand::kInstall && is_stuck(c.device(), lsn)) {
+        if (rd->installed) quarantine(rd, lsn);
+        continue;
+      }
       const auto& dev = rd->device;
       auto build = [&](const v1::Device& spec_proto, int64_t rev, DeviceSpec* spec, std::shared_ptr<const SiteMap>* map,
                        std::shared_ptr<std::unique_ptr<Estimator>>* est) -> Status {

@@ -33,6 +33,7 @@ struct RecoveryReport {
   uint64_t snapshots = 0;         // devices restored from a snapshot
   uint64_t records_replayed = 0;  // log records after the oldest snapshot
   uint64_t events_replayed = 0;
+  uint64_t stuck_skipped = 0;  // a device's part of a record skipped: it had stalled a worker (watchdog mark)
   uint64_t last_lsn = 0;
   double seconds = 0;
   int store_warnings = 0;  // torn WAL tail cut off by RocksDB

@@ -117,6 +117,14 @@ class Store {
   static std::string HistoryKey(const std::string& device, uint64_t index) {
     return HistoryPrefix(device) + LsnKey(index);
   }
+  // Meta keys of the events that kept a worker busy beyond --stall-budget-ms (written by the
+  // engine's watchdog, removed when the task returns; recovery skips what is still marked):
+  // "stuck/" <device resource name> NUL <LsnKey(lsn)>.
+  static constexpr std::string_view kStuckPrefix = "stuck/";
+  static std::string StuckKey(const std::string& device, uint64_t lsn) {
+    return std::string(kStuckPrefix) + device + '\0' + LsnKey(lsn);
+  }
+
   // Adds to `w` the deletion of every history entry of `device`.
   static void AddDeleteHistory(const std::string& device, WriteSet* w) {
     w->DeleteRange(WriteSet::kHistory, HistoryKey(device, 0), HistoryPrefix(device) + '\xff');

@@ -4,6 +4,8 @@
 #include <grpcpp/generic/generic_stub.h>
 
 #include <atomic>
+#include <filesystem>
+#include <future>
 #include <cmath>
 #include <fstream>
 #include <limits>
@@ -747,6 +749,89 @@ TEST(HardeningConfigTest, PemFilesMustBeReadableAndPem) {
   EXPECT_EQ(Parse({"--insecure-dev", "--tls-cert", not_pem, "--tls-key", not_pem}, &m), 2);
   EXPECT_NE(m.find("--tls-cert '" + not_pem + "': no PEM certificate"), std::string::npos) << m;
   std::remove(not_pem.c_str());
+}
+
+// ---- a worker stuck outside the work budget: marked, and skipped by the next start ----------
+
+class StuckEventTest : public HardeningTest {
+ protected:
+  void Configure(server::ServerOptions* o) override {
+    HardeningTest::Configure(o);
+    std::filesystem::remove_all(dir_);
+    o->data_dir = dir_;
+    o->engine.stall_budget = std::chrono::milliseconds(300);
+    o->engine.snapshot_interval = std::chrono::milliseconds(0);
+  }
+  std::string FilterFor(const std::string&) override { return "test_slow"; }  // snapshots supported
+  void TearDown() override {
+    HardeningTest::TearDown();
+    std::filesystem::remove_all(dir_);
+    std::filesystem::remove_all(copy_parent_);
+  }
+  server::ServerOptions On(const std::string& dir) const {
+    server::ServerOptions o = options_;
+    o.data_dir = dir;
+    return o;
+  }
+  static std::string Temp(const std::string& name) {
+    return (std::filesystem::temp_directory_path() / ("locd_" + std::to_string(getpid()) + "_" + name)).string();
+  }
+  const std::string dir_ = Temp("stuck_event.data");
+  const std::string copy_parent_ = Temp("stuck_event.backup");
+};
+
+TEST_F(StuckEventTest, AnEventThatStalledAWorkerIsSkippedAtTheNextStartAndItsDeviceQuarantined) {
+  std::filesystem::remove_all(copy_parent_);
+  std::filesystem::create_directories(copy_parent_);
+  // One batch: agv-2, then agv-1's poison (3 s in a loop the work budget does not see), agv-2.
+  v1::EventBatch b;
+  b.set_site(Site());
+  *b.add_events() = Odo("agv-2", 1, 0.1, 0.1);
+  *b.add_events() = Odo("agv-1", 1, 0.1, SlowEstimator::kPoisonDx);
+  *b.add_events() = Odo("agv-2", 2, 0.2, 0.1);
+  b.set_flush(true);
+  auto sent = std::async(std::launch::async, [&] {
+    v1::IngestAck ack;
+    return Write(b, &ack);
+  });
+  // The watchdog reports the stall and marks the event; a crash now (the Backup copy of this
+  // moment is what kill -9 would leave: the logged batch and the mark) ...
+  ASSERT_TRUE(WaitFor([&] { return server_->engine().stalls_total() >= 1; }, seconds(10)));
+  const std::string copy = copy_parent_ + "/crash";
+  ASSERT_TRUE(server_->Backup(copy).ok());
+  ASSERT_TRUE(sent.get().ok());  // the task returned after 3 s: the live daemon applied everything
+  EXPECT_EQ(GetPose(Dev("agv-1")).x(), SlowEstimator::kPoisonDx);
+
+  // ... restarts without stalling again: agv-1's part of the record skipped, agv-1 quarantined
+  // naming the record, agv-2's events (before and after it in the batch) applied.
+  const auto t0 = std::chrono::steady_clock::now();
+  StartServer(On(copy));
+  const double start_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_LT(start_s, 2.5) << "recovery ran the stalling event again";
+  EXPECT_EQ(server_->recovery().stuck_skipped, 1u);
+  ASSERT_TRUE(WaitFor([&] { return Stats(Dev("agv-2")).applied_seq() == 2; }));
+  v1::Pose p = GetPose(Dev("agv-1"));
+  EXPECT_EQ(p.status(), v1::TRACK_STATUS_DIVERGED);
+  EXPECT_NE(p.reason().find("quarantined"), std::string::npos) << p.reason();
+  EXPECT_NE(p.reason().find("log record"), std::string::npos) << p.reason();
+  EXPECT_EQ(p.x(), 0.0);
+  v1::EventBatch next;
+  next.set_site(Site());
+  *next.add_events() = Odo("agv-1", 2, 0.3, 0.1);
+  v1::IngestAck ack;
+  grpc::Status st = Write(next, &ack);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << st.error_message();
+  ASSERT_TRUE(Reset("agv-1").ok());  // releases it
+  st = Write(next, &ack);
+  ASSERT_TRUE(st.ok()) << st.error_message();
+  EXPECT_EQ(ack.accepted(), 1u);
+
+  // The live data dir: the task had returned, so its mark was removed and a restart replays the
+  // event like any other (no skip, no quarantine).
+  StartServer(On(dir_));
+  EXPECT_EQ(server_->recovery().stuck_skipped, 0u);
+  EXPECT_EQ(GetPose(Dev("agv-1")).x(), SlowEstimator::kPoisonDx);
+  EXPECT_EQ(GetPose(Dev("agv-1")).status(), v1::TRACK_STATUS_TRACKING);
 }
 
 }  // namespace
