@@ -312,7 +312,8 @@ Status Recover(Store& store, Catalog& catalog, KeyStore& keys, Engine& engine, s
         RecDevice* rd = lsns.count(lsn) ? find(name, lsn) : nullptr;
         if (rd != nullptr && rd->installed) quarantine(rd, lsn);
       }
-      engine.DispatchFlushAll(lsn, now, [&, only](const Device* d) {
+      // Runs later on the shards: `lsn` by value (this callback's local is gone by then).
+      engine.DispatchFlushAll(lsn, now, [&find, &is_stuck, only, lsn](const Device* d) {
         if (only && only->count(d->name) == 0) return false;
         if (is_stuck(d->name, lsn)) return false;
         RecDevice* rd = find(d->name, lsn);
