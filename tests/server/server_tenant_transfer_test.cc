@@ -117,17 +117,6 @@ class TenantTransferTest : public testing::ServerTest {
     ASSERT_TRUE(testing::WaitFor([&] { return Stats(Dev("agv-1", t), kGlobalKey).applied_seq() + 1 >= to; }));
   }
 
-  v1::DeviceStats Stats(const std::string& device, const std::string& key) {
-    grpc::ClientContext c;
-    Auth(&c, key);
-    v1::GetDeviceStatsRequest r;
-    r.set_device(device);
-    v1::DeviceStats s;
-    grpc::Status st = query_->GetDeviceStats(&c, r, &s);
-    EXPECT_TRUE(st.ok()) << st.error_message();
-    return s;
-  }
-
   // Everything a reader sees of tenant t's devices, as text with every double printed exactly
   // (%a): a bit-for-bit comparison that shows what differs. Without `server_times` the poses'
   // update times (the server's clock when an event was logged) are left out: two daemons fed

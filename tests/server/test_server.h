@@ -235,9 +235,9 @@ class ServerTest : public ::testing::Test {
     return p;
   }
 
-  v1::DeviceStats Stats(const std::string& device) {
+  v1::DeviceStats Stats(const std::string& device, const std::string& key = "") {
     grpc::ClientContext c;
-    Auth(&c, acme_.read);
+    Auth(&c, key.empty() ? acme_.read : key);
     v1::GetDeviceStatsRequest r;
     r.set_device(device);
     v1::DeviceStats s;
