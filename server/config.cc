@@ -117,6 +117,7 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   int grace_ms = static_cast<int>(s.shutdown_grace.count());
   int clock_skew_s = static_cast<int>(s.max_clock_skew.count() / 1000);
   int stall_ms = static_cast<int>(s.engine.stall_budget.count());
+  int stall_exit_ms = static_cast<int>(s.engine.stall_exit.count());
   s.engine.workers = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 
   app.add_option("--listen", s.listen, "HOST:PORT to listen on")->capture_default_str();
@@ -210,6 +211,11 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   app.add_option("--stall-budget-ms", stall_ms,
                  "a worker running one task longer is reported stalled (log, health of locd.v1.Ingest)")
       ->check(CLI::Range(100, 600000))
+      ->capture_default_str();
+  app.add_option("--stall-exit-ms", stall_exit_ms,
+                 "a worker stuck in one task this long ends the process (exit code 70) for its supervisor to restart "
+                 "it; the restart skips the stuck event and quarantines its device (needs --data-dir); 0 = never")
+      ->check(CLI::Range(0, 3'600'000))
       ->capture_default_str();
   app.add_option("--max-buffered-per-device", s.engine.pipeline.max_buffered,
                  "events one device's reorder buffer holds; past it the oldest is applied at once")
@@ -335,6 +341,12 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   }
   s.max_clock_skew = std::chrono::milliseconds(int64_t{clock_skew_s} * 1000);
   s.engine.stall_budget = std::chrono::milliseconds(stall_ms);
+  s.engine.stall_exit = std::chrono::milliseconds(stall_exit_ms);
+  if (stall_exit_ms != 0 && stall_exit_ms <= stall_ms) {
+    *message = "locd: --stall-exit-ms (" + std::to_string(stall_exit_ms) + ") must be 0 or more than --stall-budget-ms (" +
+               std::to_string(stall_ms) + ")";
+    return 2;
+  }
   s.engine.snapshot_interval = std::chrono::milliseconds(int64_t{snapshot_s} * 1000);
   if (sync == "always") {
     s.sync = SyncMode::kAlways;

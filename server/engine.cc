@@ -332,6 +332,8 @@ void Engine::WatchdogLoop() {
   const int64_t budget = std::chrono::duration_cast<std::chrono::nanoseconds>(options_.stall_budget).count();
   std::vector<bool> was(shards_.size(), false);
   std::vector<std::string> marked(shards_.size());  // the store key marking a shard's stalled event
+  const int64_t exit_budget = std::chrono::duration_cast<std::chrono::nanoseconds>(options_.stall_exit).count();
+  std::vector<bool> exit_considered(shards_.size(), false);
   auto unmark = [&](size_t k) {  // the marked task returned: the event was applied after all
     if (marked[k].empty()) return;
     WriteSet w;
@@ -380,6 +382,26 @@ void Engine::WatchdogLoop() {
         spdlog::warn("watchdog: worker {} is running again", k);
         unmark(k);
       }
+      if (is && exit_budget > 0 && busy > exit_budget && !exit_considered[k]) {
+        exit_considered[k] = true;
+        auto [device, lsn] = shards_[k]->Current();
+        std::function<void(const std::string&)> f;
+        {
+          MutexLock l(&stats_mu_);
+          f = on_stall_exit_;
+        }
+        if (!marked[k].empty() && f) {
+          f("worker " + std::to_string(k) + " has been stuck for " + std::to_string(busy / 1'000'000) +
+            " ms (--stall-exit-ms " + std::to_string(options_.stall_exit.count()) + ") on device '" +
+            (device ? device->name : std::string("?")) + "' (log record " + std::to_string(lsn) +
+            "); the next start skips that event and quarantines the device");
+        } else if (marked[k].empty()) {
+          spdlog::error("watchdog: worker {} has been stuck for {} ms but its task is not marked in the store{}; "
+                        "not ending the process (a restart could stall again)",
+                        k, busy / 1'000'000, store_ == nullptr ? " (no --data-dir)" : "");
+        }
+      }
+      if (!is) exit_considered[k] = false;
       was[k] = is;
     }
     const int before = stalled_shards_.exchange(stalled);

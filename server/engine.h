@@ -57,6 +57,11 @@ struct EngineOptions {
   // A worker running one task longer than this is reported stalled (log, health of
   // locd.v1.Ingest NOT_SERVING, counter); at shutdown it is abandoned after this long.
   std::chrono::milliseconds stall_budget{5000};
+  // A worker stalled this long (0 = never) ends the process through set_on_stall_exit's
+  // callback, once its event is marked in the store: a thread stuck in a task cannot be
+  // preempted, so the shard's other devices (and the core it spins on) come back only with a
+  // restart, where recovery skips the marked event and quarantines its device.
+  std::chrono::milliseconds stall_exit{60000};
   size_t snapshot_chunk = 64;                          // at most this many devices per shard task
   uint64_t snapshot_chunk_bytes = 256 * 1024;          // ... or this many serialized bytes
 };
@@ -173,6 +178,15 @@ class Engine {
     on_stall_ = std::move(f);
   }
 
+  // Called once (from the watchdog thread) when a worker has been stalled for stall_exit and
+  // its event is durably marked; gets a message naming the device and the record. The daemon
+  // exits (code 70) so that its supervisor restarts it. Without it, or without a store (nothing
+  // to skip at the next start), the stall is only reported. Set before serving.
+  void set_on_stall_exit(std::function<void(const std::string&)> f) {
+    MutexLock l(&stats_mu_);
+    on_stall_exit_ = std::move(f);
+  }
+
   struct SnapshotStats {
     uint64_t rounds = 0;
     uint64_t devices = 0;
@@ -210,6 +224,7 @@ class Engine {
   std::atomic<uint64_t> stalls_total_{0};
   std::atomic<int> abandoned_shards_{0};
   std::function<void(bool)> on_stall_ LOCD_GUARDED_BY(stats_mu_);
+  std::function<void(const std::string&)> on_stall_exit_ LOCD_GUARDED_BY(stats_mu_);
   std::atomic<bool> stopped_{false};
   std::atomic<bool> recovered_{false};
   bool OwnWritesAllowed() const { return store_ == nullptr || recovered_.load(); }

@@ -75,7 +75,7 @@ void AddHistogram(MetricFamily* f, std::vector<ClientMetric::Label> labels, cons
 struct TenantTotals {
   uint64_t applied = 0, duplicates = 0, late = 0, invalid = 0, by_filter = 0, buffer_overflows = 0;
   uint64_t history_entries = 0;
-  int64_t sites = 0;
+  int64_t sites = 0, quarantined = 0;
   std::map<std::pair<std::string, std::string>, int64_t> devices;  // (status, filter) -> count
 };
 
@@ -138,7 +138,7 @@ void Metrics::CountHttp(const std::string& tenant, const std::string& route, int
   ++http_[{tenant, route, status}];
 }
 
-std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* store, bool ready) const {
+std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* store, const ServingState& state) const {
   std::vector<MetricFamily> out;
 
   // Per-tenant aggregates, read now.
@@ -166,6 +166,7 @@ std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* 
         const auto latest = d->latest();
         std::string filter = latest->filter.empty() ? d->spec().config.filter.kind : latest->filter;
         ++tt.devices[{TrackStatusName(latest->est.status), FilterFamily(filter)}];
+        if (d->quarantine()) ++tt.quarantined;
       }
     }
   }
@@ -249,6 +250,10 @@ std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* 
         Family("locd_queued_events", "Events queued for the shards or held in reorder buffers", MetricType::Gauge);
     MetricFamily webhook_queued =
         Family("locd_webhook_queued_events", "Zone events waiting for webhook delivery", MetricType::Gauge);
+    MetricFamily quarantined = Family("locd_devices_quarantined",
+                                      "Devices quarantined (an update beyond the work budget, or an event that stalled a "
+                                      "worker before a restart): their events are refused until ResetDevice",
+                                      MetricType::Gauge);
     MetricFamily hist_entries = Family("locd_history_entries", "Retained pose history entries", MetricType::Gauge);
     MetricFamily hist_bytes = Family(
         "locd_history_bytes", "Memory of the retained pose history (entries x sizeof(HistoryEntry))", MetricType::Gauge);
@@ -256,6 +261,7 @@ std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* 
       for (const auto& [k, n] : tt.devices)
         AddGauge(&dev, {{"tenant", t}, {"status", k.first}, {"filter", k.second}}, static_cast<double>(n));
       AddGauge(&sites, {{"tenant", t}}, static_cast<double>(tt.sites));
+      AddGauge(&quarantined, {{"tenant", t}}, static_cast<double>(tt.quarantined));
       const TenantUsage* u = usage_of(t);
       AddGauge(&watchers, {{"tenant", t}}, u ? static_cast<double>(u->watchers.load()) : 0);
       AddGauge(&queued, {{"tenant", t}}, u ? static_cast<double>(u->queued_events.load()) : 0);
@@ -263,7 +269,7 @@ std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* 
       AddGauge(&hist_entries, {{"tenant", t}}, static_cast<double>(tt.history_entries));
       AddGauge(&hist_bytes, {{"tenant", t}}, static_cast<double>(tt.history_entries * sizeof(HistoryEntry)));
     }
-    for (MetricFamily* f : {&dev, &sites, &watchers, &queued, &webhook_queued, &hist_entries, &hist_bytes}) out.push_back(std::move(*f));
+    for (MetricFamily* f : {&dev, &sites, &quarantined, &watchers, &queued, &webhook_queued, &hist_entries, &hist_bytes}) out.push_back(std::move(*f));
   }
 
   {
@@ -272,8 +278,17 @@ std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* 
     out.push_back(std::move(f));
     MetricFamily r = Family("locd_ready", "1 once recovery is done and the daemon serves (health SERVING)",
                             MetricType::Gauge);
-    AddGauge(&r, {}, ready ? 1 : 0);
+    AddGauge(&r, {}, state.ready ? 1 : 0);
     out.push_back(std::move(r));
+    MetricFamily ws = Family("locd_workers_stalled",
+                             "Shard workers running one task beyond --stall-budget-ms now (their devices wait)",
+                             MetricType::Gauge);
+    AddGauge(&ws, {}, static_cast<double>(state.workers_stalled));
+    out.push_back(std::move(ws));
+    MetricFamily st = Family("locd_worker_stalls_total", "Times a shard worker ran one task beyond --stall-budget-ms",
+                             MetricType::Counter);
+    AddCounter(&st, {}, static_cast<double>(state.worker_stalls));
+    out.push_back(std::move(st));
   }
 
   if (store != nullptr) {
@@ -314,8 +329,8 @@ std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* 
   return out;
 }
 
-std::string Metrics::RenderText(const Catalog& catalog, const Store* store, bool ready) const {
-  return prometheus::TextSerializer().Serialize(Collect(catalog, store, ready));
+std::string Metrics::RenderText(const Catalog& catalog, const Store* store, const ServingState& state) const {
+  return prometheus::TextSerializer().Serialize(Collect(catalog, store, state));
 }
 
 void CollectProcessMetrics(std::vector<MetricFamily>* out) {

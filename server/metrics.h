@@ -104,11 +104,18 @@ class Metrics {
   // the label set stays bounded) and the HTTP status.
   void CountHttp(const std::string& tenant, const std::string& route, int status);
 
+  // What the daemon reports of itself besides the catalog: serving, and the engine's watchdog.
+  struct ServingState {
+    bool ready = false;
+    int workers_stalled = 0;      // shard workers running one task beyond --stall-budget-ms now
+    uint64_t worker_stalls = 0;   // stalls seen since the start
+  };
   // Every metric family: the recorded ones, the catalog's per-tenant aggregates, the store's
   // sizes (store may be null: ephemeral) and the process metrics.
-  std::vector<prometheus::MetricFamily> Collect(const Catalog& catalog, const Store* store, bool ready) const;
+  std::vector<prometheus::MetricFamily> Collect(const Catalog& catalog, const Store* store,
+                                                const ServingState& state) const;
   // Collect() in the Prometheus text exposition format (version 0.0.4).
-  std::string RenderText(const Catalog& catalog, const Store* store, bool ready) const;
+  std::string RenderText(const Catalog& catalog, const Store* store, const ServingState& state) const;
 
  private:
   mutable Mutex mu_;

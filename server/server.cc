@@ -3,6 +3,7 @@
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <grpcpp/health_check_service_interface.h>
 #include <grpcpp/impl/service_type.h>
@@ -114,6 +115,14 @@ Status LocdServer::OpenState() {
   }
   log_ = std::make_unique<CommitLog>(store_.get(), options_.sync, options_.sync_interval, last_lsn);
   engine_ = std::make_unique<Engine>(options_.engine, hub_.get(), log_.get(), store_.get());
+  // A worker stuck for --stall-exit-ms (also during recovery): only a restart frees it; the
+  // next start skips the marked event and quarantines its device.
+  engine_->set_on_stall_exit(options_.on_stall_exit ? options_.on_stall_exit : [](const std::string& why) {
+    spdlog::critical("watchdog: {}; ending the process (exit code {}) for its supervisor to restart it", why,
+                     kExitStalled);
+    spdlog::default_logger()->flush();
+    std::_Exit(kExitStalled);
+  });
   catalog_ = std::make_unique<Catalog>(engine_.get(), hub_.get(), keys_.get(),
                                        options_.estimator_factory ? options_.estimator_factory
                                                                   : DefaultEstimatorFactory());
@@ -246,8 +255,14 @@ Status LocdServer::Start() {
                                                          : std::max(1, options_.http_max_streams / 4);
     RegisterHttpApi(http_.get(), env, ao);
     http_->Handle("/metrics", [this](const HttpRequest&) {
+      Metrics::ServingState state;
+      state.ready = ready_.load(std::memory_order_acquire);
+      if (engine_) {
+        state.workers_stalled = engine_->stalled_shards();
+        state.worker_stalls = engine_->stalls_total();
+      }
       return HttpResponse{200, "text/plain; version=0.0.4; charset=utf-8",
-                          metrics_->RenderText(*catalog_, store_.get(), ready_.load(std::memory_order_acquire))};
+                          metrics_->RenderText(*catalog_, store_.get(), state)};
     });
     // The web map: its embedded static files ("/", "/app.js", "/app.css"; server/web/). They
     // hold no secret; the page asks for the API key and sends it as a bearer header.

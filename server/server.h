@@ -78,7 +78,13 @@ struct ServerOptions {
   int max_message_bytes = 16 * 1024 * 1024;
   std::chrono::milliseconds shutdown_grace{5000};  // then open calls are cancelled
   EstimatorFactory estimator_factory;    // empty = core MakeEstimator
+  // Called when a worker has been stuck for engine.stall_exit (Engine::set_on_stall_exit);
+  // empty = log and std::_Exit(kExitStalled). Tests replace it.
+  std::function<void(const std::string&)> on_stall_exit;
 };
+
+// The daemon's exit code when a stuck worker ended it (EX_SOFTWARE): restart it.
+inline constexpr int kExitStalled = 70;
 
 // The default estimator factory: core MakeEstimator (core/filters/factory.h).
 EstimatorFactory DefaultEstimatorFactory();

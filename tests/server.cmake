@@ -11,7 +11,7 @@ locd_add_test(server_sigterm_test SOURCES server/server_sigterm_test.cc LIBS loc
 target_compile_definitions(server_sigterm_test PRIVATE LOCD_BINARY="$<TARGET_FILE:locd>")
 add_dependencies(server_sigterm_test locd)
 locd_add_test(server_tls_test SOURCES server/server_tls_test.cc LIBS locd_server locd_proto)
-locd_add_test(server_hardening_test SOURCES server/server_hardening_test.cc LIBS locd_server locd_proto)
+locd_add_test(server_hardening_test SOURCES server/server_hardening_test.cc LIBS locd_server locd_proto PkgConfig::HTTPLIB)
 # Clang thread-safety analysis of server/ (the LOCD_GUARDED_BY annotations), when clang++ is there.
 find_program(LOCD_CLANGXX NAMES clang++-14 clang++)
 if(LOCD_CLANGXX)

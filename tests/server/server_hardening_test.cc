@@ -10,10 +10,14 @@
 #include <fstream>
 #include <limits>
 #include <thread>
+#include <sstream>
+#include <mutex>
 
 #include "server/config.h"
 #include "server/watch_hub.h"
 #include "tests/server/test_server.h"
+// After Eigen (test_server.h): httplib brings <resolv.h>, whose `_res` macro breaks Eigen.
+#include <httplib.h>
 
 namespace locd::testing {
 namespace {
@@ -737,6 +741,18 @@ TEST(HardeningConfigTest, InsecureDevAndPlaintextOnlyOnLoopbackUnlessAllowed) {
       << m;
 }
 
+TEST(HardeningConfigTest, StallExitComesAfterTheStallBudgetOrIsOff) {
+  std::string m;
+  EXPECT_EQ(Parse({"--insecure-dev", "--stall-budget-ms", "5000", "--stall-exit-ms", "4000"}, &m), 2);
+  EXPECT_NE(m.find("--stall-exit-ms (4000) must be 0 or more than --stall-budget-ms (5000)"), std::string::npos) << m;
+  EXPECT_EQ(Parse({"--insecure-dev", "--stall-exit-ms", "0"}, &m), -1) << m;
+  EXPECT_EQ(Parse({"--insecure-dev", "--stall-budget-ms", "300", "--stall-exit-ms", "1000"}, &m), -1) << m;
+  server::LocdConfig cfg;
+  const char* argv[] = {"locd", "--insecure-dev"};
+  ASSERT_EQ(server::ParseConfig(2, argv, {}, &cfg, &m), -1) << m;
+  EXPECT_EQ(cfg.server.engine.stall_exit, std::chrono::milliseconds(60000));  // the documented default
+}
+
 TEST(HardeningConfigTest, PemFilesMustBeReadableAndPem) {
   std::string m;
   EXPECT_EQ(Parse({"--insecure-dev", "--webhook-ca-file", "/nonexistent/ca.pem"}, &m), 2);
@@ -832,6 +848,94 @@ TEST_F(StuckEventTest, AnEventThatStalledAWorkerIsSkippedAtTheNextStartAndItsDev
   EXPECT_EQ(server_->recovery().stuck_skipped, 0u);
   EXPECT_EQ(GetPose(Dev("agv-1")).x(), SlowEstimator::kPoisonDx);
   EXPECT_EQ(GetPose(Dev("agv-1")).status(), v1::TRACK_STATUS_TRACKING);
+}
+
+// --stall-exit-ms: a worker stuck that long ends the process (here: the hook that replaces
+// std::_Exit records it) once the event is marked; the restart serves the worker's other devices.
+class StuckExitTest : public StuckEventTest {
+ protected:
+  void Configure(server::ServerOptions* o) override {
+    StuckEventTest::Configure(o);
+    o->engine.stall_exit = milliseconds(1000);
+    o->http_listen = "127.0.0.1:0";
+    o->on_stall_exit = [this](const std::string& why) {
+      std::lock_guard<std::mutex> l(exit_mu_);
+      exits_.push_back(why);
+      exit_at_ = std::chrono::steady_clock::now();
+    };
+  }
+  size_t Exits() {
+    std::lock_guard<std::mutex> l(exit_mu_);
+    return exits_.size();
+  }
+  // The value of the /metrics sample `name` whose labels contain `labels` (NaN if absent).
+  double Metric(const std::string& name, const std::string& labels = "") {
+    httplib::Client cli("127.0.0.1", server_->http_port());
+    cli.set_read_timeout(10, 0);
+    auto r = cli.Get("/metrics");
+    if (!r || r->status != 200) return std::nan("");
+    std::istringstream in(r->body);
+    for (std::string line; std::getline(in, line);) {
+      if (line.rfind(name + " ", 0) != 0 && line.rfind(name + "{", 0) != 0) continue;
+      if (!labels.empty() && line.find(labels) == std::string::npos) continue;
+      return std::stod(line.substr(line.rfind(' ') + 1));
+    }
+    return std::nan("");
+  }
+  std::mutex exit_mu_;
+  std::vector<std::string> exits_;
+  std::chrono::steady_clock::time_point exit_at_;
+};
+
+TEST_F(StuckExitTest, AWorkerStuckBeyondTheExitBudgetEndsTheProcessAndTheRestartServesItsOtherDevices) {
+  std::filesystem::remove_all(copy_parent_);
+  std::filesystem::create_directories(copy_parent_);
+  EXPECT_EQ(Metric("locd_workers_stalled"), 0.0);
+  EXPECT_EQ(Metric("locd_worker_stalls_total"), 0.0);
+  // agv-1's poison holds the only worker 3 s; agv-2's event, logged behind it, waits.
+  const auto t0 = std::chrono::steady_clock::now();
+  auto send = [&](const std::string& device, double dx) {
+    return std::async(std::launch::async, [this, device, dx] {
+      v1::EventBatch b;
+      b.set_site(Site());
+      *b.add_events() = Odo(device, 1, 0.1, dx);
+      b.set_flush(true);
+      v1::IngestAck ack;
+      return Write(b, &ack);
+    });
+  };
+  auto poison = send("agv-1", SlowEstimator::kPoisonDx);
+  ASSERT_TRUE(WaitFor([&] { return server_->engine().stalls_total() >= 1; }, seconds(10)));
+  auto waiting = send("agv-2", 0.1);
+  // Stalled: reported in /metrics at once; the process is ended at the exit budget, not before
+  // and only once, before the task returns.
+  EXPECT_EQ(Metric("locd_workers_stalled"), 1.0);
+  EXPECT_EQ(Metric("locd_worker_stalls_total"), 1.0);
+  ASSERT_TRUE(WaitFor([&] { return Exits() >= 1; }, seconds(10)));
+  {
+    std::lock_guard<std::mutex> l(exit_mu_);
+    const double exit_s = std::chrono::duration<double>(exit_at_ - t0).count();
+    EXPECT_GE(exit_s, 1.0);
+    EXPECT_LT(exit_s, 2.9) << "the hook ran after the poison returned";
+    EXPECT_NE(exits_[0].find("device '" + Dev("agv-1") + "'"), std::string::npos) << exits_[0];
+    EXPECT_NE(exits_[0].find("log record"), std::string::npos) << exits_[0];
+  }
+  // What std::_Exit leaves: every logged record (agv-2's event too) and the mark.
+  const std::string copy = copy_parent_ + "/exit";
+  ASSERT_TRUE(server_->Backup(copy).ok());
+  ASSERT_TRUE(poison.get().ok());
+  ASSERT_TRUE(waiting.get().ok());
+  EXPECT_EQ(Exits(), 1u);
+
+  // The supervisor's restart: agv-1 quarantined, agv-2 (same worker) served, nothing stalls.
+  StartServer(On(copy));
+  EXPECT_EQ(server_->recovery().stuck_skipped, 1u);
+  ASSERT_TRUE(WaitFor([&] { return Stats(Dev("agv-2")).applied_seq() == 1; }));
+  EXPECT_EQ(GetPose(Dev("agv-2")).x(), 0.1);
+  EXPECT_NE(GetPose(Dev("agv-1")).reason().find("quarantined"), std::string::npos);
+  EXPECT_EQ(Metric("locd_devices_quarantined", "tenant=\"acme\""), 1.0);
+  EXPECT_EQ(Metric("locd_workers_stalled"), 0.0);
+  EXPECT_EQ(Exits(), 1u);
 }
 
 }  // namespace
