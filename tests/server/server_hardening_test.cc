@@ -4,6 +4,7 @@
 #include <grpcpp/generic/generic_stub.h>
 
 #include <atomic>
+#include <cstdlib>
 #include <filesystem>
 #include <future>
 #include <cmath>
@@ -936,6 +937,63 @@ TEST_F(StuckExitTest, AWorkerStuckBeyondTheExitBudgetEndsTheProcessAndTheRestart
   EXPECT_EQ(Metric("locd_devices_quarantined", "tenant=\"acme\""), 1.0);
   EXPECT_EQ(Metric("locd_workers_stalled"), 0.0);
   EXPECT_EQ(Exits(), 1u);
+}
+
+// The same without the hook: the real std::_Exit(70), in a child process (a gtest death test,
+// "threadsafe": the child re-runs this test on a data dir the parent names), and the parent's
+// restart on what the child left.
+class StuckExitDeathTest : public StuckEventTest {
+ protected:
+  void Configure(server::ServerOptions* o) override {
+    StuckEventTest::Configure(o);
+    o->engine.stall_exit = milliseconds(1000);
+    if (const char* d = std::getenv(kDirEnv)) {  // the child: the parent's directory
+      o->data_dir = d;
+      std::filesystem::remove_all(d);
+    }
+  }
+  static constexpr const char* kDirEnv = "LOCD_TEST_STALL_EXIT_DIR";
+};
+
+TEST_F(StuckExitDeathTest, TheDaemonExitsWithCode70AndItsRestartQuarantinesTheStuckDevice) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  const std::string dir = Temp("stall_exit_child.data");
+  if (std::getenv(kDirEnv) == nullptr) std::filesystem::remove_all(dir);
+  ::setenv(kDirEnv, dir.c_str(), 1);
+  EXPECT_EXIT(
+      {
+        v1::EventBatch poison;
+        poison.set_site(Site());
+        *poison.add_events() = Odo("agv-1", 1, 0.1, SlowEstimator::kPoisonDx);
+        poison.set_flush(true);
+        v1::EventBatch behind;
+        behind.set_site(Site());
+        *behind.add_events() = Odo("agv-2", 1, 0.1, 0.1);
+        behind.set_flush(true);
+        auto a = std::async(std::launch::async, [&] {
+          v1::IngestAck ack;
+          return Write(poison, &ack);
+        });
+        std::this_thread::sleep_for(milliseconds(400));  // the poison first (one worker)
+        auto b = std::async(std::launch::async, [&] {
+          v1::IngestAck ack;
+          return Write(behind, &ack);
+        });
+        std::this_thread::sleep_for(seconds(20));  // the watchdog ends the process long before
+        std::_Exit(0);
+      },
+      ::testing::ExitedWithCode(server::kExitStalled), "");
+  ::unsetenv(kDirEnv);
+  // The supervisor's restart (keys are the child's: read with the global admin).
+  StartServer(On(dir));
+  EXPECT_EQ(server_->recovery().stuck_skipped, 1u);
+  ASSERT_TRUE(WaitFor([&] { return Stats(Dev("agv-2"), kGlobalKey).applied_seq() == 1; }));
+  const v1::Pose p = GetPose(Dev("agv-1"), kGlobalKey);
+  EXPECT_EQ(p.status(), v1::TRACK_STATUS_DIVERGED);
+  EXPECT_NE(p.reason().find("quarantined"), std::string::npos) << p.reason();
+  server_->Shutdown();
+  server_.reset();
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace
