@@ -6,6 +6,7 @@ target_sources(locd_core PRIVATE
   common/work_budget.cc
   map/site_map.cc
   events/events.cc
+  events/pose_fix.cc
   filters/device_config.cc
   filters/estimator.cc
   filters/filter_spec.cc

@@ -51,6 +51,7 @@ Event Unresolve(const ResolvedEvent& e, const SiteMap& map) {
     return Event{e.t, std::move(raw)};
   }
   if (const auto* o = std::get_if<OdometryIncrement>(&e.payload)) return Event{e.t, *o};
+  if (const auto* f = std::get_if<PoseFix>(&e.payload)) return Event{e.t, *f};
   return Event{e.t, std::get<ImuIncrement>(e.payload)};
 }
 

@@ -12,3 +12,5 @@ locd_add_test(wifi_bias_test SOURCES core/wifi_bias_test.cc LIBS locd_sim)
 # Estimator state snapshots of every filter kind, over the RFID and Wi-Fi scenarios.
 locd_add_test(core_estimator_state_test SOURCES core/estimator_state_test.cc LIBS locd_sim)
 locd_add_test(core_device_config_test SOURCES core/device_config_test.cc LIBS locd_filters)
+# The absolute pose fix: validation, the update, every filter kind (tests/core/scenario_run.h).
+locd_add_test(core_pose_fix_test SOURCES core/pose_fix_test.cc LIBS locd_sim)

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <string_view>
+#include <type_traits>
 #include <unordered_set>
 
 #include "core/common/text.h"
@@ -31,12 +32,13 @@ Status CheckBound(double v, double bound, std::string_view field) {
 }  // namespace
 
 const char* PayloadName(const EventPayload& p) {
-  switch (p.index()) {
-    case 0: return "odometry";
-    case 1: return "imu";
-    case 2: return "rfid";
-    default: return "wifi";
-  }
+  return std::visit([](const auto& v) { return SensorTraits<std::decay_t<decltype(v)>>::kName; }, p);
+}
+const char* PayloadName(const ResolvedPayload& p) {
+  return std::visit([](const auto& v) { return SensorTraits<std::decay_t<decltype(v)>>::kName; }, p);
+}
+bool IsMotion(const ResolvedPayload& p) {
+  return std::visit([](const auto& v) { return SensorTraits<std::decay_t<decltype(v)>>::kMotion; }, p);
 }
 
 Status ValidateEvent(const Event& e) {
@@ -66,6 +68,8 @@ Status ValidateEvent(const Event& e) {
       LOCD_RETURN_IF_ERROR(CheckFinite(rssi, field));
       return Status::InvalidArgument(field + ": " + FormatNumber(rssi) + " outside [-150, 30] dBm");
     }
+  } else if (const auto* f = std::get_if<PoseFix>(&e.payload)) {
+    LOCD_RETURN_IF_ERROR(ValidatePoseFix(*f));
   }
   return Status::Ok();
 }
@@ -91,6 +95,8 @@ StatusOr<ResolvedEvent> Resolve(const Event& e, const SiteMap& map) {
       s.tags.push_back(*idx);
     }
     out.payload = std::move(s);
+  } else if (const auto* f = std::get_if<PoseFix>(&e.payload)) {
+    out.payload = *f;  // names nothing of the map
   } else {
     const auto& w = std::get<WifiScanEvent>(e.payload);
     WifiScan s;

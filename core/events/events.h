@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "core/common/status.h"
+#include "core/events/pose_fix.h"
 #include "core/map/site_map.h"
 
 namespace locd {
@@ -44,7 +45,11 @@ struct WifiScanEvent {
   std::vector<WifiReadingEvent> readings;
 };
 
-using EventPayload = std::variant<OdometryIncrement, ImuIncrement, RfidScanEvent, WifiScanEvent>;
+// The sensors. A sensor is registered by appending its payload to both variants (the raw one
+// as devices send it, the resolved one as filters take it; the same type if it names nothing
+// of the map) and a SensorTraits entry below; the order is the sensors' index, which snapshots
+// and logs never store (they name sensors).
+using EventPayload = std::variant<OdometryIncrement, ImuIncrement, RfidScanEvent, WifiScanEvent, PoseFix>;
 
 // A raw event: device timestamp t (seconds, device clock) and payload.
 struct Event {
@@ -67,7 +72,43 @@ struct WifiScan {
   uint32_t ignored_readings = 0;
 };
 
-using ResolvedPayload = std::variant<OdometryIncrement, ImuIncrement, RfidScan, WifiScan>;
+using ResolvedPayload = std::variant<OdometryIncrement, ImuIncrement, RfidScan, WifiScan, PoseFix>;
+inline constexpr size_t kSensorCount = std::variant_size_v<ResolvedPayload>;
+static_assert(std::variant_size_v<EventPayload> == kSensorCount);
+
+// Per sensor: its name (wire, logs, messages) and whether it is a motion increment (an
+// increment needs a positive time step since the previous sample of the same sensor).
+template <typename T>
+struct SensorTraits;
+template <>
+struct SensorTraits<OdometryIncrement> {
+  static constexpr const char* kName = "odometry";
+  static constexpr bool kMotion = true;
+};
+template <>
+struct SensorTraits<ImuIncrement> {
+  static constexpr const char* kName = "imu";
+  static constexpr bool kMotion = true;
+};
+template <>
+struct SensorTraits<RfidScan> {
+  static constexpr const char* kName = "rfid";
+  static constexpr bool kMotion = false;
+};
+template <>
+struct SensorTraits<RfidScanEvent> : SensorTraits<RfidScan> {};
+template <>
+struct SensorTraits<WifiScan> {
+  static constexpr const char* kName = "wifi";
+  static constexpr bool kMotion = false;
+};
+template <>
+struct SensorTraits<WifiScanEvent> : SensorTraits<WifiScan> {};
+template <>
+struct SensorTraits<PoseFix> {
+  static constexpr const char* kName = "pose_fix";
+  static constexpr bool kMotion = false;
+};
 struct ResolvedEvent {
   double t = 0;
   ResolvedPayload payload;
@@ -99,7 +140,10 @@ inline double SecondsFromNanos(int64_t ns) {
 }
 inline double QuantizeTime(double t) { return SecondsFromNanos(NanosFromSeconds(t)); }
 
-// Returns "odometry", "imu", "rfid" or "wifi".
+// The sensor's name: "odometry", "imu", "rfid", "wifi", "pose_fix".
 const char* PayloadName(const EventPayload& p);
+const char* PayloadName(const ResolvedPayload& p);
+// True for motion increments (odometry, imu).
+bool IsMotion(const ResolvedPayload& p);
 
 }  // namespace locd

@@ -4,9 +4,11 @@
 #include <cmath>
 #include <string>
 
+#include "core/models/pose_fix_model.h"
 #include "core/common/byte_io.h"
 #include "core/filters/rfid_common.h"
 #include "core/filters/state_io.h"
+#include "core/models/pose_fix_model.h"
 #include "core/models/detection_region.h"
 
 namespace locd {
@@ -171,7 +173,7 @@ void CekfMh::PruneAndMerge() {
 // ---------------------------------------------------------------------------------------
 // Events
 
-Status CekfMh::ApplyToAll(const ResolvedEvent& e, const RfidScan* z) {
+Status CekfMh::ApplyToAll(const ResolvedEvent& e, const RfidScan* z, const PoseFix* fix) {
   const size_t n = comps_.size();
   double dll[kHypotheses] = {};
   bool failed[kHypotheses] = {};
@@ -182,7 +184,11 @@ Status CekfMh::ApplyToAll(const ResolvedEvent& e, const RfidScan* z) {
     CekfHt& f = *comps_[j].f;
     was_tracking[j] = f.tracking_consistently();
     // Predictive likelihood at the prior; computed before Apply, used only if Apply succeeds.
-    const double ll = (z && n > 1 && was_tracking[j]) ? f.ReadLogLikelihood(*z, prev_tags_, kappa, &near_) : 0.0;
+    double ll = 0.0;
+    if (n > 1 && was_tracking[j]) {
+      if (z) ll = f.ReadLogLikelihood(*z, prev_tags_, kappa, &near_);
+      if (fix) ll = PoseFixModel::LogLikelihood<3>(f.state(), f.covariance(), PoseIndices{}, *fix);
+    }
     Status st = f.Apply(e);
     if (!st.ok()) {
       // Input errors do not depend on the state: the first component reports them before any
@@ -251,7 +257,7 @@ Status CekfMh::ApplyToAll(const ResolvedEvent& e, const RfidScan* z) {
 
 Status CekfMh::Predict(double t, const OdometryIncrement& u) {
   const double travel = travel_ + std::hypot(u.dx, u.dy) + std::fabs(u.dtheta) * lever_;
-  Status st = ApplyToAll({t, u}, nullptr);
+  Status st = ApplyToAll({t, u}, nullptr, nullptr);
   // Input errors left everything unchanged; otherwise the motion happened.
   if (st.ok() || st.code() == StatusCode::kInternal) travel_ = travel;
   return st;
@@ -260,7 +266,15 @@ Status CekfMh::Predict(double t, const OdometryIncrement& u) {
 Status CekfMh::Correct(double t, const RfidScan& z) {
   // Validated here too: the likelihoods are evaluated before the first component sees z.
   LOCD_RETURN_IF_ERROR(ValidateScan(z, num_tags_));
-  return ApplyToAll({t, z}, &z);
+  return ApplyToAll({t, z}, &z, nullptr);
+}
+
+// A pose fix: every hypothesis fuses it (each a cekf_pass: the Kalman update, or a restart
+// from a fix with a heading) and is reweighted by its predictive likelihood p(z) — a fix with a
+// heading settles the heading ambiguity at once.
+Status CekfMh::Correct(double t, const PoseFix& z) {
+  LOCD_RETURN_IF_ERROR(ValidatePoseFix(z));
+  return ApplyToAll({t, z}, nullptr, &z);
 }
 
 Status CekfMh::DoSetPose(double t, const Vec3& pose, const Mat3& cov) {

@@ -84,6 +84,7 @@ class CekfMh final : public Estimator {
  protected:
   Status Predict(double t, const OdometryIncrement& u) override;
   Status Correct(double t, const RfidScan& z) override;
+  Status Correct(double t, const PoseFix& z) override;
   Status DoSetPose(double t, const Vec3& pose, const Mat3& cov) override;
   void DoReset() override;
   void DoSaveState(ByteWriter& w) const override;
@@ -97,9 +98,9 @@ class CekfMh final : public Estimator {
   CekfMh(const CekfMh& o);
   CekfMh& operator=(CekfMh&&) = default;
 
-  // Applies one event to every component (read cycles: reweighted first, at the priors), drops
-  // failed and inconsistent components, prunes, merges, splits.
-  Status ApplyToAll(const ResolvedEvent& e, const RfidScan* z);
+  // Applies one event to every component (read cycles `z` and pose fixes `fix`: reweighted
+  // first, at the priors), drops failed and inconsistent components, prunes, merges, splits.
+  Status ApplyToAll(const ResolvedEvent& e, const RfidScan* z, const PoseFix* fix);
   void MaybeSplit();
   void Normalize();
   void PruneAndMerge();

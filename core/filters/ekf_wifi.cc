@@ -10,6 +10,7 @@
 #include "core/common/byte_io.h"
 #include "core/filters/filter_spec.h"
 #include "core/filters/state_io.h"
+#include "core/models/pose_fix_model.h"
 #include "core/models/rssi_model.h"
 
 namespace locd {
@@ -222,6 +223,10 @@ Estimate EkfWifi::estimate() const {
 Status EkfWifi::CheckHealth(const State& x, const StateCov& Sigma, std::string_view what) {
   Status st = x.allFinite() ? CheckCovariance(Sigma) : Status::Internal("state is not finite");
   if (st.ok()) return st;
+  return Diverge(what, st);
+}
+
+Status EkfWifi::Diverge(std::string_view what, const Status& st) {
   // Keep the previous state; mark diverged; re-initialize from scans from now on.
   status_ = TrackStatus::kDiverged;
   reason_ = "diverged in " + std::string(what) + ": " + st.message() +
@@ -386,6 +391,50 @@ Status EkfWifi::Correct(double t, const WifiScan& z) {
   Sigma_ = Sigma;
   loglik_ += ll;
   gated_ += gated;
+  if (opts_.speed_constraint) constraint_pending_ = true;  // the step's constraint follows (15)
+  t_update_ = t;
+  return Status::Ok();
+}
+
+// An absolute pose fix (core/models/pose_fix_model.h) on the pose states (0, 1, 4): a
+// correction of step k like a scan's (the step's constraint follows it), its log-likelihood
+// added to log_likelihood(). Initializing or diverged, the fix initializes the filter as a fix
+// from scans does: its position (and heading, if it has one; else 0 with Σ0's variance) with
+// its covariance, velocity 0 with Options::init_velocity_var.
+Status EkfWifi::Correct(double t, const PoseFix& z) {
+  LOCD_RETURN_IF_ERROR(ValidatePoseFix(z));
+  const PoseIndices at{0, 1, 4};
+  if (status_ != TrackStatus::kTracking) {
+    State x;
+    x << z.x, z.y, 0.0, 0.0, z.has_theta ? WrapAngle(z.theta) : 0.0;
+    StateCov Sigma = StateCov::Zero();
+    const Mat3 R = PoseFixModel::R3(z);
+    const int idx[3] = {at.x, at.y, at.theta};
+    for (size_t i = 0; i < z.dim(); ++i)
+      for (size_t j = 0; j < z.dim(); ++j) Sigma(idx[i], idx[j]) = R(static_cast<int>(i), static_cast<int>(j));
+    if (!z.has_theta) Sigma(4, 4) = sigma0_diag_(4);
+    const bool own_vvar = opts_.init_velocity_var > 0;
+    Sigma(2, 2) = own_vvar ? opts_.init_velocity_var : sigma0_diag_(2);
+    Sigma(3, 3) = own_vvar ? opts_.init_velocity_var : sigma0_diag_(3);
+    LOCD_RETURN_IF_ERROR(CheckCovariance(Sigma).WithPrefix("ekf_wifi: pose fix"));
+    x_ = x;
+    Sigma_ = Sigma;
+    status_ = TrackStatus::kTracking;
+    reason_ = z.has_theta ? "initialized from a pose fix" : "initialized from a pose fix (heading unknown)";
+    constraint_pending_ = false;
+    t_motion_ = t;
+    t_update_ = t;
+    init_buf_.clear();
+    loglik_ = 0;
+    return Status::Ok();
+  }
+  auto r = PoseFixModel::Update<5>(x_, Sigma_, at, z);
+  if (!r.ok()) return Diverge("pose fix", r.status());
+  r->x(4) = WrapAngle(r->x(4));
+  LOCD_RETURN_IF_ERROR(CheckHealth(r->x, r->P, "pose fix"));
+  x_ = r->x;
+  Sigma_ = r->P;
+  loglik_ += r->log_likelihood;
   if (opts_.speed_constraint) constraint_pending_ = true;  // the step's constraint follows (15)
   t_update_ = t;
   return Status::Ok();

@@ -194,6 +194,7 @@ class EkfWifi : public Estimator {
  protected:
   Status Predict(double t, double dt, const ImuIncrement& u) override;
   Status Correct(double t, const WifiScan& z) override;
+  Status Correct(double t, const PoseFix& z) override;
   Status DoSetPose(double t, const Vec3& pose, const Mat3& cov) override;
   void DoReset() override;
   void DoSaveState(ByteWriter& w) const override;
@@ -218,6 +219,8 @@ class EkfWifi : public Estimator {
   Status TryInitializeFromScans(double t, const WifiScan& z);
   // Health check; on failure marks diverged and returns INTERNAL naming `what`.
   Status CheckHealth(const State& x, const StateCov& Sigma, std::string_view what);
+  // Marks diverged because `what` failed with `st` (kept: the previous state); INTERNAL.
+  Status Diverge(std::string_view what, const Status& st);
   // x, Σ with the pending constraint of the current step applied (if any).
   void Finalized(State* x, StateCov* Sigma) const;
 

@@ -9,6 +9,7 @@
 #include "core/filters/filter_spec.h"
 #include "core/filters/state_io.h"
 #include "core/models/imu_model.h"
+#include "core/models/pose_fix_model.h"
 #include "core/models/radio_map_model.h"
 #include "core/models/rssi_model.h"
 
@@ -268,6 +269,10 @@ Estimate EkfWifiBias::estimate() const {
 Status EkfWifiBias::CheckHealth(const State& x, const StateCov& Sigma, std::string_view what) {
   Status st = x.allFinite() ? CheckCovariance(Sigma) : Status::Internal("state is not finite");
   if (st.ok()) return st;
+  return Diverge(what, st);
+}
+
+Status EkfWifiBias::Diverge(std::string_view what, const Status& st) {
   status_ = TrackStatus::kDiverged;
   reason_ = "diverged in " + std::string(what) + ": " + st.message() +
             "; waiting for Wi-Fi scans to re-initialize";
@@ -411,6 +416,29 @@ Status EkfWifiBias::CorrectBatch(double t, const WifiReading* readings, int m, S
   const StateCov IKH = StateCov::Identity() - K * H;
   *Sigma = (IKH * (*Sigma) * IKH.transpose() + K * R.asDiagonal() * K.transpose()).eval();  // eq. 11
   Symmetrize(Sigma);
+  return Status::Ok();
+}
+
+// An absolute pose fix (core/models/pose_fix_model.h) on the pose states (0, 1, 4) of the
+// full state, so that the bias cross covariances follow. Not tracking: the internal EkfWifi
+// initializes from it (EkfWifi::Correct), the bias slots start empty.
+Status EkfWifiBias::Correct(double t, const PoseFix& z) {
+  LOCD_RETURN_IF_ERROR(ValidatePoseFix(z));
+  if (status_ != TrackStatus::kTracking) {
+    LOCD_RETURN_IF_ERROR(init_->Apply(ResolvedEvent{t, z}));
+    t_update_ = t;
+    StartTracking(t, init_->state(), init_->covariance(), init_->estimate().reason);
+    init_->Reset();
+    return Status::Ok();
+  }
+  auto r = PoseFixModel::Update<kN>(x_, Sigma_, PoseIndices{0, 1, 4}, z);
+  if (!r.ok()) return Diverge("pose fix", r.status());
+  r->x(4) = WrapAngle(r->x(4));
+  LOCD_RETURN_IF_ERROR(CheckHealth(r->x, r->P, "pose fix"));
+  x_ = r->x;
+  Sigma_ = r->P;
+  t_update_ = t;
+  if (opts_.speed_constraint) constraint_pending_ = true;
   return Status::Ok();
 }
 

@@ -114,6 +114,7 @@ class EkfWifiBias : public Estimator {
  protected:
   Status Predict(double t, double dt, const ImuIncrement& u) override;
   Status Correct(double t, const WifiScan& z) override;
+  Status Correct(double t, const PoseFix& z) override;
   Status DoSetPose(double t, const Vec3& pose, const Mat3& cov) override;
   void DoReset() override;
   void DoSaveState(ByteWriter& w) const override;
@@ -146,6 +147,7 @@ class EkfWifiBias : public Estimator {
   int ApplyConstraints(State* x, StateCov* Sigma) const;
   void Finalized(State* x, StateCov* Sigma) const;
   Status CheckHealth(const State& x, const StateCov& Sigma, std::string_view what);
+  Status Diverge(std::string_view what, const Status& st);  // the previous state kept; INTERNAL
   void StartTracking(double t, const EkfWifi::State& x5, const EkfWifi::StateCov& S5, std::string reason);
 
   // Constant after construction.

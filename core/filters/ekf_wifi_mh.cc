@@ -216,6 +216,9 @@ Status EkfWifiMh::ApplyToAll(const ResolvedEvent& e) {
 Status EkfWifiMh::Predict(double t, double dt, const ImuIncrement& u) { return ApplyToAll({t, u}); }
 
 Status EkfWifiMh::Correct(double t, const WifiScan& z) { return ApplyToAll({t, z}); }
+// Each hypothesis fuses the fix (EkfWifi::Correct) and gains its log-likelihood: a fix with a
+// heading reweights the heading hypotheses at once.
+Status EkfWifiMh::Correct(double t, const PoseFix& z) { return ApplyToAll({t, z}); }
 
 Status EkfWifiMh::DoSetPose(double t, const Vec3& pose, const Mat3& cov) {
   std::unique_ptr<EkfWifi> f = CloneAs(*comps_[0].f);

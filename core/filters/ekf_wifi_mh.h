@@ -75,6 +75,7 @@ class EkfWifiMh : public Estimator {
  protected:
   Status Predict(double t, double dt, const ImuIncrement& u) override;
   Status Correct(double t, const WifiScan& z) override;
+  Status Correct(double t, const PoseFix& z) override;
   Status DoSetPose(double t, const Vec3& pose, const Mat3& cov) override;
   void DoReset() override;
   void DoSaveState(ByteWriter& w) const override;

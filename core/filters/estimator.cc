@@ -4,6 +4,8 @@
 #include <cmath>
 #include <cstdio>
 #include <memory>
+#include <type_traits>
+#include <variant>
 
 #include "core/common/byte_io.h"
 #include "core/common/work_budget.h"
@@ -20,28 +22,37 @@ const char* TrackStatusName(TrackStatus s) {
   return "unknown";
 }
 
+// Sensors added after state version 2 are not motion increments: their last times are not
+// stored in snapshots, which is only sound because Apply never reads them.
+static_assert(!SensorTraits<PoseFix>::kMotion && kSensorCount == 5,
+              "a new sensor: a motion increment needs its time in the snapshot (state version)");
+
 Status Estimator::Apply(const ResolvedEvent& e) {
   if (!std::isfinite(e.t)) return Status::InvalidArgument("t: not finite");
   if (e.t < last_t_)
     return Status::InvalidArgument("t: " + std::to_string(e.t) + " is before the last applied event (" +
                                    std::to_string(last_t_) + ")");
   const size_t k = e.payload.index();
-  if (e.t <= last_sensor_t_[k] && k <= 1)  // motion increments need a positive step
-    return Status::InvalidArgument("t: zero or negative time step since the previous " +
-                                   std::string(k == 0 ? "odometry" : "imu") + " sample");
   Status st;
   try {
     WorkBudget::Scope budget;
-    switch (k) {
-      case 0: st = Predict(e.t, std::get<OdometryIncrement>(e.payload)); break;
-      case 1: {
-        const double dt = last_sensor_t_[1] == kNever ? 0.0 : e.t - last_sensor_t_[1];
-        st = Predict(e.t, dt, std::get<ImuIncrement>(e.payload));
-        break;
-      }
-      case 2: st = Correct(e.t, std::get<RfidScan>(e.payload)); break;
-      default: st = Correct(e.t, std::get<WifiScan>(e.payload)); break;
-    }
+    st = std::visit(
+        [&](const auto& z) -> Status {
+          using T = std::decay_t<decltype(z)>;
+          if constexpr (SensorTraits<T>::kMotion) {  // motion increments need a positive step
+            if (e.t <= last_sensor_t_[k])
+              return Status::InvalidArgument(std::string("t: zero or negative time step since the previous ") +
+                                             SensorTraits<T>::kName + " sample");
+          }
+          if constexpr (std::is_same_v<T, OdometryIncrement>) {
+            return Predict(e.t, z);
+          } else if constexpr (std::is_same_v<T, ImuIncrement>) {
+            return Predict(e.t, last_sensor_t_[k] == kNever ? 0.0 : e.t - last_sensor_t_[k], z);
+          } else {
+            return Correct(e.t, z);
+          }
+        },
+        e.payload);
   } catch (const WorkBudgetExceeded&) {
     return BudgetExceeded("event");
   }
@@ -82,7 +93,7 @@ Status Estimator::BudgetExceeded(const char* what) {
 void Estimator::Reset() {
   DoReset();
   last_t_ = kNever;
-  for (double& s : last_sensor_t_) s = kNever;
+  last_sensor_t_ = MakeNever();
 }
 
 void Estimator::SaveState(std::string* out) const {
@@ -91,7 +102,7 @@ void Estimator::SaveState(std::string* out) const {
   w.U32(kStateVersion);
   w.Str(kind());
   w.F64(last_t_);
-  for (double s : last_sensor_t_) w.F64(s);
+  for (size_t k = 0; k < kStoredSensorTimes; ++k) w.F64(last_sensor_t_[k]);
   DoSaveState(w);
 }
 
@@ -117,7 +128,8 @@ Status Estimator::LoadState(std::string_view in) {
   ReadTime(r, &scratch->last_t_, "last event time");
   static constexpr const char* kSensor[4] = {"last odometry time", "last imu time", "last rfid time",
                                              "last wifi time"};
-  for (int k = 0; k < 4; ++k)
+  scratch->last_sensor_t_ = MakeNever();
+  for (size_t k = 0; k < kStoredSensorTimes; ++k)
     if (ReadTime(r, &scratch->last_sensor_t_[k], kSensor[k]) && scratch->last_sensor_t_[k] > scratch->last_t_)
       r.Fail(std::string(kSensor[k]) + " is after the last event time");
   LOCD_RETURN_IF_ERROR(r.status().WithPrefix("estimator state"));
@@ -155,6 +167,9 @@ Status Estimator::Correct(double, const RfidScan&) {
 }
 Status Estimator::Correct(double, const WifiScan&) {
   return Status::FailedPrecondition("filter '" + std::string(kind()) + "' does not take wifi events");
+}
+Status Estimator::Correct(double, const PoseFix&) {
+  return Status::FailedPrecondition("filter '" + std::string(kind()) + "' does not take pose_fix events");
 }
 
 }  // namespace locd

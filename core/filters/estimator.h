@@ -18,6 +18,7 @@
 #pragma once
 
 #include <Eigen/Cholesky>
+#include <array>
 #include <cstdint>
 #include <limits>
 #include <memory>
@@ -128,6 +129,9 @@ class Estimator {
   virtual Status Predict(double t, double dt, const ImuIncrement& u);  // dt <= 0: first sample
   virtual Status Correct(double t, const RfidScan& z);
   virtual Status Correct(double t, const WifiScan& z);
+  // An absolute pose fix (core/events/pose_fix.h), validated; each algorithm fuses it with
+  // PoseFixModel (core/models/pose_fix_model.h).
+  virtual Status Correct(double t, const PoseFix& z);
   // Resets and returns the RESOURCE_EXHAUSTED of an aborted update.
   Status BudgetExceeded(const char* what);
   virtual Status DoSetPose(double t, const Vec3& pose, const Mat3& cov) = 0;
@@ -142,7 +146,17 @@ class Estimator {
  private:
   static constexpr double kNever = -std::numeric_limits<double>::infinity();
   double last_t_ = kNever;
-  double last_sensor_t_[4] = {kNever, kNever, kNever, kNever};
+  // Per sensor (variant index): time of its last applied event. Snapshots store the first
+  // kStoredSensorTimes (the sensors of state version 2, odometry, imu, rfid, wifi); a sensor
+  // registered since is not a motion increment (its time is never read: static_assert in the
+  // .cc) and starts at kNever after a restore.
+  static constexpr size_t kStoredSensorTimes = 4;
+  std::array<double, kSensorCount> last_sensor_t_ = MakeNever();
+  static constexpr std::array<double, kSensorCount> MakeNever() {
+    std::array<double, kSensorCount> a{};
+    for (double& v : a) v = kNever;
+    return a;
+  }
 };
 
 template <typename Derived>

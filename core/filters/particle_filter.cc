@@ -9,6 +9,7 @@
 #include "core/common/work_budget.h"
 #include "core/filters/rfid_common.h"
 #include "core/filters/state_io.h"
+#include "core/models/pose_fix_model.h"
 
 namespace locd {
 namespace {
@@ -476,6 +477,104 @@ Status ParticleFilter::Correct(double t, const RfidScan& z) {
     q_.w.swap(p_.w);
     const Moments m = ComputeMoments(p_);
     Status st = Check(m, "measurement update");
+    if (!st.ok()) {
+      q_.w.swap(p_.w);
+      return st;
+    }
+    m_ = m;
+  }
+  t_ = t;
+  return Status::Ok();
+}
+
+// An absolute pose fix (core/models/pose_fix_model.h): each particle's weight times
+// N(z; its pose, R) (log-likelihoods shifted by their maximum before exp: no underflow), then
+// resampled when the effective sample size falls below N/2. If not even the best particle
+// explains the fix (its squared Mahalanobis distance beyond the chi-square quantile 1 - 1e-6),
+// the set is drawn from the fix instead: all of it with a heading, the positions only (each
+// particle keeps its heading) without. Initializing or inconsistent, a fix with a heading
+// draws the set from N(z, R) as SetPose does; one without a heading waits while initializing.
+Status ParticleFilter::Correct(double t, const PoseFix& z) {
+  LOCD_RETURN_IF_ERROR(ValidatePoseFix(z));
+  const bool tracking = status_ == TrackStatus::kTracking;
+  const Vec3 zpose(z.x, z.y, WrapAngle(z.theta));
+  if (z.has_theta && (!tracking || monitor_.inconsistent())) {
+    SampleGaussian(zpose, PoseFixModel::R3(z));
+    t_ = t;
+    status_ = TrackStatus::kTracking;
+    reason_ = "tracking from a pose fix";
+    gl_.Reset();
+    monitor_.Reset();
+    return Status::Ok();
+  }
+  if (!tracking) {
+    t_ = t;
+    return Status::Ok();
+  }
+  WorkBudget::Charge(static_cast<uint64_t>(n_));
+  const Mat3 info = PoseFixModel::Information(z);
+  std::vector<double>& w = q_.w;
+  double best = -INFINITY;
+  for (int j = 0; j < n_; ++j) {
+    w[j] = PoseFixModel::LogLikelihoodAt(z, info, p_.x[j], p_.y[j], p_.th[j]);
+    best = std::max(best, w[j]);
+  }
+  constexpr double kMissChi2[2] = {27.631, 30.664};  // chi-square quantiles 1 - 1e-6, 2 and 3 dof
+  bool positions_in_q = false;
+  if (!(-2.0 * best <= kMissChi2[z.has_theta ? 1 : 0])) {
+    if (z.has_theta) {
+      SampleGaussian(zpose, PoseFixModel::R3(z));  // into p_, moments in m_
+      const Status st = Check(m_, "pose fix");
+      if (!st.ok()) return st;
+      t_ = t;
+      return Status::Ok();
+    }
+    const Eigen::LLT<Mat2> llt(PoseFixModel::R3(z).topLeftCorner<2, 2>());
+    const Mat2 L = llt.matrixL();
+    const double wq = 1.0 / n_;
+    for (int j = 0; j < n_; ++j) {
+      const Vec2 e(rng_.Normal(), rng_.Normal());
+      const Vec2 v = Vec2(z.x, z.y) + L * e;
+      q_.x[j] = v.x();
+      q_.y[j] = v.y();
+      q_.th[j] = p_.th[j];
+      q_.c[j] = p_.c[j];
+      q_.s[j] = p_.s[j];
+      q_.w[j] = wq;
+    }
+    positions_in_q = true;
+  } else {
+    double sum = 0;
+    for (int j = 0; j < n_; ++j) {
+      w[j] = p_.w[j] * std::exp(w[j] - best);
+      sum += w[j];
+    }
+    if (!(sum > 0)) {  // every prior weight 0: cannot happen with normalized weights
+      t_ = t;
+      return Status::Ok();
+    }
+    double ss = 0;
+    const double inv = 1.0 / sum;
+    for (int j = 0; j < n_; ++j) {
+      w[j] *= inv;
+      ss += w[j] * w[j];
+    }
+    if (1.0 / ss < 0.5 * n_) {
+      std::copy(w.begin(), w.end(), w_save_.begin());
+      Resample();
+      positions_in_q = true;
+      ++stats_.resamples;
+    }
+  }
+  if (positions_in_q) {
+    const Moments m = ComputeMoments(q_);
+    LOCD_RETURN_IF_ERROR(Check(m, "pose fix"));
+    p_.Swap(q_);
+    m_ = m;
+  } else {
+    q_.w.swap(p_.w);
+    const Moments m = ComputeMoments(p_);
+    Status st = Check(m, "pose fix");
     if (!st.ok()) {
       q_.w.swap(p_.w);
       return st;

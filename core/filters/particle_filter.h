@@ -128,6 +128,7 @@ class ParticleFilter final : public Estimator {
 
   Status Predict(double t, const OdometryIncrement& u) override;
   Status Correct(double t, const RfidScan& z) override;
+  Status Correct(double t, const PoseFix& z) override;
   Status DoSetPose(double t, const Vec3& pose, const Mat3& cov) override;
   void DoReset() override;
   void DoSaveState(ByteWriter& w) const override;

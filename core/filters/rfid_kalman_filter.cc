@@ -7,6 +7,7 @@
 #include "core/common/byte_io.h"
 #include "core/filters/rfid_common.h"
 #include "core/filters/state_io.h"
+#include "core/models/pose_fix_model.h"
 
 namespace locd {
 
@@ -160,15 +161,41 @@ Status RfidKalmanFilter::Correct(double t, const RfidScan& z) {
 }
 
 Status RfidKalmanFilter::DoSetPose(double t, const Vec3& pose, const Mat3& cov) {
+  StartTracking(t, pose, cov, "tracking from a manually set pose");
+  return Status::Ok();
+}
+
+void RfidKalmanFilter::StartTracking(double t, const Vec3& pose, const Mat3& cov, const char* reason) {
   x_ = pose;
+  x_.z() = WrapAngle(x_.z());
   P_ = cov;
   t_ = t;
   status_ = TrackStatus::kTracking;
-  reason_ = "tracking from a manually set pose";
+  reason_ = reason;
   gl_.Reset();
   gl_result_.reset();
   monitor_.Reset();
   OnTrackingStarted(t, RfidScan{});
+}
+
+// An absolute pose fix (core/models/pose_fix_model.h): the Kalman update of (x, P) while
+// tracking consistently. Initializing or diverged, a fix with a heading (re)starts tracking
+// from it, as SetPose does; one without a heading cannot fix the heading and is only noted.
+Status RfidKalmanFilter::Correct(double t, const PoseFix& z) {
+  LOCD_RETURN_IF_ERROR(ValidatePoseFix(z));
+  const bool tracking = status_ == TrackStatus::kTracking;
+  if (z.has_theta && (!tracking || monitor_.inconsistent())) {
+    StartTracking(t, Vec3(z.x, z.y, z.theta), PoseFixModel::R3(z), "tracking from a pose fix");
+    return Status::Ok();
+  }
+  if (!tracking) {
+    t_ = t;
+    return Status::Ok();
+  }
+  auto r = PoseFixModel::Update<3>(x_, P_, PoseIndices{}, z);
+  if (!r.ok()) return Diverge("pose fix", r.status());
+  LOCD_RETURN_IF_ERROR(CommitState(r->x, r->P, "pose fix"));
+  t_ = t;
   return Status::Ok();
 }
 

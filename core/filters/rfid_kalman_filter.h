@@ -137,7 +137,10 @@ class RfidKalmanFilter : public Estimator {
  private:
   Status Predict(double t, const OdometryIncrement& u) final;
   Status Correct(double t, const RfidScan& z) final;
+  Status Correct(double t, const PoseFix& z) final;
   Status DoSetPose(double t, const Vec3& pose, const Mat3& cov) final;
+  // Tracking from `pose`, `cov` (SetPose, a pose fix with a heading).
+  void StartTracking(double t, const Vec3& pose, const Mat3& cov, const char* reason);
   void DoReset() final;
 
   bool inject_failure_ = false;

@@ -32,7 +32,7 @@ double ClockOverheadNs() {
   return overhead;
 }
 
-bool IsMotion(const ResolvedEvent& e) { return e.payload.index() <= 1; }
+bool IsMotion(const ResolvedEvent& e) { return locd::IsMotion(e.payload); }
 
 }  // namespace
 

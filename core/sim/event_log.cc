@@ -27,6 +27,13 @@ ojson PayloadJson(const EventPayload& p) {
   } else if (const auto* r = std::get_if<RfidScanEvent>(&p)) {
     o["tag_ids"] = ojson::array();
     for (const auto& id : r->tag_ids) o["tag_ids"].push_back(id);
+  } else if (const auto* f = std::get_if<PoseFix>(&p)) {
+    o["x"] = f->x;
+    o["y"] = f->y;
+    if (f->has_theta) o["theta"] = f->theta;
+    o["covariance"] = ojson::array();
+    for (size_t i = 0; i < f->dim(); ++i)
+      for (size_t k = 0; k < f->dim(); ++k) o["covariance"].push_back(f->Cov(i, k));
   } else {
     const auto& w = std::get<WifiScanEvent>(p);
     o["readings"] = ojson::array();
@@ -55,6 +62,17 @@ EventPayload ParsePayload(const std::string& kind, const JsonNode& n) {
     JsonNode ids = n.Get("tag_ids");
     for (size_t i = 0; i < ids.size(); ++i) r.tag_ids.push_back(ids.At(i).String());
     return r;
+  }
+  if (kind == "pose_fix") {
+    n.CheckKeys({"x", "y", "theta", "covariance"});
+    JsonNode c = n.Get("covariance");
+    std::vector<double> cov;
+    for (size_t i = 0; i < c.size(); ++i) cov.push_back(c.At(i).Number());
+    const bool has_theta = n.Has("theta");
+    const double theta = has_theta ? n.Number("theta") : 0.0;
+    auto f = MakePoseFix(n.Number("x"), n.Number("y"), has_theta ? &theta : nullptr, cov.data(), cov.size());
+    if (!f.ok()) n.Fail(f.status().message());
+    return *f;
   }
   n.CheckKeys({"readings"});
   WifiScanEvent w;
@@ -161,7 +179,7 @@ Status EventLogReader::Next(LogRecord* r, bool* eof) {
   try {
     JsonNode n(*j, "");
     if (!n.is_object()) n.Fail(std::string("expected an object, got ") + JsonTypeName(*j));
-    n.CheckKeys({"t", "device", "seq", "odometry", "imu", "rfid", "wifi", "truth"});
+    n.CheckKeys({"t", "device", "seq", "odometry", "imu", "rfid", "wifi", "pose_fix", "truth"});
     const double t = QuantizeTime(n.Number("t"));
     if (t < 0) n.Get("t").Fail("must be >= 0");
     if (t < last_t_)
@@ -171,14 +189,14 @@ Status EventLogReader::Next(LogRecord* r, bool* eof) {
     out.line = line_;
     out.device = n.Get("device").String();
     if (out.device.empty()) n.Get("device").Fail("must not be empty");
-    const char* kinds[] = {"odometry", "imu", "rfid", "wifi", "truth"};
+    const char* kinds[] = {"odometry", "imu", "rfid", "wifi", "pose_fix", "truth"};
     const char* kind = nullptr;
     for (const char* k : kinds) {
       if (!n.Has(k)) continue;
       if (kind) n.Fail(std::string("has both \"") + kind + "\" and \"" + k + "\"");
       kind = k;
     }
-    if (!kind) n.Fail("needs one of odometry, imu, rfid, wifi, truth");
+    if (!kind) n.Fail("needs one of odometry, imu, rfid, wifi, pose_fix, truth");
     if (std::string(kind) == "truth") {
       if (n.Has("seq")) n.Get("seq").Fail("truth lines carry no seq");
       JsonNode p = n.Get("truth");

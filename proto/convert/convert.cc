@@ -65,6 +65,14 @@ void EventToProto(const Event& e, int64_t t_ns, std::string_view device, uint64_
   } else if (const auto* r = std::get_if<RfidScanEvent>(&e.payload)) {
     auto* p = out->mutable_rfid();
     for (const auto& id : r->tag_ids) p->add_tag_ids(id);
+  } else if (const auto* f = std::get_if<PoseFix>(&e.payload)) {
+    auto* p = out->mutable_pose_fix();
+    p->set_x(f->x);
+    p->set_y(f->y);
+    if (f->has_theta) p->set_theta(f->theta);
+    const size_t n = f->dim();
+    for (size_t i = 0; i < n; ++i)
+      for (size_t j = 0; j < n; ++j) p->add_covariance(f->Cov(i, j));
   } else {
     const auto& w = std::get<WifiScanEvent>(e.payload);
     auto* p = out->mutable_wifi();
@@ -105,8 +113,16 @@ StatusOr<Event> EventFromProto(const v1::Event& e, int64_t* t_ns) {
       out.payload = std::move(w);
       break;
     }
+    case v1::Event::kPoseFix: {
+      const auto& f = e.pose_fix();
+      const double theta = f.theta();
+      LOCD_ASSIGN_OR_RETURN(PoseFix fix, MakePoseFix(f.x(), f.y(), f.has_theta() ? &theta : nullptr,
+                                                     f.covariance().data(), static_cast<size_t>(f.covariance_size())));
+      out.payload = fix;
+      break;
+    }
     default:
-      return Status::InvalidArgument("payload: required (one of odometry, imu, rfid, wifi)");
+      return Status::InvalidArgument("payload: required (one of odometry, imu, rfid, wifi, pose_fix)");
   }
   LOCD_RETURN_IF_ERROR(ValidateEvent(out));
   if (t_ns != nullptr) *t_ns = ns;

@@ -138,7 +138,7 @@ TEST(EventLog, MalformedLinesNameLineAndField) {
   EXPECT_EQ(ErrorOf(ok + "{\"t\":0.2,\"device\":\"agv-1\",\"seq\":2,\"wifi\":{\"readings\":[{\"ap_id\":\"a\",\"rssi\":-50}]}}\n"),
             "log.jsonl:3: wifi.readings[0].rssi: unknown field");
   EXPECT_EQ(ErrorOf(ok + "{\"t\":0.2,\"device\":\"agv-1\",\"seq\":2}\n"),
-            "log.jsonl:3: <root>: needs one of odometry, imu, rfid, wifi, truth");
+            "log.jsonl:3: <root>: needs one of odometry, imu, rfid, wifi, pose_fix, truth");
   EXPECT_EQ(ErrorOf(ok + "{\"t\":0.2,\"device\":\"agv-1\",\"truth\":{\"x\":1,\"y\":2}}\n"),
             "log.jsonl:3: truth.theta: missing required field");
   // A JSON syntax error: line and column.

@@ -234,7 +234,7 @@ TEST(ConvertEventTest, RejectsWhatTheServerRejectsNamingTheField) {
   EXPECT_EQ(Message(p), "time: required");
   p = Odometry(0.1);
   p.clear_odometry();
-  EXPECT_EQ(Message(p), "payload: required (one of odometry, imu, rfid, wifi)");
+  EXPECT_EQ(Message(p), "payload: required (one of odometry, imu, rfid, wifi, pose_fix)");
   // Unknown ids need the map: accepted here, refused by Resolve() on the server.
   v1::Event r;
   EventToProto({0.5, RfidScanEvent{{"no-such-tag"}}}, "agv-1", 1, &r);
