@@ -262,7 +262,37 @@ std::string ResolvePath(const std::string& base_dir, const std::string& p) {
 }
 
 void ParseSensors(const JsonNode& s, Scenario* sc) {
-  s.CheckKeys({"odometry", "rfid", "imu", "wifi"});
+  s.CheckKeys({"odometry", "rfid", "imu", "wifi", "pose_fix"});
+  if (auto f = s.Find("pose_fix")) {
+    f->CheckKeys({"period_s", "phase_s", "sigma_xy", "sigma_theta", "stations"});
+    PoseFixSimSpec& pf = sc->pose_fix;
+    pf.enabled = true;
+    if (auto p = f->Find("period_s")) pf.period_ns = Nanos(*p, true);
+    if (auto p = f->Find("phase_s")) pf.phase_ns = Nanos(*p, false);
+    // Bounds of the fixes it produces (kMinFixVariance .. kMaxFixVariance).
+    auto sigma = [](const JsonNode& n) {
+      const double v = Positive(n);
+      if (v * v < kMinFixVariance || v * v > kMaxFixVariance) n.Fail("must be in [1e-5, 1000]");
+      return v;
+    };
+    if (auto p = f->Find("sigma_xy")) pf.sigma_xy = sigma(*p);
+    if (auto p = f->Find("sigma_theta")) pf.sigma_theta = sigma(*p);
+    if (auto st = f->Find("stations")) {
+      if (st->size() > 10'000) st->Fail("at most 10000 stations");
+      for (size_t i = 0; i < st->size(); ++i) {
+        JsonNode n = st->At(i);
+        n.CheckKeys({"pos", "radius_m"});
+        JsonNode pos = n.Get("pos");
+        if (pos.size() != 2) pos.Fail("expected 2 numbers");
+        PoseFixSimSpec::Station station;
+        station.pos = Vec2(pos.At(0).Number(), pos.At(1).Number());
+        if (!(std::fabs(station.pos.x()) <= SiteMap::kMaxCoordinate && std::fabs(station.pos.y()) <= SiteMap::kMaxCoordinate))
+          pos.Fail("must be within 1e6 m of the origin");
+        if (auto r = n.Find("radius_m")) station.radius_m = Positive(*r);
+        pf.stations.push_back(station);
+      }
+    }
+  }
   sc->odometry.noise = sc->device.odometry;
   sc->rfid.reader = sc->device.reader;
   sc->imu.P_diag = sc->device.imu.P_diag;

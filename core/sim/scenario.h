@@ -91,6 +91,24 @@ struct ImuSimSpec {
   Eigen::Vector3d P_diag{9.424e-8, 9.424e-8, 0.247e-8};  // IMU noise s_k (default: the device's)
 };
 
+// Absolute pose fixes (core/events/pose_fix.h): a laser localizer or camera every period_s,
+// or, with stations, a docking station / fiducial marker that fixes the device only while its
+// true position is within radius_m of the station. Each fix is the true pose plus Gaussian
+// noise of std sigma_xy per axis (and sigma_theta, if given; else the fix has no heading),
+// with that diagonal covariance.
+struct PoseFixSimSpec {
+  bool enabled = false;
+  int64_t period_ns = 10'000'000'000;
+  int64_t phase_ns = 0;
+  double sigma_xy = 0.02;
+  std::optional<double> sigma_theta;  // rad; absent: fixes without a heading
+  struct Station {
+    Vec2 pos{0, 0};
+    double radius_m = 0.5;
+  };
+  std::vector<Station> stations;  // empty: everywhere
+};
+
 // Spatially correlated shadowing (core/sim/shadowing_field.h) plus a temporal AR(1) part,
 // both per AP, added to the white shadowing of WifiSimSpec::shadowing_db. Opt-in: a scenario
 // without "correlated_shadowing" draws no random number for it (its logs are unchanged).
@@ -177,6 +195,7 @@ struct Scenario {
   RfidSimSpec rfid;
   ImuSimSpec imu;
   WifiSimSpec wifi;
+  PoseFixSimSpec pose_fix;  // "sensors.pose_fix"
   ScoringSpec scoring;
   SurveySpec survey;
 };

@@ -140,6 +140,30 @@ StatusOr<EventLog> Simulate(const Scenario& sc, uint64_t seed) {
       out.push_back({t, 1, std::move(r)});
     }
   }
+  if (sc.pose_fix.enabled) {
+    const PoseFixSimSpec& spec = sc.pose_fix;
+    SimRng rng = SimRng::ForStream(seed, "pose_fix");
+    for (int64_t t = spec.phase_ns + spec.period_ns; t <= t_end; t += spec.period_ns) {
+      const Pose2 p = truth.At(t);
+      if (!spec.stations.empty() &&
+          std::none_of(spec.stations.begin(), spec.stations.end(), [&](const PoseFixSimSpec::Station& s) {
+            return std::hypot(p.x - s.pos.x(), p.y - s.pos.y()) <= s.radius_m;
+          }))
+        continue;
+      PoseFix f;
+      f.x = p.x + spec.sigma_xy * rng.Gaussian();
+      f.y = p.y + spec.sigma_xy * rng.Gaussian();
+      f.cov[0] = f.cov[4] = spec.sigma_xy * spec.sigma_xy;
+      if (spec.sigma_theta) {
+        f.has_theta = true;
+        f.theta = WrapAngle(p.theta + *spec.sigma_theta * rng.Gaussian());
+        f.cov[8] = *spec.sigma_theta * *spec.sigma_theta;
+      }
+      LogRecord r;
+      r.event.payload = f;
+      out.push_back({t, 1, std::move(r)});
+    }
+  }
   int64_t next_truth = 0;
   for (int64_t t : truth_times) {
     if (sc.scoring.truth_period_ns > 0) {

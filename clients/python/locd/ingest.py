@@ -2,7 +2,7 @@
 Ingest.StreamEvents stream, with the semantics of the C++ IngestSession
 (clients/client/ingest_session.h):
 
-- ``odometry()`` / ``imu()`` / ``rfid()`` / ``wifi()`` queue an event under the device's next
+- ``odometry()`` / ``imu()`` / ``rfid()`` / ``wifi()`` / ``pose_fix()`` queue an event under the device's next
   sequence number (1, 2, ...) and return it; ``flush()`` sends what is queued as batches of at
   most ``max_batch_events``.
 - Flow control: at most ``max_inflight_batches`` batches await their ack; ``flush()`` blocks
@@ -148,6 +148,16 @@ class IngestSession:
         items = readings.items() if isinstance(readings, Mapping) else readings
         return self._add(device, time, wifi=events_pb2.WifiScan(readings=[
             events_pb2.WifiReading(ap_id=a, rssi_dbm=r) for a, r in items]))
+
+    def pose_fix(self, device: str, time: conv.TimeLike, x: float, y: float,
+                 covariance: Iterable[float], theta: Optional[float] = None) -> int:
+        """Queues an absolute pose fix (site frame, m and rad) from a docking station, marker
+        or laser localizer: ``covariance`` row-major, 4 entries (x, y) without ``theta``, 9
+        (x, y, theta) with it."""
+        fix = events_pb2.PoseFix(x=x, y=y, covariance=list(covariance))
+        if theta is not None:
+            fix.theta = theta
+        return self._add(device, time, pose_fix=fix)
 
     # -- sending ------------------------------------------------------------------------------
     def flush(self, server_flush: bool = False) -> None:
