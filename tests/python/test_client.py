@@ -129,22 +129,22 @@ def test_pose_fix_starts_and_corrects_a_filter(client, site):
         s.pose_fix("dock-1", base, 2.0, 1.0, theta=0.5, covariance=[0.0004, 0, 0, 0, 0.0004, 0, 0, 0, 0.0001])
         s.flush(server_flush=True)
         s.drain()
-    p = client.get_pose(name)
-    assert p.status == "TRACKING"
-    assert p.x == pytest.approx(2.0, abs=1e-9) and p.y == pytest.approx(1.0, abs=1e-9)
-    assert p.theta == pytest.approx(0.5, abs=1e-9) and p.covariance[0][0] == pytest.approx(0.0004)
-    with client.ingest(site) as s:
+        p = client.get_pose(name)
+        assert p.status == "TRACKING"
+        assert p.x == pytest.approx(2.0, abs=1e-9) and p.y == pytest.approx(1.0, abs=1e-9)
+        assert p.theta == pytest.approx(0.5, abs=1e-9) and p.covariance[0][0] == pytest.approx(0.0004)
         s.pose_fix("dock-1", base + 1, 2.2, 1.0, covariance=[0.0004, 0, 0, 0.0004])
         s.flush(server_flush=True)
         s.drain()
-    q = client.get_pose(name)
-    assert q.x == pytest.approx(2.1, abs=1e-6)  # equal variances: halfway
-    assert q.covariance[0][0] == pytest.approx(0.0002)
-    with client.ingest(site) as s:
+        q = client.get_pose(name)
+        assert q.seq == 2
+        assert q.x == pytest.approx(2.1, abs=1e-6)  # equal variances: halfway
+        assert q.covariance[0][0] == pytest.approx(0.0002)
         s.pose_fix("dock-1", base + 2, 2.2, 1.0, covariance=[0.0004, 0, 0])
         s.drain()
         assert s.first_error is not None and s.first_error.code == "INVALID_ARGUMENT"
         assert "pose_fix.covariance" in s.first_error.message
+    assert client.get_pose(name).x == q.x  # the refused fix changed nothing
 
 
 def test_refused_batch_is_reported_not_resent(client, site):

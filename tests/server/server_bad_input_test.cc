@@ -457,6 +457,7 @@ class BadInputTest : public ServerTest {
 TEST_F(BadInputTest, EveryBadRequestIsRefusedClearlyAndChangesNothing) {
   const std::vector<Row> rows = Rows();
   ASSERT_GE(rows.size(), 100u);
+  RecordProperty("rows", static_cast<int>(rows.size()));  // the count docs/api.md quotes
   const std::string before = Fingerprint();
   for (size_t i = 0; i < rows.size(); ++i) {
     const Row& row = rows[i];
