@@ -49,6 +49,10 @@ bool SameEvent(const Event& a, const Event& b) {
     return o->dvx == p.dvx && o->dvy == p.dvy && o->dtheta == p.dtheta;
   }
   if (auto* o = std::get_if<RfidScanEvent>(&a.payload)) return o->tag_ids == std::get<RfidScanEvent>(b.payload).tag_ids;
+  if (auto* f = std::get_if<PoseFix>(&a.payload)) {
+    auto& g = std::get<PoseFix>(b.payload);
+    return f->x == g.x && f->y == g.y && f->has_theta == g.has_theta && f->theta == g.theta && f->cov == g.cov;
+  }
   auto& w = std::get<WifiScanEvent>(a.payload);
   auto& v = std::get<WifiScanEvent>(b.payload);
   if (w.readings.size() != v.readings.size()) return false;
@@ -88,6 +92,7 @@ void ExpectRoundTrip(const std::string& scenario) {
 }
 
 TEST(EventLog, RoundTripRfid) { ExpectRoundTrip("paper1_reader2"); }
+TEST(EventLog, RoundTripPoseFix) { ExpectRoundTrip("labyrinth_rfid_laser"); }  // fixes with a heading
 TEST(EventLog, RoundTripWifi) { ExpectRoundTrip("paper2_warehouse"); }
 
 TEST(EventLog, FieldNamesAndSeq) {

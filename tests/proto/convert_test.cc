@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -39,6 +40,13 @@ void ExpectSameEvent(const Event& a, const Event& b) {
     EXPECT_TRUE(SameBits(u->dtheta, p.dtheta));
   } else if (const auto* r = std::get_if<RfidScanEvent>(&a.payload)) {
     EXPECT_EQ(r->tag_ids, std::get<RfidScanEvent>(b.payload).tag_ids);
+  } else if (const auto* f = std::get_if<PoseFix>(&a.payload)) {
+    const auto& g = std::get<PoseFix>(b.payload);
+    EXPECT_TRUE(SameBits(f->x, g.x));
+    EXPECT_TRUE(SameBits(f->y, g.y));
+    EXPECT_EQ(f->has_theta, g.has_theta);
+    EXPECT_TRUE(SameBits(f->theta, g.theta));
+    for (size_t i = 0; i < 9; ++i) EXPECT_TRUE(SameBits(f->cov[i], g.cov[i])) << i;
   } else {
     const auto& w = std::get<WifiScanEvent>(a.payload);
     const auto& x = std::get<WifiScanEvent>(b.payload);
@@ -92,6 +100,13 @@ TEST(ConvertTimestampTest, NanosFromTimestampChecksRangeAndNamesTheField) {
 
 // --- events ---
 
+PoseFix PoseFixOf(double x, double y, std::optional<double> theta, std::vector<double> cov) {
+  const double th = theta.value_or(0.0);
+  auto f = MakePoseFix(x, y, theta ? &th : nullptr, cov.data(), cov.size());
+  EXPECT_TRUE(f.ok()) << f.status().message();
+  return f.ok() ? *f : PoseFix{};
+}
+
 std::vector<Event> EveryKind(double t) {
   return {
       {t, OdometryIncrement{0.1, -0.2, 0.01, 0.001}},
@@ -101,6 +116,8 @@ std::vector<Event> EveryKind(double t) {
       {t, RfidScanEvent{}},  // "seen nothing"
       {t, WifiScanEvent{{{"ap1", -61.5}, {"02:00:00:00:00:01", -150}, {"ap3", 30}}}},
       {t, WifiScanEvent{}},
+      {t, PoseFixOf(1.25, -3.5, std::nullopt, {0.0004, 0.0001, 0.0001, 0.0009})},
+      {t, PoseFixOf(-0.0, 1e5, -3.14159, {0.01, 0, 0.001, 0, 0.01, 0, 0.001, 0, 0.0003})},
   };
 }
 
