@@ -108,16 +108,20 @@ Status EkfWifi::DoSetPose(double t, const Vec3& pose, const Mat3& cov) {
   Sigma(3, 3) = sigma0_diag_(3);
   Symmetrize(&Sigma);
   LOCD_RETURN_IF_ERROR(CheckCovariance(Sigma).WithPrefix("ekf_wifi: SetPose"));
+  StartTracking(t, x, Sigma, "pose set manually");
+  return Status::Ok();
+}
+
+void EkfWifi::StartTracking(double t, const State& x, const StateCov& Sigma, std::string reason) {
   x_ = x;
   Sigma_ = Sigma;
   status_ = TrackStatus::kTracking;
-  reason_ = "pose set manually";
+  reason_ = std::move(reason);
   constraint_pending_ = false;
   t_motion_ = t;
   t_update_ = t;
   init_buf_.clear();
   loglik_ = 0;
-  return Status::Ok();
 }
 
 Status EkfWifi::SetState(const State& x, const StateCov& Sigma) {
@@ -417,15 +421,8 @@ Status EkfWifi::Correct(double t, const PoseFix& z) {
     Sigma(2, 2) = own_vvar ? opts_.init_velocity_var : sigma0_diag_(2);
     Sigma(3, 3) = own_vvar ? opts_.init_velocity_var : sigma0_diag_(3);
     LOCD_RETURN_IF_ERROR(CheckCovariance(Sigma).WithPrefix("ekf_wifi: pose fix"));
-    x_ = x;
-    Sigma_ = Sigma;
-    status_ = TrackStatus::kTracking;
-    reason_ = z.has_theta ? "initialized from a pose fix" : "initialized from a pose fix (heading unknown)";
-    constraint_pending_ = false;
-    t_motion_ = t;
-    t_update_ = t;
-    init_buf_.clear();
-    loglik_ = 0;
+    StartTracking(t, x, Sigma,
+                  z.has_theta ? "initialized from a pose fix" : "initialized from a pose fix (heading unknown)");
     return Status::Ok();
   }
   auto r = PoseFixModel::Update<5>(x_, Sigma_, at, z);
@@ -695,15 +692,9 @@ Status EkfWifi::TryInitializeFromScans(double t, const WifiScan& z) {
   Sigma(3, 3) = own_vvar ? opts_.init_velocity_var : sigma0_diag_(3);
   Sigma(4, 4) = sigma0_diag_(4);
   if (!CheckCovariance(Sigma).ok()) return Status::Ok();  // keep waiting
-  x_ = x;
-  Sigma_ = Sigma;
-  status_ = TrackStatus::kTracking;
-  reason_ = "initialized from Wi-Fi scans (" + std::to_string(rs.size()) + " readings from " +
-            std::to_string(distinct.size()) + " access points)";
-  constraint_pending_ = false;
-  t_motion_ = t;
-  init_buf_.clear();
-  loglik_ = 0;
+  StartTracking(t, x, Sigma,
+                "initialized from Wi-Fi scans (" + std::to_string(rs.size()) + " readings from " +
+                    std::to_string(distinct.size()) + " access points)");  // t_update_ is t already
   return Status::Ok();
 }
 

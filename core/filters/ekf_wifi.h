@@ -219,6 +219,8 @@ class EkfWifi : public Estimator {
   Status TryInitializeFromScans(double t, const WifiScan& z);
   // Health check; on failure marks diverged and returns INTERNAL naming `what`.
   Status CheckHealth(const State& x, const StateCov& Sigma, std::string_view what);
+  // Tracking from (x, Σ) at t (SetPose, a pose fix); the step's bookkeeping restarts.
+  void StartTracking(double t, const State& x, const StateCov& Sigma, std::string reason);
   // Marks diverged because `what` failed with `st` (kept: the previous state); INTERNAL.
   Status Diverge(std::string_view what, const Status& st);
   // x, Σ with the pending constraint of the current step applied (if any).

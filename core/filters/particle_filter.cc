@@ -454,36 +454,44 @@ Status ParticleFilter::Correct(double t, const RfidScan& z) {
       t_ = t;
       return Status::Ok();
     }
-    double ss = 0;
-    const double inv = 1.0 / sum;
-    for (int j = 0; j < n_; ++j) {
-      w[j] *= inv;
-      ss += w[j] * w[j];
-    }
-    const double ess = 1.0 / ss;
-    if (read || ess < 0.5 * n_) {
-      std::copy(w.begin(), w.end(), w_save_.begin());
-      Resample();
-      positions_in_q = true;
-      ++stats_.resamples;
-    }
+    positions_in_q = NormalizeAndResample(sum, read);
   }
+  LOCD_RETURN_IF_ERROR(CommitUpdate(positions_in_q, "measurement update"));
+  t_ = t;
+  return Status::Ok();
+}
+
+bool ParticleFilter::NormalizeAndResample(double sum, bool force) {
+  std::vector<double>& w = q_.w;
+  double ss = 0;
+  const double inv = 1.0 / sum;
+  for (int j = 0; j < n_; ++j) {
+    w[j] *= inv;
+    ss += w[j] * w[j];
+  }
+  if (!force && !(1.0 / ss < 0.5 * n_)) return false;
+  std::copy(w.begin(), w.end(), w_save_.begin());
+  Resample();
+  ++stats_.resamples;
+  return true;
+}
+
+Status ParticleFilter::CommitUpdate(bool positions_in_q, const char* what) {
   if (positions_in_q) {
     const Moments m = ComputeMoments(q_);
-    LOCD_RETURN_IF_ERROR(Check(m, "measurement update"));
+    LOCD_RETURN_IF_ERROR(Check(m, what));
     p_.Swap(q_);
     m_ = m;
-  } else {
-    q_.w.swap(p_.w);
-    const Moments m = ComputeMoments(p_);
-    Status st = Check(m, "measurement update");
-    if (!st.ok()) {
-      q_.w.swap(p_.w);
-      return st;
-    }
-    m_ = m;
+    return Status::Ok();
   }
-  t_ = t;
+  q_.w.swap(p_.w);
+  const Moments m = ComputeMoments(p_);
+  Status st = Check(m, what);
+  if (!st.ok()) {
+    q_.w.swap(p_.w);
+    return st;
+  }
+  m_ = m;
   return Status::Ok();
 }
 
@@ -553,34 +561,9 @@ Status ParticleFilter::Correct(double t, const PoseFix& z) {
       t_ = t;
       return Status::Ok();
     }
-    double ss = 0;
-    const double inv = 1.0 / sum;
-    for (int j = 0; j < n_; ++j) {
-      w[j] *= inv;
-      ss += w[j] * w[j];
-    }
-    if (1.0 / ss < 0.5 * n_) {
-      std::copy(w.begin(), w.end(), w_save_.begin());
-      Resample();
-      positions_in_q = true;
-      ++stats_.resamples;
-    }
+    positions_in_q = NormalizeAndResample(sum, /*force=*/false);
   }
-  if (positions_in_q) {
-    const Moments m = ComputeMoments(q_);
-    LOCD_RETURN_IF_ERROR(Check(m, "pose fix"));
-    p_.Swap(q_);
-    m_ = m;
-  } else {
-    q_.w.swap(p_.w);
-    const Moments m = ComputeMoments(p_);
-    Status st = Check(m, "pose fix");
-    if (!st.ok()) {
-      q_.w.swap(p_.w);
-      return st;
-    }
-    m_ = m;
-  }
+  LOCD_RETURN_IF_ERROR(CommitUpdate(positions_in_q, "pose fix"));
   t_ = t;
   return Status::Ok();
 }

@@ -142,6 +142,12 @@ class ParticleFilter final : public Estimator {
   void Weigh(const Particles& p, TagIndex i, bool read, std::vector<double>* w) const;
   // Systematic resampling of p_ into q_ (then swapped).
   void Resample();
+  // Normalizes the weights in q_.w (sum `sum` > 0) and resamples into q_ if `force` or the
+  // effective sample size is below N/2; true iff q_ then holds a new particle set.
+  bool NormalizeAndResample(double sum, bool force);
+  // Commits an update: the new set in q_ (positions_in_q) or the new weights in q_.w, after
+  // the health check of its moments (on failure nothing changes but the status).
+  Status CommitUpdate(bool positions_in_q, const char* what);
   // Re-initializes q_ uniformly in the detection region of tag i, keeping headings of p_.
   void ReinitInRegion(TagIndex i);
   // Weighted moments of `p`.
