@@ -334,6 +334,7 @@ void Engine::WatchdogLoop() {
   std::vector<std::string> marked(shards_.size());  // the store key marking a shard's stalled event
   const int64_t exit_budget = std::chrono::duration_cast<std::chrono::nanoseconds>(options_.stall_exit).count();
   std::vector<bool> exit_considered(shards_.size(), false);
+  std::vector<std::string> marked_what(shards_.size());  // "device '...' (log record N)" of the mark
   auto unmark = [&](size_t k) {  // the marked task returned: the event was applied after all
     if (marked[k].empty()) return;
     WriteSet w;
@@ -359,32 +360,40 @@ void Engine::WatchdogLoop() {
       const int64_t busy = shards_[k]->BusyForNs(now);
       const bool is = busy > budget;
       stalled += is ? 1 : 0;
-      if (is && !was[k]) {
+      if (is) {
         auto [device, lsn] = shards_[k]->Current();
-        spdlog::error("watchdog: worker {} has been running one task for {:.1f} s (budget {} ms){}; the devices on it "
-                      "wait",
-                      k, static_cast<double>(busy) / 1e9, options_.stall_budget.count(),
-                      device ? " on device '" + device->name + "' (log record " + std::to_string(lsn) + ")" : "");
+        if (!was[k])
+          spdlog::error("watchdog: worker {} has been running one task for {:.1f} s (budget {} ms){}; the devices on "
+                        "it wait",
+                        k, static_cast<double>(busy) / 1e9, options_.stall_budget.count(),
+                        device ? " on device '" + device->name + "' (log record " + std::to_string(lsn) + ")" : "");
         if (store_ != nullptr && device && lsn > 0) {
           // Marked durably: if the process ends before the task returns, recovery skips this
           // device's part of the record and quarantines the device instead of stalling again.
-          WriteSet w;
+          // A task of several devices that moves on to another one while still stalled moves
+          // the mark with it (one atomic write): only the device it is stuck on is skipped.
           const std::string key = Store::StuckKey(device->name, lsn);
-          w.Put(WriteSet::kMeta, key, "stalled a worker for more than " + std::to_string(options_.stall_budget.count()) + " ms");
-          const Status st = store_->Write(w, /*sync=*/true);
-          if (st.ok())
-            marked[k] = key;
-          else
-            spdlog::error("watchdog: cannot mark the stalled event in the store: {}", st.ToString());
+          if (key != marked[k]) {
+            WriteSet w;
+            if (!marked[k].empty()) w.Delete(WriteSet::kMeta, marked[k]);
+            w.Put(WriteSet::kMeta, key,
+                  "stalled a worker for more than " + std::to_string(options_.stall_budget.count()) + " ms");
+            const Status st = store_->Write(w, /*sync=*/true);
+            if (st.ok()) {
+              marked[k] = key;
+              marked_what[k] = "device '" + device->name + "' (log record " + std::to_string(lsn) + ")";
+            } else {
+              spdlog::error("watchdog: cannot mark the stalled event in the store: {}", st.ToString());
+            }
+          }
         }
-        stalls_total_.fetch_add(1, std::memory_order_relaxed);  // after the mark: a reader of the count sees it
-      } else if (!is && was[k]) {
+        if (!was[k]) stalls_total_.fetch_add(1, std::memory_order_relaxed);  // after the mark: a reader sees it
+      } else if (was[k]) {
         spdlog::warn("watchdog: worker {} is running again", k);
         unmark(k);
       }
       if (is && exit_budget > 0 && busy > exit_budget && !exit_considered[k]) {
         exit_considered[k] = true;
-        auto [device, lsn] = shards_[k]->Current();
         std::function<void(const std::string&)> f;
         {
           MutexLock l(&stats_mu_);
@@ -392,9 +401,8 @@ void Engine::WatchdogLoop() {
         }
         if (!marked[k].empty() && f) {
           f("worker " + std::to_string(k) + " has been stuck for " + std::to_string(busy / 1'000'000) +
-            " ms (--stall-exit-ms " + std::to_string(options_.stall_exit.count()) + ") on device '" +
-            (device ? device->name : std::string("?")) + "' (log record " + std::to_string(lsn) +
-            "); the next start skips that event and quarantines the device");
+            " ms (--stall-exit-ms " + std::to_string(options_.stall_exit.count()) + ") on " + marked_what[k] +
+            "; the next start skips that event and quarantines the device");
         } else if (marked[k].empty()) {
           spdlog::error("watchdog: worker {} has been stuck for {} ms but its task is not marked in the store{}; "
                         "not ending the process (a restart could stall again)",

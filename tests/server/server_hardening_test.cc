@@ -851,6 +851,33 @@ TEST_F(StuckEventTest, AnEventThatStalledAWorkerIsSkippedAtTheNextStartAndItsDev
   EXPECT_EQ(GetPose(Dev("agv-1")).status(), v1::TRACK_STATUS_TRACKING);
 }
 
+TEST_F(StuckEventTest, TheMarkMovesWithATaskThatStallsOnASecondDevice) {
+  std::filesystem::remove_all(copy_parent_);
+  std::filesystem::create_directories(copy_parent_);
+  // One record, one worker: agv-1's poison (3 s), then agv-2's (3 s) in the same task.
+  v1::EventBatch b;
+  b.set_site(Site());
+  *b.add_events() = Odo("agv-1", 1, 0.1, SlowEstimator::kPoisonDx);
+  *b.add_events() = Odo("agv-2", 1, 0.1, SlowEstimator::kPoisonDx);
+  b.set_flush(true);
+  auto sent = std::async(std::launch::async, [&] {
+    v1::IngestAck ack;
+    return Write(b, &ack);
+  });
+  // Into agv-2's stall (agv-1's update has returned): the crash image of that moment.
+  std::this_thread::sleep_for(milliseconds(SlowEstimator::kSlowMs + 800));
+  ASSERT_EQ(server_->engine().stalled_shards(), 1);
+  const std::string copy = copy_parent_ + "/second";
+  ASSERT_TRUE(server_->Backup(copy).ok());
+  ASSERT_TRUE(sent.get().ok());
+  // The restart skips agv-2's part only: agv-1's event, which had been applied, replays.
+  StartServer(On(copy));
+  EXPECT_EQ(server_->recovery().stuck_skipped, 1u);
+  EXPECT_EQ(GetPose(Dev("agv-1")).x(), SlowEstimator::kPoisonDx);
+  EXPECT_EQ(GetPose(Dev("agv-1")).status(), v1::TRACK_STATUS_TRACKING);
+  EXPECT_NE(GetPose(Dev("agv-2")).reason().find("quarantined"), std::string::npos) << GetPose(Dev("agv-2")).reason();
+}
+
 // --stall-exit-ms: a worker stuck that long ends the process (here: the hook that replaces
 // std::_Exit records it) once the event is marked; the restart serves the worker's other devices.
 class StuckExitTest : public StuckEventTest {
