@@ -78,6 +78,7 @@
 #include "core/filters/estimator.h"
 #include "core/map/site_map.h"
 #include "core/models/imu_model.h"
+#include "core/models/rssi_fix.h"
 
 namespace locd {
 
@@ -106,7 +107,7 @@ class EkfWifi : public Estimator {
   // (exact for a linear h with diagonal R; an EKF relinearizes between batches).
   static constexpr int kMaxBatch = 16;
   // A fix from scans whose position std exceeds this (m) is refused.
-  static constexpr double kMaxInitStd = 30.0;
+  static constexpr double kMaxInitStd = kRssiFixMaxStd;
 
   // Creates the filter for `map` with the noise of cfg.imu and the options implied by
   // cfg.filter (speed_constraint, wifi_gate_chi2 (default 0: off, as paper 2); kind
@@ -165,12 +166,9 @@ class EkfWifi : public Estimator {
   // Weighted least-squares fix on eq. 4 from readings (site-map AP indices), by
   // Levenberg-Marquardt from two starting points (weighted AP centroid, linear
   // trilateration). Exposed for tests.
-  static constexpr int kFixMaxIterations = 100;
-  struct Fix {
-    Vec2 p = Vec2::Zero();
-    Mat2 cov = Mat2::Zero();
-    int iterations = 0;
-  };
+  // The model lives in core/models/rssi_fix.h (SolveRssiFix); this is it on the filter's map.
+  static constexpr int kFixMaxIterations = kRssiFixMaxIterations;
+  using Fix = RssiFix;
   StatusOr<Fix> SolveFix(const std::vector<WifiReading>& readings) const;
 
   // Pose (x, y, θ) = state indices (0, 1, 4), its covariance, and the velocity (2, 3) of a

@@ -12,6 +12,7 @@
 #include "core/models/pose_fix_model.h"
 #include "core/models/radio_map_model.h"
 #include "core/models/rssi_model.h"
+#include "core/models/speed_constraint.h"
 
 namespace locd {
 namespace {
@@ -503,16 +504,8 @@ int EkfWifiBias::ApplyConstraints(State* x, StateCov* Sigma) const {
   int applied = 0;
   for (const StorageArea& a : map_->storage_areas()) {
     const int k = a.constrained == ConstrainedVelocity::kVx ? 0 : 1;
-    const EkfWifi::State x5 = x->head<5>();
-    const EkfWifi::StateCov S5 = Sigma->topLeftCorner<5, 5>();
-    if (done[k] || !EkfWifi::InsideWith3Sigma(a, x5, S5)) continue;  // eq. 15
-    const int c = k == 0 ? 2 : 3;                                     // D of eq. 14 / 26
-    const double s = (*Sigma)(c, c) + a.sigma * a.sigma;              // D Σ D^T + σ²
-    const State L = Sigma->col(c) / s;                                // eq. 16
-    const Eigen::Matrix<double, 1, kN> row_c = Sigma->row(c);
-    const double xc = (*x)(c);
-    *x -= L * xc;                                                     // eq. 17 (ζ = 0)
-    *Sigma -= L * row_c;                                              // eq. 18
+    if (done[k] || !SpeedConstraint::InsideWith3Sigma(a, *x, *Sigma)) continue;  // eq. 15
+    SpeedConstraint::ConstrainRankOne<kN>(SpeedConstraint::Index(a.constrained), a.sigma * a.sigma, x, Sigma);
     done[k] = true;
     ++applied;
   }

@@ -793,28 +793,35 @@ class StuckEventTest : public HardeningTest {
   static std::string Temp(const std::string& name) {
     return (std::filesystem::temp_directory_path() / ("locd_" + std::to_string(getpid()) + "_" + name)).string();
   }
+  // Sends `events` of acme's hall as one flushed batch, on another thread.
+  std::future<grpc::Status> SendAsync(std::vector<v1::Event> events) {
+    v1::EventBatch b;
+    b.set_site(Site());
+    for (auto& e : events) *b.add_events() = std::move(e);
+    b.set_flush(true);
+    return std::async(std::launch::async, [this, b] {
+      v1::IngestAck ack;
+      return Write(b, &ack);
+    });
+  }
+  // A fresh path for a Backup that stands for a crash image.
+  std::string CrashCopyPath(const std::string& name) {
+    std::filesystem::remove_all(copy_parent_);
+    std::filesystem::create_directories(copy_parent_);
+    return copy_parent_ + "/" + name;
+  }
   const std::string dir_ = Temp("stuck_event.data");
   const std::string copy_parent_ = Temp("stuck_event.backup");
 };
 
 TEST_F(StuckEventTest, AnEventThatStalledAWorkerIsSkippedAtTheNextStartAndItsDeviceQuarantined) {
-  std::filesystem::remove_all(copy_parent_);
-  std::filesystem::create_directories(copy_parent_);
+  const std::string copy = CrashCopyPath("crash");
   // One batch: agv-2, then agv-1's poison (3 s in a loop the work budget does not see), agv-2.
-  v1::EventBatch b;
-  b.set_site(Site());
-  *b.add_events() = Odo("agv-2", 1, 0.1, 0.1);
-  *b.add_events() = Odo("agv-1", 1, 0.1, SlowEstimator::kPoisonDx);
-  *b.add_events() = Odo("agv-2", 2, 0.2, 0.1);
-  b.set_flush(true);
-  auto sent = std::async(std::launch::async, [&] {
-    v1::IngestAck ack;
-    return Write(b, &ack);
-  });
+  auto sent = SendAsync({Odo("agv-2", 1, 0.1, 0.1), Odo("agv-1", 1, 0.1, SlowEstimator::kPoisonDx),
+                         Odo("agv-2", 2, 0.2, 0.1)});
   // The watchdog reports the stall and marks the event; a crash now (the Backup copy of this
   // moment is what kill -9 would leave: the logged batch and the mark) ...
   ASSERT_TRUE(WaitFor([&] { return server_->engine().stalls_total() >= 1; }, seconds(10)));
-  const std::string copy = copy_parent_ + "/crash";
   ASSERT_TRUE(server_->Backup(copy).ok());
   ASSERT_TRUE(sent.get().ok());  // the task returned after 3 s: the live daemon applied everything
   EXPECT_EQ(GetPose(Dev("agv-1")).x(), SlowEstimator::kPoisonDx);
@@ -852,22 +859,12 @@ TEST_F(StuckEventTest, AnEventThatStalledAWorkerIsSkippedAtTheNextStartAndItsDev
 }
 
 TEST_F(StuckEventTest, TheMarkMovesWithATaskThatStallsOnASecondDevice) {
-  std::filesystem::remove_all(copy_parent_);
-  std::filesystem::create_directories(copy_parent_);
+  const std::string copy = CrashCopyPath("second");
   // One record, one worker: agv-1's poison (3 s), then agv-2's (3 s) in the same task.
-  v1::EventBatch b;
-  b.set_site(Site());
-  *b.add_events() = Odo("agv-1", 1, 0.1, SlowEstimator::kPoisonDx);
-  *b.add_events() = Odo("agv-2", 1, 0.1, SlowEstimator::kPoisonDx);
-  b.set_flush(true);
-  auto sent = std::async(std::launch::async, [&] {
-    v1::IngestAck ack;
-    return Write(b, &ack);
-  });
+  auto sent = SendAsync({Odo("agv-1", 1, 0.1, SlowEstimator::kPoisonDx), Odo("agv-2", 1, 0.1, SlowEstimator::kPoisonDx)});
   // Into agv-2's stall (agv-1's update has returned): the crash image of that moment.
   std::this_thread::sleep_for(milliseconds(SlowEstimator::kSlowMs + 800));
   ASSERT_EQ(server_->engine().stalled_shards(), 1);
-  const std::string copy = copy_parent_ + "/second";
   ASSERT_TRUE(server_->Backup(copy).ok());
   ASSERT_TRUE(sent.get().ok());
   // The restart skips agv-2's part only: agv-1's event, which had been applied, replays.
@@ -916,25 +913,14 @@ class StuckExitTest : public StuckEventTest {
 };
 
 TEST_F(StuckExitTest, AWorkerStuckBeyondTheExitBudgetEndsTheProcessAndTheRestartServesItsOtherDevices) {
-  std::filesystem::remove_all(copy_parent_);
-  std::filesystem::create_directories(copy_parent_);
+  const std::string copy = CrashCopyPath("exit");
   EXPECT_EQ(Metric("locd_workers_stalled"), 0.0);
   EXPECT_EQ(Metric("locd_worker_stalls_total"), 0.0);
   // agv-1's poison holds the only worker 3 s; agv-2's event, logged behind it, waits.
   const auto t0 = std::chrono::steady_clock::now();
-  auto send = [&](const std::string& device, double dx) {
-    return std::async(std::launch::async, [this, device, dx] {
-      v1::EventBatch b;
-      b.set_site(Site());
-      *b.add_events() = Odo(device, 1, 0.1, dx);
-      b.set_flush(true);
-      v1::IngestAck ack;
-      return Write(b, &ack);
-    });
-  };
-  auto poison = send("agv-1", SlowEstimator::kPoisonDx);
+  auto poison = SendAsync({Odo("agv-1", 1, 0.1, SlowEstimator::kPoisonDx)});
   ASSERT_TRUE(WaitFor([&] { return server_->engine().stalls_total() >= 1; }, seconds(10)));
-  auto waiting = send("agv-2", 0.1);
+  auto waiting = SendAsync({Odo("agv-2", 1, 0.1, 0.1)});
   // Stalled: reported in /metrics at once; the process is ended at the exit budget, not before
   // and only once, before the task returns.
   EXPECT_EQ(Metric("locd_workers_stalled"), 1.0);
@@ -949,7 +935,6 @@ TEST_F(StuckExitTest, AWorkerStuckBeyondTheExitBudgetEndsTheProcessAndTheRestart
     EXPECT_NE(exits_[0].find("log record"), std::string::npos) << exits_[0];
   }
   // What std::_Exit leaves: every logged record (agv-2's event too) and the mark.
-  const std::string copy = copy_parent_ + "/exit";
   ASSERT_TRUE(server_->Backup(copy).ok());
   ASSERT_TRUE(poison.get().ok());
   ASSERT_TRUE(waiting.get().ok());
@@ -989,23 +974,9 @@ TEST_F(StuckExitDeathTest, TheDaemonExitsWithCode70AndItsRestartQuarantinesTheSt
   ::setenv(kDirEnv, dir.c_str(), 1);
   EXPECT_EXIT(
       {
-        v1::EventBatch poison;
-        poison.set_site(Site());
-        *poison.add_events() = Odo("agv-1", 1, 0.1, SlowEstimator::kPoisonDx);
-        poison.set_flush(true);
-        v1::EventBatch behind;
-        behind.set_site(Site());
-        *behind.add_events() = Odo("agv-2", 1, 0.1, 0.1);
-        behind.set_flush(true);
-        auto a = std::async(std::launch::async, [&] {
-          v1::IngestAck ack;
-          return Write(poison, &ack);
-        });
+        auto a = SendAsync({Odo("agv-1", 1, 0.1, SlowEstimator::kPoisonDx)});
         std::this_thread::sleep_for(milliseconds(400));  // the poison first (one worker)
-        auto b = std::async(std::launch::async, [&] {
-          v1::IngestAck ack;
-          return Write(behind, &ack);
-        });
+        auto b = SendAsync({Odo("agv-2", 1, 0.1, 0.1)});
         std::this_thread::sleep_for(seconds(20));  // the watchdog ends the process long before
         std::_Exit(0);
       },
