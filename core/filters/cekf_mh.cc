@@ -4,12 +4,11 @@
 #include <cmath>
 #include <string>
 
-#include "core/models/pose_fix_model.h"
 #include "core/common/byte_io.h"
 #include "core/filters/rfid_common.h"
 #include "core/filters/state_io.h"
-#include "core/models/pose_fix_model.h"
 #include "core/models/detection_region.h"
+#include "core/models/pose_fix_model.h"
 
 namespace locd {
 namespace {
