@@ -20,20 +20,6 @@ constexpr double kTinyWeight = 1e-12;
 constexpr double kCovFloor = 1e-12;
 constexpr double kRoughening = 0.2;
 
-// cos and sin of a small angle h by their Taylor series (|h| < 0.05: error < 1e-15).
-inline void SmallCosSin(double h, double* c, double* s) {
-  const double h2 = h * h;
-  *c = 1.0 - 0.5 * h2 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0)));
-  *s = h * (1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0)));
-}
-
-inline double WrapFast(double a) {
-  if (a >= kPi) a -= kTwoPi;
-  else if (a < -kPi) a += kTwoPi;
-  if (a >= kPi || a < -kPi) a = WrapAngle(a);
-  return a;
-}
-
 // Phi(-q) = P(N(0,1) > q) on [-8, 8], tabulated once (std::erfc) and interpolated linearly
 // (error < 1e-5): std::erfc per particle dominated the measurement update.
 struct UpperTailTable {
@@ -227,27 +213,9 @@ Status ParticleFilter::Predict(double t, const OdometryIncrement& u) {
     nz[3 * j + 1] = sigma.y() > 0 ? sigma.y() * rng_.Normal() : 0.0;
     nz[3 * j + 2] = sigma.z() > 0 ? sigma.z() * rng_.Normal() : 0.0;
   }
-  // Eq. 20 per particle.
-  for (int j = 0; j < n_; ++j) {
-    const double dx = u.dx + nz[3 * j], dy = u.dy + nz[3 * j + 1], dth = u.dtheta + nz[3 * j + 2];
-    const double h = 0.5 * dth;
-    double ch, sh;
-    if (std::fabs(h) < 0.05) {
-      SmallCosSin(h, &ch, &sh);
-    } else {
-      ch = std::cos(h);
-      sh = std::sin(h);
-    }
-    const double c = p_.c[j], s = p_.s[j];
-    const double ca = c * ch - s * sh, sa = s * ch + c * sh;  // heading + dth/2
-    q_.x[j] = p_.x[j] + dx * ca - dy * sa;
-    q_.y[j] = p_.y[j] + dx * sa + dy * ca;
-    double nc = ca * ch - sa * sh, ns = sa * ch + ca * sh;  // heading + dth
-    const double k = 1.5 - 0.5 * (nc * nc + ns * ns);      // keeps (c, s) on the unit circle
-    q_.c[j] = nc * k;
-    q_.s[j] = ns * k;
-    q_.th[j] = WrapFast(p_.th[j] + dth);
-  }
+  // Eq. 20 per particle: the motion model's f for the whole set.
+  OdometryModel::PropagateSet(u, nz, n_, {p_.x.data(), p_.y.data(), p_.th.data(), p_.c.data(), p_.s.data()},
+                              {q_.x.data(), q_.y.data(), q_.th.data(), q_.c.data(), q_.s.data()});
   q_.w.swap(p_.w);  // weights unchanged: move them over (swapped back on failure)
   const Moments m = ComputeMoments(q_);
   Status st = Check(m, "motion update");
@@ -346,7 +314,7 @@ void ParticleFilter::Resample() {
     const double dth = sth * rng_.Normal();
     double ch, sh;
     if (std::fabs(dth) < 0.05) {
-      SmallCosSin(dth, &ch, &sh);
+      OdometryModel::SmallCosSin(dth, &ch, &sh);
     } else {
       ch = std::cos(dth);
       sh = std::sin(dth);
@@ -354,7 +322,7 @@ void ParticleFilter::Resample() {
     const double c = q_.c[j], s = q_.s[j];
     q_.c[j] = c * ch - s * sh;
     q_.s[j] = s * ch + c * sh;
-    q_.th[j] = WrapFast(q_.th[j] + dth);
+    q_.th[j] = OdometryModel::WrapFast(q_.th[j] + dth);
   }
 }
 

@@ -9,11 +9,13 @@
 //   Q = diag(sigma^2)                                                               (24)
 //   P_k = Phi P Phi^T + W Q W^T                                                     (22)
 //
+// PropagateSet is f for a whole particle set (the particle filter's motion update).
 // Stateless; thread-safe.
 #pragma once
 
 #include <Eigen/Core>
 #include <cmath>
+#include <numbers>
 
 #include "core/common/geometry.h"
 #include "core/events/events.h"
@@ -66,6 +68,54 @@ class OdometryModel {
   Mat3 Q(const OdometryIncrement& u) const { return Sigma(u).array().square().matrix().asDiagonal(); }
 
   const Eigen::Matrix<double, 3, 4>& alpha() const { return alpha_; }
+
+  // f (eq. 20) for a set of n poses at once, the particle filter's motion update: pose j
+  // (x, y, th and the unit vector (c, s) of th) moved by u plus its noise (noise[3j..3j+2] =
+  // e_x, e_y, e_theta) into the out arrays (out may not alias in). The heading rotation uses
+  // (c, s) and cos/sin of half the turn (a Taylor series below 0.05 rad, error < 1e-15), with
+  // (c, s) renormalized to first order: per particle the same arithmetic as f up to rounding,
+  // without a cos/sin per particle.
+  struct PoseSet {
+    double *x, *y, *th, *c, *s;
+  };
+  static void PropagateSet(const OdometryIncrement& u, const double* noise, int n, const PoseSet& in,
+                           const PoseSet& out) {
+    for (int j = 0; j < n; ++j) {
+      const double dx = u.dx + noise[3 * j], dy = u.dy + noise[3 * j + 1], dth = u.dtheta + noise[3 * j + 2];
+      const double h = 0.5 * dth;
+      double ch, sh;
+      if (std::fabs(h) < 0.05) {
+        SmallCosSin(h, &ch, &sh);
+      } else {
+        ch = std::cos(h);
+        sh = std::sin(h);
+      }
+      const double c = in.c[j], s = in.s[j];
+      const double ca = c * ch - s * sh, sa = s * ch + c * sh;  // heading + dth/2
+      out.x[j] = in.x[j] + dx * ca - dy * sa;
+      out.y[j] = in.y[j] + dx * sa + dy * ca;
+      double nc = ca * ch - sa * sh, ns = sa * ch + ca * sh;  // heading + dth
+      const double k = 1.5 - 0.5 * (nc * nc + ns * ns);      // keeps (c, s) on the unit circle
+      out.c[j] = nc * k;
+      out.s[j] = ns * k;
+      out.th[j] = WrapFast(in.th[j] + dth);
+    }
+  }
+
+  // cos and sin of a small angle h by their Taylor series (|h| < 0.05: error < 1e-15).
+  static void SmallCosSin(double h, double* c, double* s) {
+    const double h2 = h * h;
+    *c = 1.0 - 0.5 * h2 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0)));
+    *s = h * (1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0)));
+  }
+  // An angle wrapped to [-pi, pi), cheaply when it is at most one turn off.
+  static double WrapFast(double a) {
+    constexpr double kPi = std::numbers::pi, kTwoPi = 2.0 * std::numbers::pi;
+    if (a >= kPi) a -= kTwoPi;
+    else if (a < -kPi) a += kTwoPi;
+    if (a >= kPi || a < -kPi) a = WrapAngle(a);
+    return a;
+  }
 
  private:
   Eigen::Matrix<double, 3, 4> alpha_;
