@@ -488,11 +488,11 @@ Status ParticleFilter::Correct(double t, const PoseFix& z) {
     return Status::Ok();
   }
   WorkBudget::Charge(static_cast<uint64_t>(n_));
-  const Mat3 info = PoseFixModel::Information(z);
+  const Mat3 L = PoseFixModel::Factor(z);
   std::vector<double>& w = q_.w;
   double best = -INFINITY;
   for (int j = 0; j < n_; ++j) {
-    w[j] = PoseFixModel::LogLikelihoodAt(z, info, p_.x[j], p_.y[j], p_.th[j]);
+    w[j] = PoseFixModel::LogLikelihoodAt(z, L, p_.x[j], p_.y[j], p_.th[j]);
     best = std::max(best, w[j]);
   }
   constexpr double kMissChi2[2] = {27.631, 30.664};  // chi-square quantiles 1 - 1e-6, 2 and 3 dof

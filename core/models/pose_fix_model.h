@@ -11,13 +11,12 @@
 //   log p(z) = -1/2 (NIS + log det(2 pi S))          (a bank's hypothesis weight)
 //
 // h is linear, so the Kalman update is exact (no linearization error): every Kalman-type
-// filter fuses the fix with Update(); a particle filter weights with LogLikelihoodAt(), a bank
+// filter fuses the fix with Update(); a particle filter weights with LogLikelihoodAt() (whitened by the Cholesky factor of R), a bank
 // of filters reweights its hypotheses with LogLikelihood(). Stateless; thread-safe.
 #pragma once
 
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
-#include <Eigen/LU>
 #include <cmath>
 #include <numbers>
 
@@ -57,26 +56,29 @@ class PoseFixModel {
     return r.ok() ? r->log_likelihood : -INFINITY;
   }
 
-  // For particles: -1/2 nu^T R^-1 nu of the pose (px, py, pth), with R^-1 from Information().
-  static double LogLikelihoodAt(const PoseFix& z, const Mat3& info, double px, double py, double pth) {
-    const double ex = z.x - px, ey = z.y - py;
-    double q = info(0, 0) * ex * ex + 2 * info(0, 1) * ex * ey + info(1, 1) * ey * ey;
+  // For particles: -1/2 nu^T R^-1 nu of the pose (px, py, pth) as -1/2 |y|^2 with L y = nu
+  // (forward substitution), L = the Cholesky factor of R from Factor(): no inverse of R.
+  static double LogLikelihoodAt(const PoseFix& z, const Mat3& L, double px, double py, double pth) {
+    const double y0 = (z.x - px) / L(0, 0);
+    const double y1 = (z.y - py - L(1, 0) * y0) / L(1, 1);
+    double q = y0 * y0 + y1 * y1;
     if (z.has_theta) {
-      const double et = WrapAngle(z.theta - pth);
-      q += 2 * (info(0, 2) * ex + info(1, 2) * ey) * et + info(2, 2) * et * et;
+      const double y2 = (WrapAngle(z.theta - pth) - L(2, 0) * y0 - L(2, 1) * y1) / L(2, 2);
+      q += y2 * y2;
     }
     return -0.5 * q;
   }
-  // R^-1 (3x3; without a heading the 2x2 inverse in the top-left, the rest 0).
-  static Mat3 Information(const PoseFix& z) {
-    Mat3 info = Mat3::Zero();
+  // The lower Cholesky factor L of R (L L^T = R; without a heading the 2x2 factor in the
+  // top-left, the rest 0). R passed ValidatePoseFix: positive definite.
+  static Mat3 Factor(const PoseFix& z) {
+    Mat3 L = Mat3::Zero();
     if (z.has_theta) {
-      info = R3(z).inverse();
+      L = Eigen::LLT<Mat3>(R3(z)).matrixL();
     } else {
       const Mat2 R = R3(z).topLeftCorner<2, 2>();
-      info.topLeftCorner<2, 2>() = R.inverse();
+      L.topLeftCorner<2, 2>() = Eigen::LLT<Mat2>(R).matrixL();
     }
-    return info;
+    return L;
   }
   static Mat3 R3(const PoseFix& z) {
     Mat3 R;
