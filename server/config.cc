@@ -212,11 +212,13 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
                  "a worker running one task longer is reported stalled (log, health of locd.v1.Ingest)")
       ->check(CLI::Range(100, 600000))
       ->capture_default_str();
-  app.add_option("--stall-exit-ms", stall_exit_ms,
-                 "a worker stuck in one task this long ends the process (exit code 70) for its supervisor to restart "
-                 "it; the restart skips the stuck event and quarantines its device (needs --data-dir); 0 = never")
-      ->check(CLI::Range(0, 3'600'000))
-      ->capture_default_str();
+  auto* stall_exit_opt =
+      app.add_option("--stall-exit-ms", stall_exit_ms,
+                     "a worker stuck in one task this long ends the process (exit code 70) for its supervisor to "
+                     "restart it; the restart skips the stuck event and quarantines its device (needs --data-dir); "
+                     "0 = never; default 60000, or twice --stall-budget-ms when that is 30000 or more")
+          ->check(CLI::Range(0, 3'600'000))
+          ->capture_default_str();
   app.add_option("--max-buffered-per-device", s.engine.pipeline.max_buffered,
                  "events one device's reorder buffer holds; past it the oldest is applied at once")
       ->check(CLI::Range(1, 1'000'000))
@@ -341,6 +343,10 @@ int ParseConfig(int argc, const char* const* argv, const std::map<std::string, s
   }
   s.max_clock_skew = std::chrono::milliseconds(int64_t{clock_skew_s} * 1000);
   s.engine.stall_budget = std::chrono::milliseconds(stall_ms);
+  // Not given: the default follows a long stall budget, so raising --stall-budget-ms alone never
+  // turns into a configuration error.
+  if (stall_exit_opt->count() == 0 && stall_exit_ms != 0 && stall_exit_ms <= 2 * stall_ms)
+    stall_exit_ms = std::min(2 * stall_ms, 3'600'000);
   s.engine.stall_exit = std::chrono::milliseconds(stall_exit_ms);
   if (stall_exit_ms != 0 && stall_exit_ms <= stall_ms) {
     *message = "locd: --stall-exit-ms (" + std::to_string(stall_exit_ms) + ") must be 0 or more than --stall-budget-ms (" +

@@ -178,7 +178,7 @@ Status ParticleFilter::Check(const Moments& m, const std::string& what) {
   return Status::Internal("pf: " + what + ": " + st.message());
 }
 
-void ParticleFilter::SampleGaussian(const Vec3& x0, const Mat3& P0) {
+void ParticleFilter::DrawGaussian(const Vec3& x0, const Mat3& P0, Particles& out) {
   WorkBudget::Charge(static_cast<uint64_t>(n_));
   const Eigen::LLT<Mat3> llt(P0);
   const Mat3 L = llt.matrixL();
@@ -186,14 +186,23 @@ void ParticleFilter::SampleGaussian(const Vec3& x0, const Mat3& P0) {
   for (int j = 0; j < n_; ++j) {
     const Vec3 e(rng_.Normal(), rng_.Normal(), rng_.Normal());
     const Vec3 v = x0 + L * e;
-    p_.x[j] = v.x();
-    p_.y[j] = v.y();
-    p_.th[j] = WrapAngle(v.z());
-    p_.c[j] = std::cos(p_.th[j]);
-    p_.s[j] = std::sin(p_.th[j]);
-    p_.w[j] = w;
+    out.x[j] = v.x();
+    out.y[j] = v.y();
+    out.th[j] = WrapAngle(v.z());
+    out.c[j] = std::cos(out.th[j]);
+    out.s[j] = std::sin(out.th[j]);
+    out.w[j] = w;
   }
+}
+
+void ParticleFilter::StartTrackingFrom(double t, const Vec3& pose, const Mat3& cov, const char* reason) {
+  DrawGaussian(pose, cov, p_);
   m_ = ComputeMoments(p_);
+  t_ = t;
+  status_ = TrackStatus::kTracking;
+  reason_ = reason;
+  gl_.Reset();
+  monitor_.Reset();
 }
 
 Status ParticleFilter::Predict(double t, const OdometryIncrement& u) {
@@ -359,7 +368,8 @@ Status ParticleFilter::Correct(double t, const RfidScan& z) {
   if (!tracking || (monitor_.inconsistent() && fix)) {
     t_ = t;
     if (!fix) return Status::Ok();
-    SampleGaussian(fix->x, fix->P);
+    DrawGaussian(fix->x, fix->P, p_);
+    m_ = ComputeMoments(p_);
     status_ = TrackStatus::kTracking;
     reason_ = monitor_.StartTracking(*fix, *map_, tracking);
     return Status::Ok();
@@ -475,12 +485,7 @@ Status ParticleFilter::Correct(double t, const PoseFix& z) {
   const bool tracking = status_ == TrackStatus::kTracking;
   const Vec3 zpose(z.x, z.y, WrapAngle(z.theta));
   if (z.has_theta && (!tracking || monitor_.inconsistent())) {
-    SampleGaussian(zpose, PoseFixModel::R3(z));
-    t_ = t;
-    status_ = TrackStatus::kTracking;
-    reason_ = "tracking from a pose fix";
-    gl_.Reset();
-    monitor_.Reset();
+    StartTrackingFrom(t, zpose, PoseFixModel::R3(z), "tracking from a pose fix");
     return Status::Ok();
   }
   if (!tracking) {
@@ -499,24 +504,21 @@ Status ParticleFilter::Correct(double t, const PoseFix& z) {
   bool positions_in_q = false;
   if (!(-2.0 * best <= kMissChi2[z.has_theta ? 1 : 0])) {
     if (z.has_theta) {
-      SampleGaussian(zpose, PoseFixModel::R3(z));  // into p_, moments in m_
-      const Status st = Check(m_, "pose fix");
-      if (!st.ok()) return st;
-      t_ = t;
-      return Status::Ok();
-    }
-    const Eigen::LLT<Mat2> llt(PoseFixModel::R3(z).topLeftCorner<2, 2>());
-    const Mat2 L = llt.matrixL();
-    const double wq = 1.0 / n_;
-    for (int j = 0; j < n_; ++j) {
-      const Vec2 e(rng_.Normal(), rng_.Normal());
-      const Vec2 v = Vec2(z.x, z.y) + L * e;
-      q_.x[j] = v.x();
-      q_.y[j] = v.y();
-      q_.th[j] = p_.th[j];
-      q_.c[j] = p_.c[j];
-      q_.s[j] = p_.s[j];
-      q_.w[j] = wq;
+      DrawGaussian(zpose, PoseFixModel::R3(z), q_);  // checked before it replaces p_
+    } else {
+      const Eigen::LLT<Mat2> llt(PoseFixModel::R3(z).topLeftCorner<2, 2>());
+      const Mat2 L = llt.matrixL();
+      const double wq = 1.0 / n_;
+      for (int j = 0; j < n_; ++j) {
+        const Vec2 e(rng_.Normal(), rng_.Normal());
+        const Vec2 v = Vec2(z.x, z.y) + L * e;
+        q_.x[j] = v.x();
+        q_.y[j] = v.y();
+        q_.th[j] = p_.th[j];
+        q_.c[j] = p_.c[j];
+        q_.s[j] = p_.s[j];
+        q_.w[j] = wq;
+      }
     }
     positions_in_q = true;
   } else {
@@ -537,12 +539,7 @@ Status ParticleFilter::Correct(double t, const PoseFix& z) {
 }
 
 Status ParticleFilter::DoSetPose(double t, const Vec3& pose, const Mat3& cov) {
-  SampleGaussian(pose, cov);
-  t_ = t;
-  status_ = TrackStatus::kTracking;
-  reason_ = "tracking from a manually set pose";
-  gl_.Reset();
-  monitor_.Reset();
+  StartTrackingFrom(t, pose, cov, "tracking from a manually set pose");
   return Status::Ok();
 }
 

@@ -135,8 +135,11 @@ class ParticleFilter final : public Estimator {
   Status DoLoadState(ByteReader& r) override;
   Status AdoptState(Estimator& loaded) override;
 
-  // Draws all particles from N(x0, P0) into p_ (weights 1/N).
-  void SampleGaussian(const Vec3& x0, const Mat3& P0);
+  // Draws all particles from N(x0, P0) into `out` (weights 1/N).
+  void DrawGaussian(const Vec3& x0, const Mat3& P0, Particles& out);
+  // Tracking from N(pose, cov): the set drawn into p_ (moments in m_), global localization and
+  // the innovation monitor restarted; `reason` becomes the status reason.
+  void StartTrackingFrom(double t, const Vec3& pose, const Mat3& cov, const char* reason);
   // Multiplies w (in place) by the read probability of tag i (read = true) or by its
   // complement (read = false), for the particles in `p`.
   void Weigh(const Particles& p, TagIndex i, bool read, std::vector<double>* w) const;

@@ -752,6 +752,15 @@ TEST(HardeningConfigTest, StallExitComesAfterTheStallBudgetOrIsOff) {
   const char* argv[] = {"locd", "--insecure-dev"};
   ASSERT_EQ(server::ParseConfig(2, argv, {}, &cfg, &m), -1) << m;
   EXPECT_EQ(cfg.server.engine.stall_exit, std::chrono::milliseconds(60000));  // the documented default
+  // A long stall budget alone is no configuration error: the default exit follows it (twice the budget).
+  const char* long_budget[] = {"locd", "--insecure-dev", "--stall-budget-ms", "90000"};
+  ASSERT_EQ(server::ParseConfig(4, long_budget, {}, &cfg, &m), -1) << m;
+  EXPECT_EQ(cfg.server.engine.stall_exit, std::chrono::milliseconds(180000));
+  const char* longest[] = {"locd", "--insecure-dev", "--stall-budget-ms", "600000"};
+  ASSERT_EQ(server::ParseConfig(4, longest, {}, &cfg, &m), -1) << m;
+  EXPECT_EQ(cfg.server.engine.stall_exit, std::chrono::milliseconds(1200000));
+  // ... but a value given explicitly is checked as given.
+  EXPECT_EQ(Parse({"--insecure-dev", "--stall-budget-ms", "90000", "--stall-exit-ms", "60000"}, &m), 2);
 }
 
 TEST(HardeningConfigTest, PemFilesMustBeReadableAndPem) {
