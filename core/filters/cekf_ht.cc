@@ -64,6 +64,7 @@ void CekfHt::DoSaveState(ByteWriter& w) const {
     w.F64(p.last_path);
     w.U32(static_cast<uint32_t>(p.missed));
     w.Mat(p.first_miss);
+    w.Mat(p.odo_cov);
   }
   w.I64(ht_stats_.chord_updates);
   w.I64(ht_stats_.along_updates);
@@ -92,6 +93,12 @@ Status CekfHt::DoLoadState(ByteReader& r) {
     ReadFinite(r, &p.last_path, "pass last_path");
     ReadSmallInt(r, options_.miss_reads, &p.missed, "pass missed");
     ReadFinite(r, &p.first_miss, "pass first_miss");
+    p.odo_cov.setZero();
+    if (loading_version() >= 3) {
+      ReadFinite(r, &p.odo_cov, "pass odo_cov");
+      if (r.ok() && (!p.odo_cov.isApprox(p.odo_cov.transpose()) || (p.odo_cov.diagonal().array() < 0).any()))
+        r.Fail("pass odo_cov is not a covariance");
+    }
   }
   ReadCounter(r, &ht_stats_.chord_updates, "ht_stats.chord_updates");
   ReadCounter(r, &ht_stats_.along_updates, "ht_stats.along_updates");
@@ -112,6 +119,14 @@ Vec2 CekfHt::AntennaLocal(const Vec3& xl) const {
 
 void CekfHt::OnPredicted(const OdometryIncrement& u) {
   const Vec2 before = AntennaLocal(xl_);
+  if (passes_.n > 0) {  // the chords' odometry covariance (eq. 22 from the first read)
+    const Mat3 F = OdometryModel::Phi(xl_, u), W = OdometryModel::W(xl_, u);
+    const Mat3 WQW = W * odometry_.Q(u) * W.transpose();
+    for (int k = 0; k < passes_.n; ++k) {
+      Mat3& C = passes_.p[k].odo_cov;
+      C = F * C * F.transpose() + WQW;
+    }
+  }
   xl_ = OdometryModel::f(xl_, u);
   path_ += (AntennaLocal(xl_) - before).norm();
   for (int k = 0; k < passes_.n; ++k) {
@@ -174,6 +189,14 @@ StatusOr<int> CekfHt::ChordUpdate(const Pass& pass, Vec3* x, Mat3* P) const {
   const Vec2 d = c / L;
   const Vec2 since_exit = RaT * (a_now - exit);
   const double delta = 0.5 * (pass.entry_travel + exit_travel) + 1e-4;
+  // Odometry noise of the chord (header): the antenna displacement's covariance, antenna frame.
+  const Vec2 arm = Rot(xl_.z()) * Vec2(region_.antenna().x, region_.antenna().y);
+  Eigen::Matrix<double, 2, 3> Ja;
+  Ja << 1, 0, -arm.y(), 0, 1, arm.x();
+  const Mat2 Sc = RaT * (Ja * pass.odo_cov * Ja.transpose()) * RaT.transpose();
+  const Vec2 n(-d.y(), d.x());
+  const double sigma_l = std::sqrt(std::max(0.0, d.dot(Sc * d)));
+  const double rot_var = std::max(0.0, n.dot(Sc * n)) / (L * L);
 
   const Vec2& t = map_->tag(pass.tag).pos;
   const Vec2 zhat = region_.h(*x, t);
@@ -186,8 +209,10 @@ StatusOr<int> CekfHt::ChordUpdate(const Pass& pass, Vec3* x, Mat3* P) const {
   for (int k = 0; k < 2; ++k) {
     Vec2 mu;
     Mat2 C;
-    if (!region_.ExitMoments(c, delta, k == 0 ? 1 : -1, &mu, &C)) return 0;
+    if (!region_.ExitMoments(c, delta, k == 0 ? 1 : -1, &mu, &C, sigma_l)) return 0;
     C += (exit_travel * exit_travel / 12.0) * d * d.transpose();
+    const Vec2 jmu(-mu.y(), mu.x());
+    C += rot_var * jmu * jmu.transpose();
     zs[k] = mu - since_exit;
     Cs[k] = C + Rt;
     const Eigen::LDLT<Mat2> ldlt(HPH + Cs[k]);

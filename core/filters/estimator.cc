@@ -117,9 +117,9 @@ Status Estimator::LoadState(std::string_view in) {
     return Status::InvalidArgument("not an estimator state (magic " + std::string(hex) + ")");
   }
   if (!r.U32(&version)) return r.status().WithPrefix("estimator state");
-  if (version != kStateVersion)
+  if (version < kOldestStateVersion || version > kStateVersion)
     return Status::InvalidArgument("estimator state version " + std::to_string(version) + ", this build reads " +
-                                   std::to_string(kStateVersion));
+                                   std::to_string(kOldestStateVersion) + " to " + std::to_string(kStateVersion));
   if (!r.Str(&kind)) return r.status().WithPrefix("estimator state");
   if (kind != this->kind())
     return Status::InvalidArgument("state of kind '" + kind + "' cannot be loaded into '" + std::string(this->kind()) +
@@ -133,7 +133,9 @@ Status Estimator::LoadState(std::string_view in) {
     if (ReadTime(r, &scratch->last_sensor_t_[k], kSensor[k]) && scratch->last_sensor_t_[k] > scratch->last_t_)
       r.Fail(std::string(kSensor[k]) + " is after the last event time");
   LOCD_RETURN_IF_ERROR(r.status().WithPrefix("estimator state"));
+  scratch->loading_version_ = version;
   const Status st = scratch->DoLoadState(r);
+  scratch->loading_version_ = kStateVersion;
   if (!st.ok())
     return st.code() == StatusCode::kInvalidArgument ? st.WithPrefix("estimator state of kind '" + kind + "'") : st;
   if (!r.empty())

@@ -53,7 +53,10 @@ class Estimator {
  public:
   // Snapshot record header: magic "LCDS" (little-endian u32) and format version.
   static constexpr uint32_t kStateMagic = 0x5344434c;
-  static constexpr uint32_t kStateVersion = 2;  // 2: innovation monitor, rolling fixes, cekf_ht passes (issue 9)
+  // 2: innovation monitor, rolling fixes, cekf_ht passes (issue 9); 3: the odometry covariance of
+  // cekf_ht's passes. LoadState reads versions kOldestStateVersion..kStateVersion.
+  static constexpr uint32_t kStateVersion = 3;
+  static constexpr uint32_t kOldestStateVersion = 2;
 
   virtual ~Estimator() = default;
 
@@ -143,7 +146,11 @@ class Estimator {
   template <typename Derived>
   static Status CheckCovariance(const Eigen::MatrixBase<Derived>& P);
 
+  // While DoLoadState runs: the version of the state being read (kStateVersion otherwise).
+  uint32_t loading_version() const { return loading_version_; }
+
  private:
+  uint32_t loading_version_ = kStateVersion;
   static constexpr double kNever = -std::numeric_limits<double>::infinity();
   double last_t_ = kNever;
   // Per sensor (variant index): time of its last applied event. Snapshots store the first

@@ -168,35 +168,47 @@ void DetectionRegion::EntryMoments(const Vec2& travel, Vec2* mean, Mat2* cov) co
   *cov = m2 - m1 * m1.transpose();
 }
 
-bool DetectionRegion::ExitMoments(const Vec2& c, double delta, int side, Vec2* mean, Mat2* cov) const {
+bool DetectionRegion::ExitMoments(const Vec2& c, double delta, int side, Vec2* mean, Mat2* cov,
+                                  double sigma_l) const {
   const double L = c.norm();
   if (!(L > 0)) return false;
   const Vec2 d = c / L;
   const Vec2 n(-d.y(), d.x());
   const double hw = HalfWidth(n);
-  constexpr int kSteps = 2048;  // midpoint grid of b over [0, hw] (or [-hw, 0])
+  const bool soft = sigma_l > 0;
+  // Midpoint grid of b over [0, hw] (or [-hw, 0]); the soft likelihood is smooth in b and
+  // needs fewer points than the box.
+  const int kSteps = soft ? 512 : 2048;
+  const double band = delta + (soft ? 6.0 * sigma_l : 0.0);  // beyond: likelihood < 1e-9
+  const double inv = soft ? 1.0 / (std::numbers::sqrt2 * sigma_l) : 0.0;
   double lmax = 0;
   for (int pass = 0; pass < 2; ++pass) {
     Vec2 m1 = Vec2::Zero();
     Mat2 m2 = Mat2::Zero();
-    int count = 0;
+    double wsum = 0;
     for (int k = 0; k < kSteps; ++k) {
       const double b = side * hw * (k + 0.5) / kSteps;
       double s0, s1;
       if (!Chord(b * n, d, &s0, &s1)) continue;
       const double l = s1 - s0;
       if (pass == 0) lmax = std::max(lmax, l);
-      const bool match = pass == 0 ? std::fabs(l - L) <= delta : l >= lmax - delta;
-      if (!match) continue;
+      double w = 0;
+      if (pass == 1) {
+        w = l >= lmax - delta ? 1.0 : 0.0;
+      } else if (std::fabs(l - L) <= band) {
+        // Phi(a) - Phi(b) = (erfc(-a / sqrt2) - erfc(-b / sqrt2)) / 2
+        w = soft ? 0.5 * (std::erfc((l - L - delta) * inv) - std::erfc((l - L + delta) * inv)) : 1.0;
+      }
+      if (!(w > 0)) continue;
       const Vec2 z = b * n + s0 * d;
-      m1 += z;
-      m2 += z * z.transpose();
-      ++count;
+      m1 += w * z;
+      m2 += w * z * z.transpose();
+      wsum += w;
     }
-    if (count == 0) continue;  // chord longer than A allows: second pass takes the longest ones
-    m1 /= count;
+    if (!(wsum > 0)) continue;  // chord longer than A allows: second pass takes the longest ones
+    m1 /= wsum;
     *mean = m1;
-    *cov = m2 / count - m1 * m1.transpose();
+    *cov = m2 / wsum - m1 * m1.transpose();
     return true;
   }
   return false;

@@ -98,7 +98,11 @@ class DetectionRegion {
   // (a chord length determines |b| only). The tag at exit is z = b n + s0(b) d with s0 the
   // rear end of the chord. If the chord is longer than any chord of A (noise), the passes
   // with the longest chords are used. Returns false iff |c| is 0.
-  bool ExitMoments(const Vec2& c, double delta, int side, Vec2* mean, Mat2* cov) const;
+  // sigma_l > 0: the measured length is also off by Gaussian noise of that std (the odometry
+  // over the chord), i.e. a pass with chord l(b) explains the measured |c| with likelihood
+  // Phi((|c| - l + delta) / sigma_l) - Phi((|c| - l - delta) / sigma_l) (a box of half-width
+  // delta convolved with the Gaussian) instead of 1 for |l - |c|| <= delta and 0 beyond.
+  bool ExitMoments(const Vec2& c, double delta, int side, Vec2* mean, Mat2* cov, double sigma_l = 0) const;
 
  private:
   DetectionRegion() = default;

@@ -335,14 +335,51 @@ TEST(EstimatorStateHeader, AnotherVersionIsRefusedWithBothVersions) {
   std::unique_ptr<Estimator> e = Make(ConfigFor("pf", RfidRun(), 100), RfidRun());
   const std::string before = Snapshot(*e);
   std::string bad = snap;
-  bad[4] = 3;  // version (u32 at byte 4, little-endian)
-  const Status st = e->LoadState(bad);
+  bad[4] = 4;  // version (u32 at byte 4, little-endian)
+  Status st = e->LoadState(bad);
   EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
-  EXPECT_EQ(st.message(), "estimator state version 3, this build reads 2");
+  EXPECT_EQ(st.message(), "estimator state version 4, this build reads 2 to 3");
+  bad[4] = 1;
+  st = e->LoadState(bad);
+  EXPECT_EQ(st.message(), "estimator state version 1, this build reads 2 to 3");
+  bad[4] = 2;  // the pf's layout did not change in version 3
+  ASSERT_TRUE(e->LoadState(bad).ok());
+  EXPECT_EQ(Snapshot(*e), snap);
+  e = Make(ConfigFor("pf", RfidRun(), 100), RfidRun());
   bad = snap;
   bad[0] = 'X';
   EXPECT_NE(e->LoadState(bad).message().find("not an estimator state"), std::string::npos);
   EXPECT_EQ(Snapshot(*e), before);
+}
+
+// State version 3 added the odometry covariance of each cekf_ht / cekf_pass pass in progress.
+// A version 2 state is still read: without passes in progress its layout is the same (it
+// loads, and re-saving it gives the version 3 record); with passes, the version 2 reader
+// expects no covariance, so the same bytes relabelled as version 2 are refused — the reader
+// follows the version it is given.
+TEST(EstimatorStateHeader, VersionTwoChordStateIsReadWithoutThePassCovariance) {
+  const ScenarioRun& run = RfidRun();
+  const DeviceConfig cfg = ConfigFor("cekf_pass", run);
+  std::unique_ptr<Estimator> e = Make(cfg, run);
+  int without_passes = 0, with_passes = 0;
+  for (size_t i = 0; i < 6000 && i < run.events.size(); ++i) {
+    ASSERT_TRUE(e->Apply(run.events[i]).ok());
+    if (e->estimate().status != TrackStatus::kTracking || i % 25 != 0) continue;
+    const std::string v3 = Snapshot(*e);
+    std::string v2 = v3;
+    v2[4] = 2;
+    std::unique_ptr<Estimator> c = Make(cfg, run);
+    const Status st = c->LoadState(v2);
+    if (st.ok()) {
+      ++without_passes;
+      EXPECT_EQ(Snapshot(*c), v3) << "event " << i;
+    } else {
+      ++with_passes;
+      EXPECT_EQ(st.code(), StatusCode::kInvalidArgument) << st.ToString();
+    }
+  }
+  EXPECT_GT(without_passes, 0);
+  EXPECT_GT(with_passes, 0);
 }
 
 TEST(EstimatorStateHeader, AnotherKindIsRefusedNamingBothKinds) {

@@ -43,7 +43,7 @@ class Paper1Reader2 : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     results_ = new std::map<std::string, FilterSummary>(
-        RunScenario("paper1_reader2", {"odometry", "qekf", "cekf", "cekf_ht", "pf:100", "pf:1000"}, 4));
+        RunScenario("paper1_reader2", {"odometry", "qekf", "cekf", "cekf_ht", "cekf_mh", "pf:100", "pf:1000"}, 4));
   }
   static void TearDownTestSuite() { delete results_; }
   static std::map<std::string, FilterSummary>* results_;
@@ -87,6 +87,19 @@ TEST_F(Paper1Reader2, TargetImprovedCekfWithinTenPercentOfPf1000) {
   const auto& r = *results_;
   EXPECT_LE(Rmse(r, "cekf_ht"), 1.10 * Rmse(r, "pf:1000"));
   EXPECT_GT(Rmse(r, "pf:100"), Rmse(r, "cekf_ht"));
+}
+
+// Issue 9 §2 on the heading-hypothesis bank: >= 90% of steps inside the 95% NEES bound and not
+// worse than PF1000 in the same runs. The bank was at 81% over 100 runs (79.5% on seeds 1-20)
+// until the chord update counted the odometry noise over the chord (core/filters/cekf_ht.h);
+// seeds 1-4 now give 91.4% and 32.8 mm (docs/accuracy.md has the 100 runs).
+TEST_F(Paper1Reader2, TargetHeadingBankConsistent) {
+  EXPECT_GE(results_->at("cekf_mh").nees_in_bound.mean, 0.90);
+}
+
+TEST_F(Paper1Reader2, TargetHeadingBankNotWorseThanPf1000) {
+  const auto& r = *results_;
+  EXPECT_LE(Rmse(r, "cekf_mh"), Rmse(r, "pf:1000"));
 }
 
 // Measured with the filters of 2026-12-13: 4 runs (seeds 1-4) QEKF 38.3 +- 0.9 mm, CEKF
