@@ -64,7 +64,10 @@ void CekfHt::DoSaveState(ByteWriter& w) const {
     w.F64(p.last_path);
     w.U32(static_cast<uint32_t>(p.missed));
     w.Mat(p.first_miss);
-    w.Mat(p.odo_cov);
+    w.F64(p.odo_xx);
+    w.F64(p.odo_xy);
+    w.F64(p.odo_yy);
+    w.F64(p.odo_th);
   }
   w.I64(ht_stats_.chord_updates);
   w.I64(ht_stats_.along_updates);
@@ -93,11 +96,14 @@ Status CekfHt::DoLoadState(ByteReader& r) {
     ReadFinite(r, &p.last_path, "pass last_path");
     ReadSmallInt(r, options_.miss_reads, &p.missed, "pass missed");
     ReadFinite(r, &p.first_miss, "pass first_miss");
-    p.odo_cov.setZero();
+    p.odo_xx = p.odo_xy = p.odo_yy = p.odo_th = 0;
     if (loading_version() >= 3) {
-      ReadFinite(r, &p.odo_cov, "pass odo_cov");
-      if (r.ok() && (!p.odo_cov.isApprox(p.odo_cov.transpose()) || (p.odo_cov.diagonal().array() < 0).any()))
-        r.Fail("pass odo_cov is not a covariance");
+      ReadFinite(r, &p.odo_xx, "pass odo_xx");
+      ReadFinite(r, &p.odo_xy, "pass odo_xy");
+      ReadFinite(r, &p.odo_yy, "pass odo_yy");
+      ReadFinite(r, &p.odo_th, "pass odo_th");
+      if (r.ok() && !(p.odo_xx >= 0 && p.odo_yy >= 0 && p.odo_th >= 0 && p.odo_xy * p.odo_xy <= p.odo_xx * p.odo_yy))
+        r.Fail("pass odometry noise is not a covariance");
     }
   }
   ReadCounter(r, &ht_stats_.chord_updates, "ht_stats.chord_updates");
@@ -119,12 +125,18 @@ Vec2 CekfHt::AntennaLocal(const Vec3& xl) const {
 
 void CekfHt::OnPredicted(const OdometryIncrement& u) {
   const Vec2 before = AntennaLocal(xl_);
-  if (passes_.n > 0) {  // the chords' odometry covariance (eq. 22 from the first read)
-    const Mat3 F = OdometryModel::Phi(xl_, u), W = OdometryModel::W(xl_, u);
-    const Mat3 WQW = W * odometry_.Q(u) * W.transpose();
+  if (passes_.n > 0) {  // the chords' odometry noise (header): position block of W Q W^T
+    const Vec3 sg = odometry_.Sigma(u);
+    const double a = xl_.z() + 0.5 * u.dtheta, c = std::cos(a), s = std::sin(a);
+    const double vx = sg.x() * sg.x(), vy = sg.y() * sg.y();
+    const double xx = c * c * vx + s * s * vy, xy = c * s * (vx - vy), yy = s * s * vx + c * c * vy;
+    const double th = sg.z() * sg.z();
     for (int k = 0; k < passes_.n; ++k) {
-      Mat3& C = passes_.p[k].odo_cov;
-      C = F * C * F.transpose() + WQW;
+      Pass& p = passes_.p[k];
+      p.odo_xx += xx;
+      p.odo_xy += xy;
+      p.odo_yy += yy;
+      p.odo_th += th;
     }
   }
   xl_ = OdometryModel::f(xl_, u);
@@ -191,9 +203,11 @@ StatusOr<int> CekfHt::ChordUpdate(const Pass& pass, Vec3* x, Mat3* P) const {
   const double delta = 0.5 * (pass.entry_travel + exit_travel) + 1e-4;
   // Odometry noise of the chord (header): the antenna displacement's covariance, antenna frame.
   const Vec2 arm = Rot(xl_.z()) * Vec2(region_.antenna().x, region_.antenna().y);
-  Eigen::Matrix<double, 2, 3> Ja;
-  Ja << 1, 0, -arm.y(), 0, 1, arm.x();
-  const Mat2 Sc = RaT * (Ja * pass.odo_cov * Ja.transpose()) * RaT.transpose();
+  const Vec2 jarm(-arm.y(), arm.x());  // d(antenna)/d(heading)
+  Mat2 Sl;
+  Sl << pass.odo_xx, pass.odo_xy, pass.odo_xy, pass.odo_yy;
+  Sl += pass.odo_th * jarm * jarm.transpose();
+  const Mat2 Sc = RaT * Sl * RaT.transpose();
   const Vec2 n(-d.y(), d.x());
   const double sigma_l = std::sqrt(std::max(0.0, d.dot(Sc * d)));
   const double rot_var = std::max(0.0, n.dot(Sc * n)) / (L * L);

@@ -28,9 +28,11 @@
 // option; the exit crossing lies between the last read and that cycle).
 // Odometry noise of the chord (since 2026-12-23): c is dead-reckoned, and with the odometry
 // model's noise (eq. 18) its error over a 0.2 m chord is ~8 mm on paper 1's alpha, larger than
-// the read quantization. Each pass propagates the covariance of the local pose since its first
-// read, Pc <- Phi Pc Phi^T + W Q W^T (eqs. 22-23 with Pc = 0 at the first read), maps it to the
-// antenna displacement (Sc, antenna frame) and uses it twice: its component along the chord
+// the read quantization. Each pass sums the noise of the increments since its first read (the
+// position block of W Q W^T, eq. 22 without Phi's heading-to-position coupling, which over a
+// pass adds ~0.1 mm to the ~8 mm, and the heading variance), maps it to the antenna
+// displacement (Sc, antenna frame; the heading variance through the antenna offset) and uses
+// it twice: its component along the chord
 // blurs the chord length (ExitMoments' sigma_l: each lateral offset b weighted by the
 // likelihood of the measured length, which stays right where b = sqrt(r^2 - |c|^2/4) is steep),
 // its component across rotates the solution about the exit crossing, C += (n^T Sc n / |c|^2)
@@ -103,7 +105,9 @@ class CekfHt final : public Cekf {
     double last_path = 0;
     int missed = 0;                   // consecutive read cycles without the tag since the last read
     Vec2 first_miss = Vec2::Zero();   // antenna position at the first of them
-    Mat3 odo_cov = Mat3::Zero();      // covariance of the local pose since the first read
+    // Odometry noise accumulated since the first read (local frame): the position part of
+    // sum W Q W^T (xx, xy, yy) and the heading variance (th).
+    double odo_xx = 0, odo_xy = 0, odo_yy = 0, odo_th = 0;
   };
   struct Passes {
     std::array<Pass, kMaxContacts> p;
@@ -124,7 +128,8 @@ class CekfHt final : public Cekf {
   // Snapshot: Cekf's, then xl (3 f64), path, have_prev (bool), prev_antenna (2),
   // prev_scan (u32 count + tags), passes (u32 n, n x {tag u32, entry_known bool, entry 2,
   // entry_travel, entry_heading, turn_min, turn_max, last 2, last_path, missed u32,
-  // first_miss 2, odo_cov 9 (state version 3; 0 from a version 2 state)}) and ht_stats (3 i64).
+  // first_miss 2, odo_xx, odo_xy, odo_yy, odo_th (state version 3; 0 from a version 2
+  // state)}) and ht_stats (3 i64).
   void DoSaveState(ByteWriter& w) const override;
   Status DoLoadState(ByteReader& r) override;
   Status AdoptState(Estimator& loaded) override;
