@@ -71,6 +71,21 @@ std::vector<std::pair<std::string, v1::EventBatch>> Batches(const std::string& s
     Add(&b, "agv-1", 2, 23'000'000, RfidScanEvent{{"T10-10"}});
     b.set_flush(true);
   }
+  {
+    auto& b = batch("pose_fix");  // a docking station's fix with a heading, a marker's without
+    PoseFix with;
+    with.x = 1.5;
+    with.y = 2.25;
+    with.has_theta = true;
+    with.theta = 0.5;
+    with.cov = {0.0009, 0, 0, 0, 0.0009, 0, 0, 0, 0.0004};
+    Add(&b, "agv-1", 1, kT0, with);
+    PoseFix without;
+    without.x = 1.6;
+    without.y = 2.2;
+    without.cov = {0.01, 0.002, 0, 0.002, 0.01, 0, 0, 0, 0};
+    Add(&b, "hh-1", 1, kT0 + 1'000'000, without);
+  }
   batch("flush_only").set_flush(true);
   {
     auto& b = batch("unknown_tag");  // refused: names a tag the map does not have
