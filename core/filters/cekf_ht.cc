@@ -120,14 +120,16 @@ Status CekfHt::AdoptState(Estimator& loaded) {
 
 Vec2 CekfHt::AntennaLocal(const Vec3& xl) const {
   const Pose2& a = region_.antenna();
+  if (a.x == 0 && a.y == 0) return xl.head<2>();  // no rotation to compute
   return xl.head<2>() + Rot(xl.z()) * Vec2(a.x, a.y);
 }
 
 void CekfHt::OnPredicted(const OdometryIncrement& u) {
   const Vec2 before = AntennaLocal(xl_);
+  const OdometryModel::Step m = OdometryModel::Propagate(xl_, u);
   if (passes_.n > 0) {  // the chords' odometry noise (header): position block of W Q W^T
     const Vec3 sg = odometry_.Sigma(u);
-    const double a = xl_.z() + 0.5 * u.dtheta, c = std::cos(a), s = std::sin(a);
+    const double c = m.c, s = m.s;
     const double vx = sg.x() * sg.x(), vy = sg.y() * sg.y();
     const double xx = c * c * vx + s * s * vy, xy = c * s * (vx - vy), yy = s * s * vx + c * c * vy;
     const double th = sg.z() * sg.z();
@@ -139,7 +141,7 @@ void CekfHt::OnPredicted(const OdometryIncrement& u) {
       p.odo_th += th;
     }
   }
-  xl_ = OdometryModel::f(xl_, u);
+  xl_ = m.x;
   path_ += (AntennaLocal(xl_) - before).norm();
   for (int k = 0; k < passes_.n; ++k) {
     Pass& p = passes_.p[k];

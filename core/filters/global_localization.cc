@@ -59,15 +59,17 @@ void GlobalLocalization::Reset() {
 
 void GlobalLocalization::Predict(const OdometryIncrement& u) {
   if (first_) {
-    const Mat3 Phi = OdometryModel::Phi(xl_, u);
-    const Mat3 W = OdometryModel::W(xl_, u);
-    Pl_ = Phi * Pl_ * Phi.transpose() + W * odometry_.Q(u) * W.transpose();  // eq. 22
+    const OdometryModel::Step m = OdometryModel::Propagate(xl_, u);
+    Pl_ = m.Phi * Pl_ * m.Phi.transpose() + m.W * odometry_.Q(u) * m.W.transpose();  // eq. 22
+    xl_ = m.x;  // eq. 20/21
+    return;
   }
   xl_ = OdometryModel::f(xl_, u);  // eq. 20/21
 }
 
 Vec2 GlobalLocalization::AntennaLocal(const Vec3& xl) const {
   const Pose2& a = region_.antenna();
+  if (a.x == 0 && a.y == 0) return xl.head<2>();  // no rotation to compute
   return xl.head<2>() + Rot(xl.z()) * Vec2(a.x, a.y);
 }
 

@@ -122,11 +122,9 @@ Status RfidKalmanFilter::Predict(double t, const OdometryIncrement& u) {
     return Status::Ok();
   }
   // Eqs. 21-22.
-  const Mat3 Phi = OdometryModel::Phi(x_, u);
-  const Mat3 W = OdometryModel::W(x_, u);
-  const Vec3 x = OdometryModel::f(x_, u);
-  const Mat3 P = Phi * P_ * Phi.transpose() + W * odometry_.Q(u) * W.transpose();
-  LOCD_RETURN_IF_ERROR(CommitState(x, P, "motion update"));
+  const OdometryModel::Step m = OdometryModel::Propagate(x_, u);
+  const Mat3 P = m.Phi * P_ * m.Phi.transpose() + m.W * odometry_.Q(u) * m.W.transpose();
+  LOCD_RETURN_IF_ERROR(CommitState(m.x, P, "motion update"));
   gl_.Predict(u);  // rolling fixes (after the commit: a failed update changes nothing)
   t_ = t;
   OnPredicted(u);

@@ -58,6 +58,30 @@ class OdometryModel {
     return G;
   }
 
+  // f, Phi and W of one increment with one cos/sin of a (the Kalman filters' motion update,
+  // eqs. 20-23); the same values as the three functions above, bit for bit.
+  struct Step {
+    Vec3 x;
+    Mat3 Phi, W;
+    double c, s;  // cos and sin of a = theta + dtheta / 2
+  };
+  static Step Propagate(const Vec3& x, const OdometryIncrement& u) {
+    const double a = x.z() + 0.5 * u.dtheta;
+    const double c = std::cos(a), s = std::sin(a);
+    Step r;
+    r.x = {x.x() + u.dx * c - u.dy * s, x.y() + u.dx * s + u.dy * c, WrapAngle(x.z() + u.dtheta)};
+    const double j0 = -u.dx * s - u.dy * c, j1 = u.dx * c - u.dy * s;
+    r.Phi.setIdentity();
+    r.Phi(0, 2) = j0;
+    r.Phi(1, 2) = j1;
+    r.W << c, -s, 0.5 * j0,
+           s, c, 0.5 * j1,
+           0, 0, 1;
+    r.c = c;
+    r.s = s;
+    return r;
+  }
+
   // Standard deviations (sigma_x, sigma_y, sigma_theta) of w for increment u (eq. 18).
   Vec3 Sigma(const OdometryIncrement& u) const {
     const Eigen::Vector4d au(std::fabs(u.dx), std::fabs(u.dy), std::fabs(u.dtheta), std::fabs(u.dphi_e));
