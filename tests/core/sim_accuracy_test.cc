@@ -90,9 +90,10 @@ TEST_F(Paper1Reader2, TargetImprovedCekfWithinTenPercentOfPf1000) {
 }
 
 // Issue 9 §2 on the heading-hypothesis bank: >= 90% of steps inside the 95% NEES bound and not
-// worse than PF1000 in the same runs. The bank was at 81% over 100 runs (79.5% on seeds 1-20)
-// until the chord update counted the odometry noise over the chord (core/filters/cekf_ht.h);
-// seeds 1-4 now give 91.4% and 32.8 mm (docs/accuracy.md has the 100 runs).
+// worse than PF1000 in the same runs. The bank was at 81% over 100 runs (67.3% and 34.0 mm vs
+// PF1000's 33.7 on seeds 1-4: both tests failed) until the chord update counted the odometry
+// noise over the chord (core/filters/cekf_ht.h); seeds 1-4 now give 91.4% and 32.8 mm
+// (docs/accuracy.md has the 100 runs).
 TEST_F(Paper1Reader2, TargetHeadingBankConsistent) {
   EXPECT_GE(results_->at("cekf_mh").nees_in_bound.mean, 0.90);
 }

@@ -1,2 +1,2 @@
 
-tenants/acme/sites/dc 
+tenants/acme/sites/dc 

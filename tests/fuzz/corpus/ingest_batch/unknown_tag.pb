@@ -1,4 +1,4 @@
 
 tenants/acme/sites/dc
 agv-1€âÏªb
-T99-99
+T99-99

@@ -1,2 +1,2 @@
 €€¨±ãŸçË*
-tenants/acme/sites/dc 2agv-12hh-1
+tenants/acme/sites/dc 2agv-12hh-1
