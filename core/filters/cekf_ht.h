@@ -37,7 +37,7 @@
 // likelihood of the measured length, which stays right where b = sqrt(r^2 - |c|^2/4) is steep),
 // its component across rotates the solution about the exit crossing, C += (n^T Sc n / |c|^2)
 // (J mu)(J mu)^T (exact for a circle). Without it the chord measurement's normalized error
-// against the truth was 13.0 on average (6 seeds of paper1_reader2, expected 2; 2.1 with it)
+// against the truth was 13.0 on average (6 seeds of paper1_reader2, expected 2; 1.9 with it)
 // and every chord filter was over-confident. Not modelled: the correlation between this noise
 // and the state's own prediction error over the same increments (the state integrated them
 // too), which a cloned entry pose would carry.
