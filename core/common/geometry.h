@@ -17,6 +17,14 @@ using Mat2 = Eigen::Matrix2d;
 using Mat3 = Eigen::Matrix3d;
 
 // Returns the angle wrapped into [-pi, pi).
+// Rotation by a (rad).
+inline Mat2 Rot(double a) {
+  const double c = std::cos(a), s = std::sin(a);
+  Mat2 R;
+  R << c, -s, s, c;
+  return R;
+}
+
 inline double WrapAngle(double a) {
   constexpr double kTwoPi = 2.0 * std::numbers::pi;
   a = std::fmod(a + std::numbers::pi, kTwoPi);

@@ -12,12 +12,6 @@
 namespace locd {
 namespace {
 
-Mat2 Rot(double a) {
-  const double c = std::cos(a), s = std::sin(a);
-  Mat2 R;
-  R << c, -s, s, c;
-  return R;
-}
 
 constexpr double kMaxChordTurn = 5.0 * std::numbers::pi / 180;  // rad
 constexpr double kAmbiguity = 4.0;                             // |d2+ - d2-| below: along-only
@@ -118,11 +112,7 @@ Status CekfHt::AdoptState(Estimator& loaded) {
   return Status::Ok();
 }
 
-Vec2 CekfHt::AntennaLocal(const Vec3& xl) const {
-  const Pose2& a = region_.antenna();
-  if (a.x == 0 && a.y == 0) return xl.head<2>();  // no rotation to compute
-  return xl.head<2>() + Rot(xl.z()) * Vec2(a.x, a.y);
-}
+Vec2 CekfHt::AntennaLocal(const Vec3& xl) const { return region_.AntennaPosition(xl); }
 
 void CekfHt::OnPredicted(const OdometryIncrement& u) {
   const Vec2 before = AntennaLocal(xl_);
@@ -204,7 +194,7 @@ StatusOr<int> CekfHt::ChordUpdate(const Pass& pass, Vec3* x, Mat3* P) const {
   const Vec2 since_exit = RaT * (a_now - exit);
   const double delta = 0.5 * (pass.entry_travel + exit_travel) + 1e-4;
   // Odometry noise of the chord (header): the antenna displacement's covariance, antenna frame.
-  const Vec2 arm = Rot(xl_.z()) * Vec2(region_.antenna().x, region_.antenna().y);
+  const Vec2 arm = region_.AntennaPosition(xl_) - xl_.head<2>();  // the antenna offset, local frame
   const Vec2 jarm(-arm.y(), arm.x());  // d(antenna)/d(heading)
   Mat2 Sl;
   Sl << pass.odo_xx, pass.odo_xy, pass.odo_xy, pass.odo_yy;

@@ -10,12 +10,6 @@
 namespace locd {
 namespace {
 
-Mat2 Rot(double a) {
-  const double c = std::cos(a), s = std::sin(a);
-  Mat2 R;
-  R << c, -s, s, c;
-  return R;
-}
 
 const Mat2 kS = (Mat2() << 0, -1, 1, 0).finished();  // d/da R(a) = S R(a)
 
@@ -67,11 +61,7 @@ void GlobalLocalization::Predict(const OdometryIncrement& u) {
   xl_ = OdometryModel::f(xl_, u);  // eq. 20/21
 }
 
-Vec2 GlobalLocalization::AntennaLocal(const Vec3& xl) const {
-  const Pose2& a = region_.antenna();
-  if (a.x == 0 && a.y == 0) return xl.head<2>();  // no rotation to compute
-  return xl.head<2>() + Rot(xl.z()) * Vec2(a.x, a.y);
-}
+Vec2 GlobalLocalization::AntennaLocal(const Vec3& xl) const { return region_.AntennaPosition(xl); }
 
 GlobalLocalization::Detection GlobalLocalization::MakeDetection(TagIndex tag, const SiteMap& map,
                                                                 bool seen_before) const {

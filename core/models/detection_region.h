@@ -43,6 +43,12 @@ class DetectionRegion {
 
   DetectionShape shape() const { return shape_; }
   const Pose2& antenna() const { return antenna_; }
+  // Antenna origin for a vehicle pose x (frame of x): x's position plus the antenna offset
+  // rotated by x's heading (no rotation computed for an antenna at the vehicle's centre).
+  Vec2 AntennaPosition(const Vec3& x) const {
+    if (antenna_.x == 0 && antenna_.y == 0) return x.head<2>();
+    return x.head<2>() + Rot(x.z()) * Vec2(antenna_.x, antenna_.y);
+  }
   double radius() const { return r_; }
   double width() const { return w_; }
   double height() const { return h_; }
