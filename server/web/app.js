@@ -184,20 +184,39 @@
     }
   }
   const authHeaders = (accept) => ({ Authorization: 'Bearer ' + S.key, Accept: accept || 'application/json' });
-  // A 429 RESOURCE_EXHAUSTED naming --http-tenant-requests means the tenant's share of the
-  // server's HTTP workers is busy (several requests of this page at once, or other users of the
-  // tenant): retried with a growing, jittered delay (50 ms doubling to 1.6 s, ~3 s in all) before
-  // it is shown. Other 429s (a quota) are shown at once.
+  // The page keeps at most MAX_INFLIGHT API requests in progress (the server's default share per
+  // tenant is half of --http-threads = 2): what it asks beyond waits here, in order, so the page
+  // does not use up its own tenant's share and get refused by it. A 429 RESOURCE_EXHAUSTED naming
+  // --http-tenant-requests still happens when other users of the tenant hold the share: retried
+  // with a growing, jittered delay (50 ms doubling to 1.6 s, ~3 s in all) before it is shown.
+  // Other 429s (a quota) are shown at once.
+  const MAX_INFLIGHT = 2;
+  let inflight = 0;
+  const waiters = [];
+  async function withSlot(fn) {
+    if (inflight >= MAX_INFLIGHT) await new Promise((res) => waiters.push(res));
+    else inflight++;
+    try {
+      return await fn();
+    } finally {
+      const next = waiters.shift();
+      if (next) next(); // the slot passes on, inflight unchanged
+      else inflight--;
+    }
+  }
   async function api(path, signal) {
     let r;
     for (let attempt = 0; ; attempt++) {
-      r = await fetch(path, { headers: authHeaders(), cache: 'no-store', signal });
+      r = await withSlot(async () => {
+        const resp = await fetch(path, { headers: authHeaders(), cache: 'no-store', signal });
+        // The body is read inside the slot: the server holds its slot until it has written it.
+        return { status: resp.status, ok: resp.ok, text: await resp.text() };
+      });
       if (r.status !== 429 || attempt >= 6) break;
-      const peek = await r.clone().text();
-      if (!peek.includes('--http-tenant-requests')) break;
+      if (!r.text.includes('--http-tenant-requests')) break;
       await new Promise((res) => setTimeout(res, (50 << attempt) * (0.5 + Math.random())));
     }
-    const text = await r.text();
+    const text = r.text;
     let body = null;
     try { body = text ? JSON.parse(text) : null; } catch (e) { body = null; }
     if (!r.ok) throw new ApiError(r.status, body, text, path);

@@ -97,6 +97,14 @@ async function main() {
     page.on('pageerror', (e) => pageErrors.push(e.message));
     page.on('console', (m) => { if (m.type() === 'error') pageErrors.push(`console: ${m.text()}`); });
     page.on('request', (r) => requests.push({ url: r.url(), auth: r.headers().authorization || '' }));
+    // The page's own JSON API requests in progress at once (not its SSE stream): at most the
+    // tenant's default share (2), or the page would refuse itself with 429.
+    let inFlight = 0;
+    let maxInFlight = 0;
+    const isApi = (r) => { const p = new URL(r.url()).pathname; return p.startsWith('/v1/') && !p.endsWith('/events'); };
+    page.on('request', (r) => { if (isApi(r)) maxInFlight = Math.max(maxInFlight, ++inFlight); });
+    page.on('requestfinished', (r) => { if (isApi(r)) inFlight--; });
+    page.on('requestfailed', (r) => { if (isApi(r)) inFlight--; });
     await page.goto(url, { waitUntil: 'load' });
     await waitFor('the map to go live', () => page.evaluate(() => window.__locdMap && window.__locdMap.phase === 'live'), 30000);
 
@@ -192,6 +200,7 @@ async function main() {
         throw new Error(`${e.message}: ${JSON.stringify(st)}`);
       });
     check(true, 'the live button returns to the live view');
+    check(maxInFlight <= 2, `the page keeps at most 2 API requests in progress (at most ${maxInFlight})`);
     check(pageErrors.length === 0, `no page errors${pageErrors.length ? ': ' + pageErrors.join(' | ') : ''}`);
 
     // A wrong key shows the login box; the right key typed into it opens the map.
