@@ -10,6 +10,7 @@ target_sources(locd_core PRIVATE
   filters/device_config.cc
   filters/estimator.cc
   filters/filter_spec.cc
+  filters/pf_random.cc  # both particle filters (pf, pf_wifi)
 )
 # The areas' libraries (locd_rfid, locd_wifi, locd_sim_base, locd_filters, locd_sim). Each file
 # is required: a missing one is a configure error, not a daemon without filters.

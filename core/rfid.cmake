@@ -13,7 +13,6 @@ target_sources(locd_rfid PRIVATE
   ${CMAKE_CURRENT_LIST_DIR}/filters/cekf_ht.cc
   ${CMAKE_CURRENT_LIST_DIR}/filters/cekf_mh.cc
   ${CMAKE_CURRENT_LIST_DIR}/filters/qekf.cc
-  ${CMAKE_CURRENT_LIST_DIR}/filters/pf_random.cc
   ${CMAKE_CURRENT_LIST_DIR}/filters/particle_filter.cc
 )
 target_link_libraries(locd_rfid PUBLIC locd_core PRIVATE locd_warnings)

@@ -5,6 +5,7 @@ target_sources(locd_wifi PRIVATE
   filters/ekf_wifi.cc
   filters/ekf_wifi_mh.cc
   filters/ekf_wifi_bias.cc
+  filters/pf_wifi.cc
   calib/rssi_calibration.cc
   calib/fingerprint.cc
   calib/shadowing_fit.cc

@@ -7,6 +7,7 @@
 
 #include "locd/store/v1/store.pb.h"
 #include "core/common/text.h"
+#include "core/filters/filter_spec.h"
 #include "proto/convert/convert.h"
 #include "server/auth.h"
 #include "server/engine.h"
@@ -249,7 +250,7 @@ Status Catalog::CheckMapQuota(const TenantUsage& u, const SiteMapSpec& spec) {
 
 Status Catalog::CheckDeviceQuota(const TenantUsage& u, const DeviceSpec& spec) {
   const TenantQuota q = u.quota();
-  if (spec.config.filter.kind == "pf" && spec.config.filter.particles > q.max_particles)
+  if (UsesParticles(spec.config.filter.kind) && spec.config.filter.particles > q.max_particles)
     return QuotaExceeded(u.tenant(), "max_particles", q.max_particles,
                          "filter.particles = " + std::to_string(spec.config.filter.particles));
   return Status::Ok();

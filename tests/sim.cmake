@@ -9,6 +9,7 @@ locd_add_test(sim_accuracy_test SOURCES core/sim_accuracy_test.cc LIBS locd_sim)
 # Issue 9 §3: realistic radio in the simulator; ekf_wifi_bias, fingerprints, locsim static.
 locd_add_test(sim_radio_test SOURCES core/sim_radio_test.cc LIBS locd_sim)
 locd_add_test(wifi_bias_test SOURCES core/wifi_bias_test.cc LIBS locd_sim)
+locd_add_test(pf_wifi_test SOURCES core/pf_wifi_test.cc LIBS locd_sim)
 # Estimator state snapshots of every filter kind, over the RFID and Wi-Fi scenarios.
 locd_add_test(core_estimator_state_test SOURCES core/estimator_state_test.cc LIBS locd_sim)
 locd_add_test(core_device_config_test SOURCES core/device_config_test.cc LIBS locd_filters)

@@ -13,6 +13,7 @@
 #include "core/models/radio_map_model.h"
 #include "core/models/rssi_model.h"
 #include "core/models/speed_constraint.h"
+#include "core/models/wifi_shadowing_model.h"
 
 namespace locd {
 namespace {
@@ -118,18 +119,11 @@ void EkfWifiBias::DoReset() {
   gated_ = 0;
 }
 
-double EkfWifiBias::BiasVar(ApIndex ap) const {
-  return opts_.radio_map ? opts_.radio_map->correlated_var(ap) : opts_.bias_fraction * map_->access_point(ap).r_db2;
-}
-double EkfWifiBias::WhiteVar(ApIndex ap) const {
-  return opts_.radio_map ? opts_.radio_map->white_var(ap) : (1.0 - opts_.bias_fraction) * map_->access_point(ap).r_db2;
-}
-double EkfWifiBias::Predicted(ApIndex ap, const Vec2& p) const {
-  return opts_.radio_map ? opts_.radio_map->h(ap, p) : RssiModel::h(map_->access_point(ap), p);  // R1 / eq. 4
-}
-Vec2 EkfWifiBias::Jacobian(ApIndex ap, const Vec2& p) const {
-  return opts_.radio_map ? opts_.radio_map->H(ap, p) : RssiModel::H(map_->access_point(ap), p);  // R2 / eq. 13
-}
+WifiShadowingModel EkfWifiBias::Model() const { return WifiShadowingModel{map_.get(), opts_.bias_fraction, opts_.radio_map.get()}; }
+double EkfWifiBias::BiasVar(ApIndex ap) const { return Model().BiasVar(ap); }
+double EkfWifiBias::WhiteVar(ApIndex ap) const { return Model().WhiteVar(ap); }
+double EkfWifiBias::Predicted(ApIndex ap, const Vec2& p) const { return Model().h(ap, p); }
+Vec2 EkfWifiBias::Jacobian(ApIndex ap, const Vec2& p) const { return Model().H(ap, p); }
 
 int EkfWifiBias::SlotOf(ApIndex ap) const {
   for (int j = 0; j < kSlots; ++j)
@@ -138,7 +132,7 @@ int EkfWifiBias::SlotOf(ApIndex ap) const {
 }
 
 double EkfWifiBias::Correlation(double d, double dt, double corr_m, double tau_s) {
-  return std::exp(-d / corr_m - dt / tau_s);  // eq. B3 (dt / inf = 0)
+  return WifiShadowingModel::Correlation(d, dt, corr_m, tau_s);  // eq. B3
 }
 
 void EkfWifiBias::StartTracking(double t, const EkfWifi::State& x5, const EkfWifi::StateCov& S5,

@@ -65,6 +65,7 @@
 #include "core/filters/ekf_wifi.h"
 #include "core/filters/estimator.h"
 #include "core/map/site_map.h"
+#include "core/models/wifi_shadowing_model.h"
 
 namespace locd {
 
@@ -135,6 +136,7 @@ class EkfWifiBias : public Estimator {
 
   // σ_j² of (B2) and the white variance (1 - f) R_i of (B1) for access point `ap` (with a
   // radio map: (R4) and (R3)); the measurement model h_i and dh_i/dr (eq. 4 or R1-R2).
+  WifiShadowingModel Model() const;
   double BiasVar(ApIndex ap) const;
   double WhiteVar(ApIndex ap) const;
   double Predicted(ApIndex ap, const Vec2& p) const;

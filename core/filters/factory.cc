@@ -8,6 +8,7 @@
 #include "core/filters/ekf_wifi_bias.h"
 #include "core/filters/ekf_wifi_mh.h"
 #include "core/filters/particle_filter.h"
+#include "core/filters/pf_wifi.h"
 #include "core/filters/qekf.h"
 
 namespace locd {
@@ -25,6 +26,7 @@ StatusOr<std::unique_ptr<Estimator>> MakeEstimator(const DeviceConfig& cfg, std:
   if (k == "ekf_wifi") return EkfWifi::Create(std::move(map), cfg);
   if (k == "ekf_wifi_mh") return EkfWifiMh::Create(std::move(map), cfg);
   if (k == "ekf_wifi_bias") return EkfWifiBias::Create(std::move(map), cfg);
+  if (k == "pf_wifi") return PfWifi::Create(std::move(map), cfg);
   return Status::InvalidArgument("filter.kind: unknown filter kind '" + k + "'");
 }
 

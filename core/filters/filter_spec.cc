@@ -6,7 +6,7 @@
 namespace locd {
 
 std::vector<std::string> KnownFilterKinds() {
-  return {"odometry", "cekf", "cekf_ht", "cekf_pass", "cekf_mh", "qekf", "pf", "ekf_wifi", "ekf_wifi_mh", "ekf_wifi_bias"};
+  return {"odometry", "cekf", "cekf_ht", "cekf_pass", "cekf_mh", "qekf", "pf", "ekf_wifi", "ekf_wifi_mh", "ekf_wifi_bias", "pf_wifi"};
 }
 
 bool IsKnownFilterKind(std::string_view kind) {
@@ -54,7 +54,7 @@ StatusOr<FilterSpec> ParseFilterSpec(std::string_view spec) {
       return Status::InvalidArgument(what + ": miss_reads must be an integer in [1, " + std::to_string(kMaxMissReads) +
                                      "]");
     out.miss_reads = static_cast<int>(n);
-  } else if (kind == "ekf_wifi" || kind == "ekf_wifi_mh" || kind == "ekf_wifi_bias") {
+  } else if (kind == "ekf_wifi" || kind == "ekf_wifi_mh" || kind == "ekf_wifi_bias" || kind == "pf_wifi") {
     // One or more options separated by ':': constrained | unconstrained | gate=X.
     constexpr std::string_view kGate = "gate=";
     std::string_view rest = arg;
@@ -63,9 +63,13 @@ StatusOr<FilterSpec> ParseFilterSpec(std::string_view spec) {
       const std::string_view opt = rest.substr(0, next);
       if (opt == "unconstrained" || opt == "constrained") {
         out.speed_constraint = opt == "constrained";
-      } else if (opt == "radio_map" && kind == "ekf_wifi_bias") {
+      } else if (opt == "radio_map" && (kind == "ekf_wifi_bias" || kind == "pf_wifi")) {
         out.wifi_use_radio_map = true;
-      } else if (opt.substr(0, kGate.size()) == kGate) {
+      } else if (kind == "pf_wifi" && !opt.empty() && opt.find_first_not_of("0123456789") == std::string_view::npos) {
+        const int64_t n = integer(opt);
+        LOCD_RETURN_IF_ERROR(CheckParticleCount(n).WithPrefix(what));
+        out.particles = static_cast<int>(n);
+      } else if (kind != "pf_wifi" && opt.substr(0, kGate.size()) == kGate) {
         const std::string_view num = opt.substr(kGate.size());
         double g = -1;
         const auto [p, ec] = std::from_chars(num.data(), num.data() + num.size(), g);

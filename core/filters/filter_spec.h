@@ -9,6 +9,9 @@
 //     gate FilterConfig::wifi_gate_chi2, X >= 0, 0 = off), separated by ':', e.g.
 //     "ekf_wifi_bias:unconstrained:gate=9"; "ekf_wifi_bias" also takes "radio_map"
 //     (FilterConfig::wifi_use_radio_map);
+//   - for "pf_wifi": one or more of the particle count N, "constrained" / "unconstrained" and
+//     "radio_map", separated by ':', e.g. "pf_wifi:2000:radio_map" (no gate: its outlier
+//     model is in the likelihood);
 //   - for "cekf", "cekf_ht", "cekf_pass" and "cekf_mh": "miss_reads=N", N a decimal integer in [1, kMaxMissReads]
 //     (FilterConfig::miss_reads);
 // no other kind takes an option. Case-sensitive, no white space.
@@ -35,6 +38,10 @@ bool IsKnownFilterKind(std::string_view kind);
 // INVALID_ARGUMENT "unknown kind 'kalman' (known: odometry, cekf, ...)" unless IsKnownFilterKind.
 Status CheckFilterKind(std::string_view kind);
 
+// True for the kinds whose cost grows with FilterConfig::particles ("pf", "pf_wifi"): the
+// tenant quota max_particles applies to them.
+inline bool UsesParticles(std::string_view kind) { return kind == "pf" || kind == "pf_wifi"; }
+
 // Largest particle count a filter spec or an apply file may ask for.
 inline constexpr int kMaxParticles = 1'000'000;
 
@@ -45,7 +52,7 @@ Status CheckParticleCount(int64_t n);
 // What a spec says: the kind, and the options it sets (absent = not given).
 struct FilterSpec {
   std::string kind;
-  std::optional<int> particles;          // "pf:N"
+  std::optional<int> particles;          // "pf:N", "pf_wifi:N"
   std::optional<bool> speed_constraint;  // "ekf_wifi:constrained" / ":unconstrained"
   std::optional<int> miss_reads;         // "cekf:miss_reads=3"
   std::optional<double> wifi_gate_chi2;  // "ekf_wifi:gate=10.83"

@@ -45,6 +45,9 @@ class RadioMapModel {
   double white_var(ApIndex ap) const { return white_[ap]; }            // (R3), dB²
   double correlated_var(ApIndex ap) const { return correlated_[ap]; }  // (R4), dB²
   double pitch() const { return pitch_; }
+  // The grid's corners: the first node and the last.
+  Vec2 lo() const { return origin_; }
+  Vec2 hi() const { return origin_ + Vec2(nx_ - 1, ny_ - 1) * pitch_; }
   // The point of the half-pitch lattice over the grid minimizing Σ (z_i - h_i)² / (s²_w,i +
   // s²_c,i) over the readings of `scan` (a maximum-likelihood fingerprint match).
   Vec2 BestMatch(const WifiScan& scan) const;

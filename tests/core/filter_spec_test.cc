@@ -60,7 +60,7 @@ TEST(FilterSpecTest, MissReads) {
 }
 
 TEST(FilterSpecTest, InvalidSpecsNameTheSpecAndWhy) {
-  const std::string known = "(known: odometry, cekf, cekf_ht, cekf_pass, cekf_mh, qekf, pf, ekf_wifi, ekf_wifi_mh, ekf_wifi_bias)";
+  const std::string known = "(known: odometry, cekf, cekf_ht, cekf_pass, cekf_mh, qekf, pf, ekf_wifi, ekf_wifi_mh, ekf_wifi_bias, pf_wifi)";
   EXPECT_EQ(Error("kalman"), "filter 'kalman': unknown kind 'kalman' " + known);
   EXPECT_EQ(Error(""), "filter '': unknown kind '' " + known);
   EXPECT_EQ(Error("PF:10"), "filter 'PF:10': unknown kind 'PF' " + known);  // case-sensitive

@@ -530,6 +530,10 @@ TEST_F(HardeningTest, TenantQuotasAreEnforcedNamedAndSettableByTheGlobalAdmin) {
   grpc::Status pf = CreateDevice("pf-9", "pf", 1000);
   EXPECT_EQ(pf.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
   EXPECT_NE(pf.error_message().find("max_particles (500)"), std::string::npos) << pf.error_message();
+  // The Wi-Fi particle filter pays the same quota (its cost grows with the particles too).
+  grpc::Status pfw = CreateDevice("pfw-9", "pf_wifi", 1000);
+  EXPECT_EQ(pfw.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << pfw.error_message();
+  EXPECT_NE(pfw.error_message().find("max_particles (500)"), std::string::npos) << pfw.error_message();
   grpc::ClientContext c;
   Auth(&c, acme_.admin);
   v1::ReplaceSiteMapRequest r;
