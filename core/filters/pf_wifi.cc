@@ -18,17 +18,18 @@
 namespace locd {
 namespace {
 
-constexpr double kLog2Pi = 1.8378770664093453;  // log(2π)
-
-// log of (P4): (1 - ε) N(ν; 0, S) + ε / Δ, and the inlier probability γ.
-inline double RobustLogLikelihood(double nu, double S, double* gamma) {
-  const double log_in = std::log1p(-PfWifi::kOutlierProbability) - 0.5 * (nu * nu / S + std::log(S) + kLog2Pi);
-  const double log_out = std::log(PfWifi::kOutlierProbability / PfWifi::kOutlierSpanDb);
-  const double m = std::max(log_in, log_out);
-  const double l = m + std::log(std::exp(log_in - m) + std::exp(log_out - m));
-  *gamma = std::exp(log_in - l);
+// (P4) in the linear domain: ℓ = (1 - ε) exp(-ν²/(2S)) / sqrt(2πS) + ε/Δ (never below ε/Δ,
+// so never 0), and the inlier probability γ.
+constexpr double kInScale = (1.0 - PfWifi::kOutlierProbability) * 0.3989422804014327;  // / sqrt(2π)
+constexpr double kOut = PfWifi::kOutlierProbability / PfWifi::kOutlierSpanDb;
+inline double RobustLikelihood(double nu, double S, double* gamma) {
+  const double in = kInScale * std::exp(-0.5 * nu * nu / S) / std::sqrt(S);
+  const double l = in + kOut;
+  *gamma = in / l;
   return l;
 }
+// Products of likelihoods are folded into a log below this (>= 40 readings of ε/Δ fit above).
+constexpr double kFold = 1e-150;
 
 }  // namespace
 
@@ -196,6 +197,7 @@ void PfWifi::UpdateReadings(double t, const WifiScan& z) {
   const WifiShadowingModel model = Model();
   WorkBudget::Charge(static_cast<uint64_t>(n_) * (z.readings.size() + 1));
   Eigen::VectorXd loglik = Eigen::VectorXd::Zero(n_);
+  Eigen::VectorXd prod = Eigen::VectorXd::Ones(n_);
   for (const WifiReading& rd : z.readings) {
     const int j = SlotFor(rd.ap, t);
     slots_[j].last_t = t;
@@ -205,7 +207,11 @@ void PfWifi::UpdateReadings(double t, const WifiScan& z) {
       const double nu = rd.rssi_dbm - model.h(rd.ap, x_.col(k).head<2>()) - b_(j, k);
       const double S = P_(j, k) + wv;
       double gamma;
-      loglik(k) += RobustLogLikelihood(nu, S, &gamma);
+      prod(k) *= RobustLikelihood(nu, S, &gamma);
+      if (prod(k) < kFold) {
+        loglik(k) += std::log(prod(k));
+        prod(k) = 1;
+      }
       const double K = P_(j, k) / S;  // (P5)
       const double kn = K * nu;
       b_(j, k) += gamma * kn;
@@ -214,32 +220,46 @@ void PfWifi::UpdateReadings(double t, const WifiScan& z) {
     }
     if (mean_gamma < 0.5) ++outliers_;
   }
-  logw_ += loglik;
+  logw_ += loglik + prod.array().log().matrix();
 }
 
 double PfWifi::PriorLogLikelihood(const WifiScan& z, const Vec2& p) const {
   const WifiShadowingModel model = Model();
-  double l = 0, gamma;
-  for (const WifiReading& rd : z.readings)
-    l += RobustLogLikelihood(rd.rssi_dbm - model.h(rd.ap, p), model.WhiteVar(rd.ap) + model.BiasVar(rd.ap), &gamma);
-  return l;
+  double l = 0, prod = 1, gamma;
+  for (const WifiReading& rd : z.readings) {
+    prod *= RobustLikelihood(rd.rssi_dbm - model.h(rd.ap, p), model.WhiteVar(rd.ap) + model.BiasVar(rd.ap), &gamma);
+    if (prod < kFold) {
+      l += std::log(prod);
+      prod = 1;
+    }
+  }
+  return l + std::log(prod);
 }
 
 double PfWifi::ElsewhereRatio(const WifiScan& z) const {
-  const double pitch = std::max(2.0, lattice_pitch_);
-  const int nx = 1 + static_cast<int>(std::floor((lattice_box_[2] - lattice_box_[0]) / pitch));
-  const int ny = 1 + static_cast<int>(std::floor((lattice_box_[3] - lattice_box_[1]) / pitch));
-  WorkBudget::Charge((static_cast<uint64_t>(nx) * ny + n_) * z.readings.size());
-  double best = -std::numeric_limits<double>::infinity();
-  for (int b = 0; b < ny; ++b)
-    for (int a = 0; a < nx; ++a)
-      best = std::max(best, PriorLogLikelihood(z, Vec2(lattice_box_[0] + a * pitch, lattice_box_[1] + b * pitch)));
+  WorkBudget::Charge(static_cast<uint64_t>(n_) * z.readings.size());
   Eigen::VectorXd l(n_);
   for (int k = 0; k < n_; ++k) l(k) = logw_(k) + PriorLogLikelihood(z, x_.col(k).head<2>());
   const double m = l.maxCoeff();
   const double here = m + std::log((l.array() - m).exp().sum());
-  best = std::max(best, m - logw_.maxCoeff());  // the particles' own best counts as a place too
-  return std::isfinite(here) ? 2.0 * (best - here) : std::numeric_limits<double>::infinity();
+  if (!std::isfinite(here)) return std::numeric_limits<double>::infinity();
+  // No place can fit better than zero residuals: if even that bound passes the test, the
+  // lattice is not searched (the usual case for a filter that is where the scans say).
+  const WifiShadowingModel model = Model();
+  double bound = 0, gamma;
+  for (const WifiReading& rd : z.readings)
+    bound += std::log(RobustLikelihood(0.0, model.WhiteVar(rd.ap) + model.BiasVar(rd.ap), &gamma));
+  if (2.0 * (bound - here) <= kElsewhereChi2) return 2.0 * (bound - here);
+  const double pitch = std::max(2.0, lattice_pitch_);
+  const int nx = 1 + static_cast<int>(std::floor((lattice_box_[2] - lattice_box_[0]) / pitch));
+  const int ny = 1 + static_cast<int>(std::floor((lattice_box_[3] - lattice_box_[1]) / pitch));
+  WorkBudget::Charge(static_cast<uint64_t>(nx) * ny * z.readings.size());
+  double best = -std::numeric_limits<double>::infinity();
+  for (int b = 0; b < ny; ++b)
+    for (int a = 0; a < nx; ++a)
+      best = std::max(best, PriorLogLikelihood(z, Vec2(lattice_box_[0] + a * pitch, lattice_box_[1] + b * pitch)));
+  for (int k = 0; k < n_; ++k) best = std::max(best, l(k) - logw_(k));  // a particle is a place too
+  return 2.0 * (best - here);
 }
 
 bool PfWifi::NormalizeAndResample() {
@@ -309,7 +329,6 @@ std::optional<WifiScan> PfWifi::AddToWindow(double t, const WifiScan& z) {
 }
 
 bool PfWifi::InitFromScan(double t, const WifiScan& z) {
-  const WifiShadowingModel model = Model();
   const double pitch = lattice_pitch_;
   const int nx = 1 + static_cast<int>(std::floor((lattice_box_[2] - lattice_box_[0]) / pitch));
   const int ny = 1 + static_cast<int>(std::floor((lattice_box_[3] - lattice_box_[1]) / pitch));

@@ -61,7 +61,8 @@
 // scan. Also a particle set whose weights all vanish, or that kLostScans scans in a row
 // (of >= 3 readings) find far from where they fit — the likelihood-ratio test
 // 2 (max_p ℓ0(p) − log Σ w̄_k ℓ0(r_k)) > kElsewhereChi2, ℓ0 the likelihood (P4) with the
-// biases at their prior, max over a lattice of >= 2 m pitch and the particles — is
+// biases at their prior, max over a lattice of >= 2 m pitch and the particles; the lattice is
+// searched only when the bound of zero residuals does not already pass the test — is
 // re-initialized from the next scans (the bias states cannot hide a wrong position from this
 // test: it ignores what they learned); the status says
 // why. The slot bookkeeping is ekf_wifi_bias's (16 slots, least recently heard replaced).

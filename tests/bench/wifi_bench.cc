@@ -14,6 +14,7 @@
 #include "core/filters/ekf_wifi.h"
 #include "core/filters/ekf_wifi_bias.h"
 #include "core/filters/ekf_wifi_mh.h"
+#include "core/filters/factory.h"
 #include "core/models/rssi_model.h"
 
 namespace locd {
@@ -100,12 +101,15 @@ void BM_MhStep(benchmark::State& state) {
 BENCHMARK(BM_MhStep);
 
 // One IMU prediction + one 6-AP correction per iteration, inside a storage area: ekf_wifi
-// (arg 0) and ekf_wifi_bias (arg 1, 5 + 16 states: per-AP shadowing bias slots), same inputs.
+// (arg 0), ekf_wifi_bias (arg 1, 5 + 16 states: per-AP shadowing bias slots) and pf_wifi
+// with 1000 particles (arg 2), same inputs.
 void BM_Step(benchmark::State& state) {
   auto map = BenchMap();
   DeviceConfig cfg;
-  cfg.filter.kind = state.range(0) == 0 ? "ekf_wifi" : "ekf_wifi_bias";
-  auto f = std::move((state.range(0) == 0 ? EkfWifi::Create(map, cfg) : EkfWifiBias::Create(map, cfg)).value());
+  const char* kinds[] = {"ekf_wifi", "ekf_wifi_bias", "pf_wifi"};
+  cfg.filter.kind = kinds[state.range(0)];
+  cfg.filter.particles = 1000;
+  auto f = std::move(MakeEstimator(cfg, map).value());
   (void)f->SetPose(0.0, Vec3(20, 50, 0.3), Vec3(1.0, 1.0, 0.1).asDiagonal());
   std::vector<WifiReading> rs;
   for (int i = 0; i < 6; ++i) rs.push_back({static_cast<ApIndex>(i), RssiModel::h(map->access_point(i), {20.5, 50.5})});
@@ -120,7 +124,7 @@ void BM_Step(benchmark::State& state) {
   state.SetLabel(cfg.filter.kind);
   state.counters["bytes"] = static_cast<double>(f->MemoryBytes());
 }
-BENCHMARK(BM_Step)->Arg(0)->Arg(1);
+BENCHMARK(BM_Step)->Arg(0)->Arg(1)->Arg(2);
 
 // The constraint update alone, on a fixed SPD Σ^+ (restored each iteration in both).
 EkfWifi::StateCov BenchCov() {

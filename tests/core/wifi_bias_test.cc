@@ -301,14 +301,15 @@ TEST(StaticRoom, BiasStatesAreConsistentWhereThePapersFilterIsNot) {
   EXPECT_GT(ev->ignored_per_case, 0);                                    // foreign APs, counted
 }
 
-// The accuracy target (a static device after 60 s at least as accurate as WKNN on the
-// same survey, and consistent) is missed by every filter (docs/accuracy.md, 100 cases: WKNN
-// 2.20 m mean error; ekf_wifi 4.04 m, 38% in the ellipse; ekf_wifi_bias 4.74 m, 70%;
-// ekf_wifi_bias:radio_map 3.83 m, 33%). Enable when one reaches it.
+// The target (a static device after 60 s at least as accurate as WKNN on the same
+// survey, and its 95% ellipse holding the truth in >= 90% of the cases): pf_wifi:radio_map
+// meets the accuracy (docs/accuracy.md, 100 cases: 1.79 m vs WKNN 2.20 m; pf_wifi_test asserts
+// it) but its ellipse holds the truth in 87% (83% on a second set of 100). Enable when a filter
+// reaches both.
 TEST(StaticRoom, DISABLED_TargetFilterAtLeastAsAccurateAsWknn) {
   Scenario sc = Load("wifi_room_static");
   sim::StaticEvalOptions o;
-  o.specs = {"ekf_wifi_bias:radio_map"};
+  o.specs = {"pf_wifi:radio_map"};
   o.runs = 20;
   auto ev = sim::EvaluateStatic(sc, o);
   ASSERT_TRUE(ev.ok());
