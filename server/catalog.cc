@@ -38,7 +38,10 @@ bool SameConfig(const DeviceSpec& a, const DeviceSpec& b) {
          x.odometry.alpha == y.odometry.alpha && x.imu.P_diag == y.imu.P_diag && x.imu.Q_diag == y.imu.Q_diag &&
          x.imu.sigma0_diag == y.imu.sigma0_diag && x.imu.nominal_dt == y.imu.nominal_dt &&
          x.filter.kind == y.filter.kind && x.filter.particles == y.filter.particles &&
-         x.filter.speed_constraint == y.filter.speed_constraint && x.filter.seed == y.filter.seed;
+         x.filter.speed_constraint == y.filter.speed_constraint && x.filter.seed == y.filter.seed &&
+         x.filter.miss_reads == y.filter.miss_reads && x.filter.wifi_gate_chi2 == y.filter.wifi_gate_chi2 &&
+         x.filter.wifi_bias_fraction == y.filter.wifi_bias_fraction &&
+         x.filter.wifi_bias_corr_m == y.filter.wifi_bias_corr_m && x.filter.wifi_bias_tau_s == y.filter.wifi_bias_tau_s;
 }
 
 std::string PrefixEnd(std::string p) {

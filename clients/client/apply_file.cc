@@ -249,7 +249,8 @@ void ParseFilter(const Node& n, v1::FilterConfig* f) {
     convert::FilterSpecToProto(*spec, f);
     return;
   }
-  n.CheckKeys({"kind", "particles", "speed_constraint", "seed"});
+  n.CheckKeys({"kind", "particles", "speed_constraint", "seed", "miss_reads", "wifi_gate_chi2", "wifi_bias_fraction",
+               "wifi_bias_corr_m", "wifi_bias_tau_s"});
   if (n.Has("kind")) {
     Node k = n.Get("kind");
     const std::string kind = k.String();
@@ -271,6 +272,16 @@ void ParseFilter(const Node& n, v1::FilterConfig* f) {
     if (s.Int() < 0) s.Fail("must be >= 0");
     f->set_seed(static_cast<uint64_t>(s.Int()));
   }
+  // Ranges are the server's (ValidateDeviceConfig names the field); here only the types.
+  if (n.Has("miss_reads")) {
+    Node m = n.Get("miss_reads");
+    if (m.Int() < 1 || m.Int() > kMaxMissReads) m.Fail("must be an integer in [1, " + std::to_string(kMaxMissReads) + "]");
+    f->set_miss_reads(static_cast<int32_t>(m.Int()));
+  }
+  if (n.Has("wifi_gate_chi2")) f->set_wifi_gate_chi2(n.Get("wifi_gate_chi2").Number());
+  if (n.Has("wifi_bias_fraction")) f->set_wifi_bias_fraction(n.Get("wifi_bias_fraction").Number());
+  if (n.Has("wifi_bias_corr_m")) f->set_wifi_bias_corr_m(n.Get("wifi_bias_corr_m").Number());
+  if (n.Has("wifi_bias_tau_s")) f->set_wifi_bias_tau_s(n.Get("wifi_bias_tau_s").Number());
 }
 
 void ParseDevice(const Node& n, ApplyDevice* d) {

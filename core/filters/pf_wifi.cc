@@ -415,7 +415,7 @@ Status PfWifi::Correct(double t, const PoseFix& z) {
   }
   if (ess >= kMinFixEss) {
     logw_ = lw;
-    if (!NormalizeAndResample()) return Commit("pose fix");
+    NormalizeAndResample();  // on failure (weights not finite) Commit reports it
     return Commit("pose fix");
   }
   // The particles cannot represent the product: fuse their Gaussian moments with the fix.

@@ -309,6 +309,11 @@ StatusOr<DeviceSpec> DeviceSpecFromProto(const v1::Device& d) {
   if (f.has_particles()) c.filter.particles = f.particles();
   if (f.has_speed_constraint()) c.filter.speed_constraint = f.speed_constraint();
   if (f.has_seed()) c.filter.seed = f.seed();
+  if (f.has_miss_reads()) c.filter.miss_reads = f.miss_reads();
+  if (f.has_wifi_gate_chi2()) c.filter.wifi_gate_chi2 = f.wifi_gate_chi2();
+  if (f.has_wifi_bias_fraction()) c.filter.wifi_bias_fraction = f.wifi_bias_fraction();
+  if (f.has_wifi_bias_corr_m()) c.filter.wifi_bias_corr_m = f.wifi_bias_corr_m();
+  if (f.has_wifi_bias_tau_s()) c.filter.wifi_bias_tau_s = f.wifi_bias_tau_s();
   return spec;
 }
 
@@ -347,6 +352,11 @@ void DeviceConfigToProto(const DeviceConfig& cfg, v1::DeviceKind kind, v1::Devic
   f->set_particles(cfg.filter.particles);
   f->set_speed_constraint(cfg.filter.speed_constraint);
   f->set_seed(cfg.filter.seed);
+  f->set_miss_reads(cfg.filter.miss_reads);
+  if (cfg.filter.wifi_gate_chi2) f->set_wifi_gate_chi2(*cfg.filter.wifi_gate_chi2);
+  f->set_wifi_bias_fraction(cfg.filter.wifi_bias_fraction);
+  f->set_wifi_bias_corr_m(cfg.filter.wifi_bias_corr_m);
+  f->set_wifi_bias_tau_s(cfg.filter.wifi_bias_tau_s);
 }
 
 // --- filters ---
@@ -355,6 +365,8 @@ void FilterSpecToProto(const FilterSpec& spec, v1::FilterConfig* out) {
   out->set_kind(spec.kind);
   if (spec.particles) out->set_particles(*spec.particles);
   if (spec.speed_constraint) out->set_speed_constraint(*spec.speed_constraint);
+  if (spec.miss_reads) out->set_miss_reads(*spec.miss_reads);
+  if (spec.wifi_gate_chi2) out->set_wifi_gate_chi2(*spec.wifi_gate_chi2);
 }
 
 }  // namespace locd::convert

@@ -458,7 +458,8 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
 INSTANTIATE_TEST_SUITE_P(Scenarios, DeterminismTest,
                          ::testing::Values(Case{"paper1_reader2.json", "cekf", 3, 60},
                                            Case{"paper1_reader2.json", "pf:200", 4, 30},
-                                           Case{"paper2_warehouse.json", "ekf_wifi", 5, 120}),
+                                           Case{"paper2_warehouse.json", "ekf_wifi", 5, 120},
+                                           Case{"paper2_warehouse.json", "pf_wifi:200", 6, 60}),
                          PrintCase);
 
 // Resending over a new stream (a reconnecting client) is not applied twice by the real daemon.

@@ -416,6 +416,11 @@ DeviceSpec FullDevice() {
   c.filter.particles = 123;
   c.filter.speed_constraint = false;
   c.filter.seed = 9;
+  c.filter.miss_reads = 3;
+  c.filter.wifi_gate_chi2 = 9.5;
+  c.filter.wifi_bias_fraction = 0.69;
+  c.filter.wifi_bias_corr_m = 5.3;
+  c.filter.wifi_bias_tau_s = 120;
   return d;
 }
 
@@ -440,6 +445,12 @@ void ExpectSameDevice(const DeviceSpec& a, const DeviceSpec& b) {
   EXPECT_EQ(x.filter.particles, y.filter.particles);
   EXPECT_EQ(x.filter.speed_constraint, y.filter.speed_constraint);
   EXPECT_EQ(x.filter.seed, y.filter.seed);
+  // The issue-9 options travel too (the daemon ran these kinds with the defaults before).
+  EXPECT_EQ(x.filter.miss_reads, y.filter.miss_reads);
+  EXPECT_EQ(x.filter.wifi_gate_chi2, y.filter.wifi_gate_chi2);
+  EXPECT_TRUE(SameBits(x.filter.wifi_bias_fraction, y.filter.wifi_bias_fraction));
+  EXPECT_TRUE(SameBits(x.filter.wifi_bias_corr_m, y.filter.wifi_bias_corr_m));
+  EXPECT_TRUE(SameBits(x.filter.wifi_bias_tau_s, y.filter.wifi_bias_tau_s));
 }
 
 TEST(ConvertDeviceTest, SpecRoundTripsEveryField) {
