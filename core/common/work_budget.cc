@@ -2,8 +2,6 @@
 
 namespace locd {
 
-thread_local uint64_t WorkBudget::left_ = WorkBudget::kUnarmed;
-
 WorkBudget::Scope::Scope(uint64_t units) : outer_(left_ == kUnarmed) {
   if (outer_) left_ = units == kUnarmed ? kUnarmed - 1 : units;
 }

@@ -48,7 +48,10 @@ class WorkBudget {
 
  private:
   static constexpr uint64_t kUnarmed = UINT64_MAX;
-  static thread_local uint64_t left_;
+  // Inline with its constant initializer: every translation unit reads the thread's slot
+  // directly (an extern thread_local goes through a TLS init wrapper, whose weak reference
+  // UBSan reported as a null load on worker threads).
+  static inline thread_local uint64_t left_ = kUnarmed;
 };
 
 }  // namespace locd
