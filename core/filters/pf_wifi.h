@@ -45,9 +45,10 @@
 // or the access points' and storage areas' bounding box + 2 m; pitch 0.5 m, coarser for a large
 // site so that the lattice has <= kMaxLatticePoints), N lattice points drawn by systematic
 // resampling of it, each moved uniformly within its lattice cell and weighted by its
-// likelihood over the lattice point's (the proposal); V ~ N(0, kInitVelocityVar I) (as
-// EkfWifi's init_velocity_var: a device found by its scans may be walking), θ ~ N(0, Σ0_θ)
-// (the scans say nothing on the heading). The readings then update the biases (P5).
+// likelihood over the lattice point's (the proposal); V ~ N(0, Σ0_V) (the configured prior:
+// EkfWifi's 1 m/s after a fix from scans made the static room's particles wander, 63-65% in the
+// ellipse), θ ~ N(0, Σ0_θ) (the scans say nothing on the heading). The readings then update
+// the biases (P5).
 // SetPose: r, θ ~ N(pose, cov), V ~ N(0, Σ0_V), biases at their prior.
 //
 // Pose fix: weights by the fix's likelihood (core/models/pose_fix_model.h); when that leaves
@@ -56,19 +57,19 @@
 // by the Kalman update and the particles drawn from the result, their biases back at the
 // prior (they were conditioned on the old paths).
 // Health: after every update the weighted moments (mean, pose and velocity covariance) must be
-// finite with a positive definite covariance; otherwise INTERNAL, status diverged with the
+// finite with a positive semi-definite covariance; otherwise INTERNAL, status diverged with the
 // reason, the last good estimate kept as the reported one, re-initialization from the next
 // scan. Also a particle set whose weights all vanish, or that kLostScans scans in a row
 // (of >= 3 readings) find far from where they fit — the likelihood-ratio test
-// 2 (max_p ℓ0(p) − log Σ w̄_k ℓ0(r_k)) > kElsewhereChi2, ℓ0 the likelihood (P4) with the
+// 2 (max_p log ℓ0(p) − log Σ w̄_k ℓ0(r_k)) > kElsewhereChi2, ℓ0 the likelihood (P4) with the
 // biases at their prior, max over a lattice of >= 2 m pitch and the particles; the lattice is
 // searched only when the bound of zero residuals does not already pass the test — is
 // re-initialized from the next scans (the bias states cannot hide a wrong position from this
 // test: it ignores what they learned); the status says
 // why. The slot bookkeeping is ekf_wifi_bias's (16 slots, least recently heard replaced).
 //
-// Cost: O(N) per IMU step, O(N m) per scan of m readings; memory (5 + 1 + 2 S) doubles per
-// particle for S = the slots in use (performance.md).
+// Cost: O(N) per IMU step, O(N m) per scan of m readings; memory (5 + 1 + 2 kSlots) doubles
+// per particle, about 300 kB at N = 1000 (performance.md).
 //
 // Thread safety: not thread-safe (one device, one worker thread). The map is shared read-only.
 #pragma once
@@ -102,7 +103,6 @@ class PfWifi : public Estimator {
   static constexpr double kMinFixEss = 50;
   static constexpr double kResampleEss = 0.1;  // resample below N / 10 (P6)
   static constexpr double kInitWindowS = 10.0;
-  static constexpr double kInitVelocityVar = 1.0;  // m²/s²
 
   // cfg.filter: particles (N), seed, speed_constraint, wifi_bias_fraction, wifi_bias_corr_m,
   // wifi_bias_tau_s, wifi_use_radio_map + wifi_radio_map (spec "pf_wifi:N:radio_map").
