@@ -124,12 +124,6 @@ void PfWifi::Lost(std::string why) {
   lost_scans_ = 0;
 }
 
-double PfWifi::effective_sample_size() const {
-  if (status_ != TrackStatus::kTracking) return 0;
-  const double s2 = logw_.array().exp().square().sum();
-  return s2 > 0 ? 1.0 / s2 : 0;
-}
-
 int PfWifi::SlotFor(uint32_t ap, double t) {
   int oldest = 0;
   for (int j = 0; j < kSlots; ++j) {

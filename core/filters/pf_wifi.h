@@ -117,11 +117,6 @@ class PfWifi : public Estimator {
   // Readings whose inlier probability γ (P5), averaged over the particles, was below 1/2.
   uint64_t gated_readings() const override { return outliers_; }
 
-  int particles() const { return n_; }
-  TrackStatus status() const { return status_; }
-  // Effective sample size after the last update.
-  double effective_sample_size() const;
-
  protected:
   Status Predict(double t, double dt, const ImuIncrement& u) override;
   Status Correct(double t, const WifiScan& z) override;
