@@ -5,6 +5,7 @@ target_sources(locd_core PRIVATE
   common/text.cc
   common/work_budget.cc
   map/site_map.cc
+  models/radio_map_model.cc  # built with the map (SiteMap::radio_map)
   events/events.cc
   events/pose_fix.cc
   filters/device_config.cc

@@ -9,7 +9,6 @@ target_sources(locd_wifi PRIVATE
   calib/rssi_calibration.cc
   calib/fingerprint.cc
   calib/shadowing_fit.cc
-  models/radio_map_model.cc
   models/rssi_fix.cc
 )
 target_link_libraries(locd_wifi PUBLIC locd_core PRIVATE locd_warnings)

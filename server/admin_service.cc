@@ -16,7 +16,9 @@
 #include "server/services.h"
 #include "server/webhooks.h"
 
+#include "core/calib/fingerprint.h"
 #include "core/calib/rssi_calibration.h"
+#include "core/common/text.h"
 
 namespace locd::server {
 namespace {
@@ -400,6 +402,9 @@ class AdminService final : public RawService<v1::Admin::CallbackService> {
                          v1::CalibrateRssiResponse* resp) {
     LOCD_ASSIGN_OR_RETURN(SiteName n, ParseSiteName(req.site(), "site"));
     LOCD_RETURN_IF_ERROR(Authorize(ctx, env_, n.tenant, Access::kAdmin));
+    const double pitch = req.radio_map_pitch();
+    if (pitch != 0 && (!(pitch > 0) || !std::isfinite(pitch) || pitch > 1000))
+      return Status::InvalidArgument("radio_map_pitch: must be in (0, 1000] m (0: no radio map), got " + FormatNumber(pitch));
     LOCD_ASSIGN_OR_RETURN(auto site, env_.catalog->FindSite(n.tenant, n.site));
     std::vector<RssiSample> samples;
     samples.reserve(static_cast<size_t>(req.samples_size()));
@@ -419,9 +424,27 @@ class AdminService final : public RawService<v1::Admin::CallbackService> {
       // RMS residual of this AP from its dof-corrected variance: sqrt(R_i * dof / m_i).
       c->set_rms_residual_db(a.samples > 0 ? std::sqrt(a.r_db2 * a.dof / static_cast<double>(a.samples)) : 0.0);
     }
+    SiteMapSpec spec = map.map->spec();
+    if (req.apply() || pitch > 0) LOCD_RETURN_IF_ERROR(ApplyCalibration(*result, /*use_pooled_r=*/false, &spec));
+    if (pitch > 0) {
+      // The radio map over the calibrated access points (its empty nodes use their path loss).
+      spec.radio_map.reset();
+      auto cal_map = SiteMap::Create(spec);
+      if (!cal_map.ok()) return cal_map.status().WithPrefix("map");
+      auto radio = RadioMap::FromSamples(**cal_map, samples);
+      if (!radio.ok()) return radio.status().WithPrefix("samples");
+      spec.radio_map = radio->ToSpec(**cal_map, pitch);
+      auto* sum = resp->mutable_radio_map();
+      sum->set_pitch(pitch);
+      sum->set_node_count(static_cast<int32_t>(spec.radio_map->nodes.size()));
+      sum->set_reading_count(static_cast<int64_t>(spec.radio_map->ReadingCount()));
+      sum->set_skipped_samples(static_cast<int64_t>(radio->skipped()));
+      if (!req.apply()) {  // what apply would store must be a valid map
+        auto check = SiteMap::Create(spec);
+        if (!check.ok()) return check.status().WithPrefix("samples: map");
+      }
+    }
     if (req.apply()) {
-      SiteMapSpec spec = map.map->spec();
-      LOCD_RETURN_IF_ERROR(ApplyCalibration(*result, /*use_pooled_r=*/false, &spec));
       LOCD_ASSIGN_OR_RETURN(MapInfo info, env_.catalog->ReplaceMap(n.tenant, n.site, std::move(spec), false));
       SiteMapToProto(n.tenant, n.site, info, resp->mutable_map());
     }

@@ -41,7 +41,8 @@ bool SameConfig(const DeviceSpec& a, const DeviceSpec& b) {
          x.filter.speed_constraint == y.filter.speed_constraint && x.filter.seed == y.filter.seed &&
          x.filter.miss_reads == y.filter.miss_reads && x.filter.wifi_gate_chi2 == y.filter.wifi_gate_chi2 &&
          x.filter.wifi_bias_fraction == y.filter.wifi_bias_fraction &&
-         x.filter.wifi_bias_corr_m == y.filter.wifi_bias_corr_m && x.filter.wifi_bias_tau_s == y.filter.wifi_bias_tau_s;
+         x.filter.wifi_bias_corr_m == y.filter.wifi_bias_corr_m && x.filter.wifi_bias_tau_s == y.filter.wifi_bias_tau_s &&
+         x.filter.wifi_use_radio_map == y.filter.wifi_use_radio_map;
 }
 
 std::string PrefixEnd(std::string p) {

@@ -141,8 +141,40 @@ void ParsePoint(const Node& n, double* x, double* y) {
   *y = v[1];
 }
 
-void ParseMap(const Node& n, v1::SiteMap* m) {
-  n.CheckKeys({"tags", "tag_grids", "removed_tags", "access_points", "storage_areas", "zones"});
+void ParseMap(const Node& n, v1::SiteMap* m, bool* radio_map_declared) {
+  n.CheckKeys({"tags", "tag_grids", "removed_tags", "access_points", "storage_areas", "zones", "radio_map"});
+  *radio_map_declared = n.Has("radio_map");
+  if (n.Has("radio_map") && n.Get("radio_map").IsScalar()) {
+    Node r = n.Get("radio_map");
+    if (r.String() != "none") r.Fail("expected a radio map {pitch, nodes} or none (remove the site's radio map)");
+  } else if (n.Has("radio_map")) {  // the server checks the ranges and the grid (errors name the node)
+    Node r = n.Get("radio_map");
+    r.CheckKeys({"pitch", "nodes"});
+    auto* rm = m->mutable_radio_map();
+    Node pitch = r.Get("pitch");
+    if (!(pitch.Number() > 0)) pitch.Fail("must be > 0");
+    rm->set_pitch(pitch.Number());
+    Node nodes = r.Get("nodes");
+    for (size_t i = 0; i < nodes.size(); ++i) {
+      Node nd = nodes.At(i);
+      nd.CheckKeys({"x", "y", "readings"});
+      auto* p = rm->add_nodes();
+      p->set_x(nd.Get("x").Number());
+      p->set_y(nd.Get("y").Number());
+      Node rd = nd.Get("readings");
+      for (size_t k = 0; k < rd.size(); ++k) {
+        Node x = rd.At(k);
+        x.CheckKeys({"ap_id", "mean_dbm", "variance_db2", "count"});
+        auto* q = p->add_readings();
+        q->set_ap_id(x.Get("ap_id").String());
+        q->set_mean_dbm(x.Get("mean_dbm").Number());
+        q->set_variance_db2(x.Has("variance_db2") ? x.Get("variance_db2").Number() : 0.0);
+        Node c = x.Get("count");
+        if (c.Int() < 1 || c.Int() > INT32_MAX) c.Fail("must be an integer >= 1");
+        q->set_count(static_cast<int32_t>(c.Int()));
+      }
+    }
+  }
   if (n.Has("tags")) {
     Node l = n.Get("tags");
     for (size_t i = 0; i < l.size(); ++i) {
@@ -250,7 +282,7 @@ void ParseFilter(const Node& n, v1::FilterConfig* f) {
     return;
   }
   n.CheckKeys({"kind", "particles", "speed_constraint", "seed", "miss_reads", "wifi_gate_chi2", "wifi_bias_fraction",
-               "wifi_bias_corr_m", "wifi_bias_tau_s"});
+               "wifi_bias_corr_m", "wifi_bias_tau_s", "wifi_radio_map"});
   if (n.Has("kind")) {
     Node k = n.Get("kind");
     const std::string kind = k.String();
@@ -282,6 +314,7 @@ void ParseFilter(const Node& n, v1::FilterConfig* f) {
   if (n.Has("wifi_bias_fraction")) f->set_wifi_bias_fraction(n.Get("wifi_bias_fraction").Number());
   if (n.Has("wifi_bias_corr_m")) f->set_wifi_bias_corr_m(n.Get("wifi_bias_corr_m").Number());
   if (n.Has("wifi_bias_tau_s")) f->set_wifi_bias_tau_s(n.Get("wifi_bias_tau_s").Number());
+  if (n.Has("wifi_radio_map")) f->set_wifi_radio_map(n.Get("wifi_radio_map").Bool());
 }
 
 void ParseDevice(const Node& n, ApplyDevice* d) {
@@ -372,7 +405,7 @@ void ParseSite(const Node& n, ApplySite* s) {
   if (n.Has("display_name")) s->site.set_display_name(n.Get("display_name").String());
   if (n.Has("map")) {
     s->has_map = true;
-    ParseMap(n.Get("map"), &s->map);
+    ParseMap(n.Get("map"), &s->map, &s->radio_map_declared);
   }
   if (n.Has("devices")) {
     Node l = n.Get("devices");
@@ -496,13 +529,26 @@ Status Apply(const Connection* connp, const ApplySpec& spec, bool dry_run,
         v1::ReplaceSiteMapRequest mreq;
         *mreq.mutable_map() = site.map;
         mreq.mutable_map()->set_name(name + "/map");
+        std::string kept;
+        if (!site.radio_map_declared) {  // the file says nothing of it: the site keeps its radio map
+          v1::GetSiteMapRequest greq;
+          greq.set_name(name + "/map");
+          v1::SiteMap current;
+          auto gctx = conn.NewContext(name, 60);
+          s = conn.admin().GetSiteMap(gctx.get(), greq, &current);
+          if (!s.ok()) return RpcError("map " + name + "/map", s);
+          if (current.has_radio_map()) {
+            *mreq.mutable_map()->mutable_radio_map() = current.radio_map();
+            kept = ", radio map kept (" + std::to_string(current.radio_map().nodes_size()) + " nodes)";
+          }
+        }
         v1::SiteMap mout;
         auto mctx = conn.NewContext(name, 60);
         s = conn.admin().ReplaceSiteMap(mctx.get(), mreq, &mout);
         if (!s.ok()) return RpcError("map " + name + "/map", s);
         actions->push_back({"map", name + "/map", "replaced",
                             "revision " + std::to_string(mout.revision()) + ", " +
-                                std::to_string(mout.tag_count()) + " tags"});
+                                std::to_string(mout.tag_count()) + " tags" + kept});
       } else {
         actions->push_back({"site", name, "unchanged", ""});
       }

@@ -7,8 +7,9 @@
 //   "site.yaml:14:11: sites[0].devices[1].kind: unknown device kind 'truck' (vehicle or handheld)".
 //
 // Applying is idempotent, like `kubectl apply`: missing tenants and sites are created, an
-// existing site's map is replaced (atomically, by the server), missing devices are created
-// and existing ones updated.
+// existing site's map is replaced (atomically, by the server) — keeping its radio map unless
+// the file's map has a radio_map (or `radio_map: none`) — missing devices are created and
+// existing ones updated.
 //
 // Thread safety: value types and free functions.
 #pragma once
@@ -35,6 +36,9 @@ struct ApplySite {
   locd::v1::Site site;
   bool has_map = false;
   locd::v1::SiteMap map;
+  // The map names its radio_map (a radio map, or `none`). If not, replacing the map of an
+  // existing site keeps the site's radio map (what `locctl calibrate --apply` stored).
+  bool radio_map_declared = false;
   std::vector<ApplyDevice> devices;
   int line = 0;
   std::string name() const { return "tenants/" + tenant + "/sites/" + id; }

@@ -10,4 +10,4 @@ target_sources(locctl PRIVATE
   simulate.cc
   webhook_commands.cc
 )
-target_link_libraries(locctl PRIVATE locd_client locd_sim_base nlohmann_json::nlohmann_json locd_warnings)
+target_link_libraries(locctl PRIVATE locd_client locd_sim_base locd_wifi nlohmann_json::nlohmann_json locd_warnings)

@@ -16,6 +16,7 @@
 #include "clients/client/apply_file.h"
 #include "clients/client/convert.h"
 #include "clients/locctl/cli_util.h"
+#include "core/calib/rssi_calibration.h"
 
 namespace locd::locctl {
 
@@ -450,6 +451,52 @@ int RunBackup(const GlobalFlags& g, const BackupFlags& f) {
   else
     std::cout << "backup written to " << resp.directory() << " (" << resp.bytes() << " bytes, up to LSN "
               << resp.last_lsn() << "); restore: locd --data-dir " << resp.directory() << "\n";
+  return 0;
+}
+
+int RunCalibrate(const GlobalFlags& g, const CalibrateFlags& f) {
+  auto samples = ReadRssiSamplesFile(f.samples);
+  if (!samples.ok()) return Report(samples.status());
+  auto cc = Connect(g);
+  if (!cc.ok()) return Report(cc.status());
+  const Connection& c = **cc;
+  v1::CalibrateRssiRequest req;
+  req.set_site(f.site);
+  req.set_apply(f.apply);
+  req.set_radio_map_pitch(f.radio_map_pitch);
+  for (const RssiSample& s : *samples) {
+    auto* p = req.add_samples();
+    p->set_x(s.pos.x());
+    p->set_y(s.pos.y());
+    p->set_ap_id(s.ap_id);
+    p->set_rssi_dbm(s.rssi_dbm);
+  }
+  v1::CalibrateRssiResponse resp;
+  auto ctx = c.NewContext(f.site, g.timeout_s);
+  Status st = Rpc("CalibrateRssi " + f.site, c.admin().CalibrateRssi(ctx.get(), req, &resp));
+  if (!st.ok()) return Report(st);
+  // The stored map can be large (its radio map): only its name and revision are shown.
+  v1::SiteMap stored;
+  stored.set_name(resp.map().name());
+  stored.set_revision(resp.map().revision());
+  *stored.mutable_update_time() = resp.map().update_time();
+  *resp.mutable_map() = stored;
+  if (g.json) {
+    std::cout << client::ToJson(resp) << "\n";
+    return 0;
+  }
+  std::printf("%-20s %9s %6s %8s %8s %8s\n", "ACCESS POINT", "A (dBm)", "n", "R (dB2)", "SAMPLES", "RMS (dB)");
+  for (const auto& a : resp.calibrations())
+    std::printf("%-20s %9.2f %6.3f %8.2f %8d %8.2f\n", a.ap_id().c_str(), a.a_dbm(), a.n(), a.r_db2(), a.sample_count(),
+                a.rms_residual_db());
+  if (resp.has_radio_map())
+    std::printf("radio map: %d nodes, %lld readings on a %g m grid (%lld samples of access points not in the map skipped)\n",
+                resp.radio_map().node_count(), static_cast<long long>(resp.radio_map().reading_count()),
+                resp.radio_map().pitch(), static_cast<long long>(resp.radio_map().skipped_samples()));
+  if (f.apply)
+    std::printf("stored in %s, revision %lld\n", stored.name().c_str(), static_cast<long long>(stored.revision()));
+  else
+    std::printf("not stored (give --apply to store it in the site's map)\n");
   return 0;
 }
 

@@ -95,6 +95,17 @@ struct BackupFlags {
 };
 int RunBackup(const GlobalFlags& g, const BackupFlags& f);
 
+// CalibrateRssi: A_i, n, R per access point (and with radio_map_pitch the radio map) from a
+// survey's samples file (JSON Lines x, y, ap_id, rssi_dbm: `locsim survey`'s format); with
+// apply, stored in the site's map as a new revision.
+struct CalibrateFlags {
+  std::string site;
+  std::string samples;
+  double radio_map_pitch = 0;
+  bool apply = false;
+};
+int RunCalibrate(const GlobalFlags& g, const CalibrateFlags& f);
+
 struct HealthFlags {
   std::string service;  // "" = the server as a whole
 };

@@ -1,7 +1,7 @@
 // locctl: the command-line client of locd.
 //   locctl --server HOST:PORT --key KEY <verb> ...   (or LOCD_SERVER, LOCD_KEY)
-// Verbs: apply, get, list, watch, top, set-pose, history, delete, backup, health, replay, simulate,
-// webhook. --json on every verb.
+// Verbs: apply, get, list, watch, top, set-pose, history, delete, backup, calibrate, health, replay,
+// simulate, webhook. --json on every verb.
 // docs/clients.md is the manual.
 #include <CLI/CLI.hpp>
 
@@ -102,6 +102,13 @@ int main(int argc, char** argv) {
   auto* backup = app.add_subcommand("backup", "write a consistent copy of the daemon's data dir to DIR (on the server)");
   backup->add_option("directory", bf.directory, "directory on the server's filesystem; must not exist")->required();
 
+  CalibrateFlags cf;
+  auto* calibrate = app.add_subcommand("calibrate", "calibrate a site's access points (and radio map) from survey samples");
+  calibrate->add_option("site", cf.site, "tenants/t/sites/s")->required();
+  calibrate->add_option("samples", cf.samples, "samples file (JSON Lines: x, y, ap_id, rssi_dbm; locsim survey)")->required();
+  calibrate->add_option("--radio-map-pitch", cf.radio_map_pitch, "also build the site's radio map on a grid of this pitch, m");
+  calibrate->add_flag("--apply", cf.apply, "store the result in the site's map (a new revision)");
+
   HealthFlags hcf;
   auto* health = app.add_subcommand("health", "grpc.health.v1 Check (no key needed): exit 0 iff SERVING");
   health->add_option("--service", hcf.service, "service name, e.g. locd.v1.Ingest (default: the whole server)");
@@ -158,6 +165,7 @@ int main(int argc, char** argv) {
   if (history->parsed()) return RunHistory(g, hf);
   if (replay->parsed()) return RunReplay(g, rf);
   if (backup->parsed()) return RunBackup(g, bf);
+  if (calibrate->parsed()) return RunCalibrate(g, cf);
   if (health->parsed()) return RunHealth(g, hcf);
   if (sim->parsed()) return RunSimulate(g, mf);
   if (int rc = run_webhook(); rc >= 0) return rc;

@@ -3,7 +3,7 @@
 //                       [--threads T] [--json]
 //   locsim record SCENARIO --seed S --out LOG
 //   locsim replay LOG --scenario SCENARIO --filter F [--json] [--poses OUT]
-//   locsim calibrate SAMPLES --scenario SCENARIO [--per-ap-n] [--apply OUT]
+//   locsim calibrate SAMPLES --scenario SCENARIO [--per-ap-n] [--radio-map-pitch P --radio-map-out OUT]
 //   locsim survey SCENARIO --seed S --out SAMPLES
 //   locsim static SCENARIO [--filters ...] [--runs N] [--seed S] [--duration 60] [--threads T] [--json]
 #include <CLI/CLI.hpp>
@@ -18,6 +18,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/calib/fingerprint.h"
 #include "core/calib/rssi_calibration.h"
 #include "core/calib/shadowing_fit.h"
 #include "core/sim/evaluator.h"
@@ -135,7 +136,8 @@ int Replay(const std::string& log_path, const std::string& scenario_path, const 
   return 0;
 }
 
-int Calibrate(const std::string& samples_path, const std::string& scenario_path, bool per_ap_n) {
+int Calibrate(const std::string& samples_path, const std::string& scenario_path, bool per_ap_n, double radio_pitch,
+              const std::string& radio_out) {
   auto sc = LoadScenarioFile(scenario_path);
   if (!sc.ok()) return FailFile(sc.status());
   auto map = SiteMap::Create(sc->map);
@@ -158,6 +160,25 @@ int Calibrate(const std::string& samples_path, const std::string& scenario_path,
                 << fit->pairs << " pairs\n";
     else
       std::cerr << "locsim: no shadowing fit: " << fit.status().message() << "\n";
+  }
+  if (radio_pitch > 0) {  // the radio map over the calibrated access points, as CalibrateRssi builds it
+    if (Status st = ApplyCalibration(*res, false, &spec); !st.ok()) return Fail(st);
+    spec.radio_map.reset();
+    auto cal_map = SiteMap::Create(spec);
+    if (!cal_map.ok()) return Fail(cal_map.status().WithPrefix("map"));
+    auto radio = RadioMap::FromSamples(**cal_map, *samples);
+    if (!radio.ok()) return Fail(radio.status().WithPrefix(samples_path));
+    spec.radio_map = radio->ToSpec(**cal_map, radio_pitch);
+    auto check = SiteMap::Create(spec);
+    if (!check.ok()) return Fail(check.status().WithPrefix(samples_path + ": map"));
+    std::ofstream out(radio_out, std::ios::binary | std::ios::trunc);
+    if (!out) return Fail(Status::Unavailable(radio_out + ": cannot create"));
+    out << RadioMapToJson(*spec.radio_map).dump() << "\n";
+    out.flush();
+    if (!out) return Fail(Status::Unavailable(radio_out + ": write failed"));
+    std::cerr << "locsim: wrote " << radio_out << ": radio map of " << spec.radio_map->nodes.size() << " nodes, "
+              << spec.radio_map->ReadingCount() << " readings (" << radio->skipped()
+              << " samples of unknown access points skipped)\n";
   }
   return 0;
 }
@@ -237,6 +258,14 @@ int main(int argc, char** argv) {
   cal->add_option("samples", samples, "samples file (JSON Lines: x, y, ap_id, rssi_dbm)")->required();
   cal->add_option("--scenario", scenario, "scenario file whose map holds the access point positions")->required();
   cal->add_flag("--per-ap-n", per_ap_n, "fit n per access point instead of one shared n");
+  double radio_pitch = 0;
+  std::string radio_out;
+  auto* rp = cal->add_option("--radio-map-pitch", radio_pitch, "also build the radio map on a grid of this pitch, m")
+                 ->check(CLI::Range(1e-3, 1000.0));
+  cal->add_option("--radio-map-out", radio_out,
+                  "write the radio map (the map.radio_map document of a scenario or a locctl apply file)")
+      ->needs(rp);
+  rp->needs(cal->get_option("--radio-map-out"));
 
   auto* sur = app.add_subcommand("survey", "simulate the radio survey of a seed (samples for calibrate)");
   sur->add_option("scenario", scenario, "scenario file")->required();
@@ -260,6 +289,6 @@ int main(int argc, char** argv) {
   if (*run) return Run(scenario, filters, runs, seed, threads, json);
   if (*rec) return Record(scenario, seed, out);
   if (*rep) return Replay(log, scenario, filter, json, poses);
-  if (*cal) return Calibrate(samples, scenario, per_ap_n);
+  if (*cal) return Calibrate(samples, scenario, per_ap_n, radio_pitch, radio_out);
   return 1;
 }

@@ -45,6 +45,19 @@ StatusOr<RadioMap> RadioMap::FromSamples(const SiteMap& map, const std::vector<R
   return rm;
 }
 
+RadioMapSpec RadioMap::ToSpec(const SiteMap& map, double pitch) const {
+  RadioMapSpec spec;
+  spec.pitch = pitch;
+  spec.nodes.reserve(points_.size());
+  for (const Point& p : points_) {
+    RadioMapNode node{p.pos, {}};
+    for (size_t i = 0; i < n_aps_ && i < map.access_points().size(); ++i)
+      if (p.count[i] > 0) node.readings.push_back({map.access_point(static_cast<ApIndex>(i)).id, p.mean[i], p.var[i], p.count[i]});
+    spec.nodes.push_back(std::move(node));
+  }
+  return spec;
+}
+
 StatusOr<Vec2> RadioMap::Wknn(const std::vector<double>& query, int k) const {
   if (query.size() != n_aps_)
     return Status::InvalidArgument("wknn: query has " + std::to_string(query.size()) + " values, the map " +

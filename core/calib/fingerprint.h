@@ -44,6 +44,11 @@ class RadioMap {
   // when the query heard no AP; INVALID_ARGUMENT for a query of the wrong size or k < 1.
   StatusOr<Vec2> Wknn(const std::vector<double>& query, int k = 4) const;
 
+  // The survey as the map's radio map on a `pitch` grid (SiteMapSpec::radio_map), points in
+  // order, per point the access points heard there in the map's order. `map` must be the map
+  // FromSamples was given (or one with the same access points).
+  RadioMapSpec ToSpec(const SiteMap& map, double pitch) const;
+
   const std::vector<Point>& points() const { return points_; }
   size_t skipped() const { return skipped_; }
 

@@ -73,12 +73,10 @@ struct FilterConfig {
   double wifi_bias_fraction = 0.8;
   double wifi_bias_corr_m = 5.0;
   double wifi_bias_tau_s = std::numeric_limits<double>::infinity();
-  // ekf_wifi_bias: use the fingerprint measurement model (spec "ekf_wifi_bias:radio_map")
-  // instead of the path-loss model of eq. 4; needs wifi_radio_map, the site's radio map for
-  // the map's access points. Offline tools only (locsim static): the daemon has no API to
-  // upload a radio map yet, so it never sets it.
+  // ekf_wifi_bias, pf_wifi: use the fingerprint measurement model of the site map's radio map
+  // (SiteMap::radio_map; spec "pf_wifi:radio_map") instead of the path-loss model of eq. 4.
+  // Building the filter over a map without a radio map is FAILED_PRECONDITION.
   bool wifi_use_radio_map = false;
-  std::shared_ptr<const RadioMapModel> wifi_radio_map;
 };
 
 inline constexpr double kDefaultWifiBiasGate = 10.83;  // χ²₁(0.999)

@@ -50,9 +50,8 @@ StatusOr<std::unique_ptr<Estimator>> EkfWifiBias::Create(std::shared_ptr<const S
   o.corr_m = cfg.filter.wifi_bias_corr_m;
   o.tau_s = cfg.filter.wifi_bias_tau_s;
   if (cfg.filter.wifi_use_radio_map) {
-    if (!cfg.filter.wifi_radio_map || cfg.filter.wifi_radio_map->access_points() != map->access_points().size())
-      return Status::FailedPrecondition("ekf_wifi_bias:radio_map: no radio map for the site map's access points");
-    o.radio_map = cfg.filter.wifi_radio_map;
+    if (!map->radio_map()) return Status::FailedPrecondition(NoRadioMap("ekf_wifi_bias"));
+    o.radio_map = map->radio_map();
     o.corr_m = o.radio_map->pitch();
   }
   std::unique_ptr<EkfWifi> init_f(static_cast<EkfWifi*>(init.release()));

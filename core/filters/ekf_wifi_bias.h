@@ -89,7 +89,7 @@ class EkfWifiBias : public Estimator {
 
   // The filter for `map` with the noise of cfg.imu and the options of cfg.filter
   // (speed_constraint, wifi_gate_chi2 (default kDefaultWifiBiasGate), wifi_bias_fraction,
-  // wifi_bias_corr_m, wifi_bias_tau_s, wifi_use_radio_map + wifi_radio_map; checked by
+  // wifi_bias_corr_m, wifi_bias_tau_s, wifi_use_radio_map (the map's radio map); checked by
   // ValidateWifiFilterConfig). Errors as EkfWifi::Create; FAILED_PRECONDITION for
   // wifi_use_radio_map without a radio map of the map's access points.
   static StatusOr<std::unique_ptr<Estimator>> Create(std::shared_ptr<const SiteMap> map,

@@ -37,9 +37,7 @@ StatusOr<std::unique_ptr<Estimator>> PfWifi::Create(std::shared_ptr<const SiteMa
   if (!map) return Status::InvalidArgument("no site map");
   LOCD_RETURN_IF_ERROR(ValidateDeviceConfig(cfg));
   if (map->access_points().empty()) return Status::FailedPrecondition("pf_wifi: the site map has no access points");
-  if (cfg.filter.wifi_use_radio_map &&
-      (!cfg.filter.wifi_radio_map || cfg.filter.wifi_radio_map->access_points() != map->access_points().size()))
-    return Status::FailedPrecondition("pf_wifi:radio_map: no radio map for the site map's access points");
+  if (cfg.filter.wifi_use_radio_map && !map->radio_map()) return Status::FailedPrecondition(NoRadioMap("pf_wifi"));
   return std::unique_ptr<Estimator>(new PfWifi(std::move(map), cfg));
 }
 
@@ -54,7 +52,7 @@ PfWifi::PfWifi(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg)
       tau_s_(cfg.filter.wifi_bias_tau_s),
       rng_(cfg.filter.seed) {
   if (cfg.filter.wifi_use_radio_map) {
-    radio_map_ = cfg.filter.wifi_radio_map;
+    radio_map_ = map_->radio_map();
     corr_m_ = radio_map_->pitch();  // the map's own error decorrelates over a grid cell
   }
   // The initialization lattice.

@@ -105,7 +105,7 @@ class PfWifi : public Estimator {
   static constexpr double kInitWindowS = 10.0;
 
   // cfg.filter: particles (N), seed, speed_constraint, wifi_bias_fraction, wifi_bias_corr_m,
-  // wifi_bias_tau_s, wifi_use_radio_map + wifi_radio_map (spec "pf_wifi:N:radio_map").
+  // wifi_bias_tau_s, wifi_use_radio_map (the map's radio map; spec "pf_wifi:N:radio_map").
   // INVALID_ARGUMENT as ValidateDeviceConfig; FAILED_PRECONDITION for a map without access
   // points or wifi_use_radio_map without a radio map of the map's access points.
   static StatusOr<std::unique_ptr<Estimator>> Create(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg);

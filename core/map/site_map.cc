@@ -7,6 +7,7 @@
 
 #include "core/common/text.h"
 #include "core/common/work_budget.h"
+#include "core/models/radio_map_model.h"
 
 namespace locd {
 namespace {
@@ -93,6 +94,12 @@ int64_t SiteMapSpec::DeclaredTagCount() const {
     const int64_t grid = static_cast<int64_t>(g.rows) * g.cols;  // each factor < 2^31: exact
     n = grid > std::numeric_limits<int64_t>::max() - n ? std::numeric_limits<int64_t>::max() : n + grid;  // saturates
   }
+  return n;
+}
+
+size_t RadioMapSpec::ReadingCount() const {
+  size_t n = 0;
+  for (const RadioMapNode& node : nodes) n += node.readings.size();
   return n;
 }
 
@@ -209,6 +216,9 @@ StatusOr<std::shared_ptr<const SiteMap>> SiteMap::Create(SiteMapSpec spec) {
       if (!InSite(v)) return Status::InvalidArgument(w + ": polygon vertices must be " + BoundText());
     LOCD_RETURN_IF_ERROR(CheckSimplePolygon(z.polygon, w));
     m->zones_.push_back(z);
+  }
+  if (spec.radio_map) {
+    LOCD_ASSIGN_OR_RETURN(m->radio_map_, RadioMapModel::Create(*m, *spec.radio_map));
   }
   m->spec_ = std::move(spec);
   return std::shared_ptr<const SiteMap>(std::move(m));

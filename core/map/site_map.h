@@ -19,6 +19,8 @@
 
 namespace locd {
 
+class RadioMapModel;  // core/models/radio_map_model.h
+
 using TagIndex = uint32_t;
 using ApIndex = uint32_t;
 
@@ -70,6 +72,28 @@ struct Zone {
   bool Contains(const Vec2& p) const;
 };
 
+// A fingerprint survey node (issue 9 §3): the statistics of the RSSI scans taken at one position,
+// per access point that was heard there.
+struct RadioMapReading {
+  std::string ap_id;
+  double mean_dbm = 0;  // mean RSSI, dBm
+  double var_db2 = 0;   // sample variance, dB² (0 with one scan)
+  int count = 0;        // scans that heard the AP here, >= 1
+};
+struct RadioMapNode {
+  Vec2 pos;  // on the grid: origin (the nodes' minimum x, y) + (a, b) pitch
+  std::vector<RadioMapReading> readings;
+};
+// The site's radio map: the survey on a regular grid, from which SiteMap::Create builds the
+// fingerprint measurement model (core/models/radio_map_model.h) with the map's calibrated
+// access points (nodes where an AP was not heard use its path-loss model). It is part of the
+// map, so it is versioned, stored and replaced with it.
+struct RadioMapSpec {
+  double pitch = 0;  // grid pitch, m
+  std::vector<RadioMapNode> nodes;
+  size_t ReadingCount() const;
+};
+
 // Everything needed to build a map; SiteMap::Create validates it.
 struct SiteMapSpec {
   std::vector<Tag> tags;           // explicit tags
@@ -79,6 +103,7 @@ struct SiteMapSpec {
   std::vector<AccessPoint> access_points;
   std::vector<StorageArea> storage_areas;
   std::vector<Zone> zones;
+  std::optional<RadioMapSpec> radio_map;
 
   // Tags the spec declares: the explicit ones plus rows x cols of every grid with both > 0
   // (before overrides and removals) — what the map limit and the tenant's max_map_tags count.
@@ -96,10 +121,14 @@ class SiteMap {
   static constexpr size_t kMaxStorageAreas = 10'000;
   static constexpr size_t kMaxZones = 10'000;
   static constexpr size_t kMaxZoneVertices = 1'000;
+  // A radio map: readings over all nodes, and grid values (nodes x access points) of its model.
+  static constexpr size_t kMaxRadioMapReadings = 2'000'000;
+  static constexpr double kMaxRadioMapCells = 4e6;  // 32 MB of means
 
   // Validates the spec (finite coordinates within kMaxCoordinate, unique ids, positive pitch
   // and sizes, xmin < xmax, sigma > 0, zones simple polygons of >= 3 vertices with an area,
-  // the limits above) and builds the lookups. Errors name the offending element, e.g.
+  // the limits above; a radio map's nodes on its grid with known access points, finite means,
+  // variances >= 0 and counts >= 1) and builds the lookups and the radio map model. Errors name the offending element, e.g.
   // "access_points[2] (id 'ap3'): n must be > 0"; a limit exceeded is RESOURCE_EXHAUSTED.
   static StatusOr<std::shared_ptr<const SiteMap>> Create(SiteMapSpec spec);
 
@@ -129,6 +158,9 @@ class SiteMap {
   // Appends the indices of the zones that contain p.
   void ZonesContaining(const Vec2& p, std::vector<size_t>* out) const;
 
+  // The fingerprint model built from spec().radio_map; null when the map has none.
+  const std::shared_ptr<const RadioMapModel>& radio_map() const { return radio_map_; }
+
   // The spec this map was built from (for serialization and the API).
   const SiteMapSpec& spec() const { return spec_; }
 
@@ -147,6 +179,7 @@ class SiteMap {
   std::unordered_map<std::string, ApIndex> ap_by_id_;
   std::vector<StorageArea> areas_;
   std::vector<Zone> zones_;
+  std::shared_ptr<const RadioMapModel> radio_map_;
 };
 
 }  // namespace locd

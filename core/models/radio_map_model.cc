@@ -3,46 +3,80 @@
 #include <algorithm>
 #include <cmath>
 
-#include "core/calib/fingerprint.h"
+#include "core/common/text.h"
 #include "core/models/rssi_model.h"
 
 namespace locd {
 
-StatusOr<std::shared_ptr<const RadioMapModel>> RadioMapModel::FromRadioMap(const SiteMap& cal, const RadioMap& rm,
-                                                                           double pitch) {
-  if (!(pitch > 0) || !std::isfinite(pitch)) return Status::InvalidArgument("radio map: pitch must be > 0");
+namespace {
+std::string NodeWhere(size_t j) { return "radio_map.nodes[" + std::to_string(j) + "]"; }
+}  // namespace
+
+StatusOr<std::shared_ptr<const RadioMapModel>> RadioMapModel::Create(const SiteMap& cal, const RadioMapSpec& spec) {
+  const double pitch = spec.pitch;
+  if (!(pitch > 0) || !std::isfinite(pitch)) return Status::InvalidArgument("radio_map.pitch must be > 0");
+  if (spec.ReadingCount() > SiteMap::kMaxRadioMapReadings)
+    return Status::ResourceExhausted("radio_map: more than " + std::to_string(SiteMap::kMaxRadioMapReadings) +
+                                     " readings (" + std::to_string(spec.ReadingCount()) + ")");
   const size_t n_aps = cal.access_points().size();
   std::shared_ptr<RadioMapModel> m(new RadioMapModel());
   m->pitch_ = pitch;
   Vec2 lo(std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity());
   Vec2 hi = -lo;
-  for (const RadioMap::Point& p : rm.points()) {
-    lo = lo.cwiseMin(p.pos);
-    hi = hi.cwiseMax(p.pos);
+  for (size_t j = 0; j < spec.nodes.size(); ++j) {
+    const Vec2& p = spec.nodes[j].pos;
+    if (!p.allFinite() || p.cwiseAbs().maxCoeff() > SiteMap::kMaxCoordinate)
+      return Status::InvalidArgument(NodeWhere(j) + ": position must be finite, within +-1e6 m");
+    lo = lo.cwiseMin(p);
+    hi = hi.cwiseMax(p);
   }
+  if (spec.nodes.empty()) return Status::FailedPrecondition("radio_map: needs at least 2 x 2 grid nodes (it has none)");
+  const double fx = std::round((hi.x() - lo.x()) / pitch) + 1, fy = std::round((hi.y() - lo.y()) / pitch) + 1;
+  if (fx * fy * static_cast<double>(std::max<size_t>(n_aps, 1)) > SiteMap::kMaxRadioMapCells)
+    return Status::ResourceExhausted("radio_map: the grid of " + FormatNumber(fx) + " x " + FormatNumber(fy) +
+                                     " nodes x " + std::to_string(n_aps) + " access points exceeds " +
+                                     std::to_string(static_cast<int64_t>(SiteMap::kMaxRadioMapCells)) + " values (a coarser pitch or a smaller area)");
   m->origin_ = lo;
-  m->nx_ = 1 + static_cast<int>(std::lround((hi.x() - lo.x()) / pitch));
-  m->ny_ = 1 + static_cast<int>(std::lround((hi.y() - lo.y()) / pitch));
-  if (m->nx_ < 2 || m->ny_ < 2) return Status::FailedPrecondition("radio map: needs at least 2 x 2 grid nodes");
-  if (static_cast<double>(m->nx_) * m->ny_ * n_aps > 5e7) return Status::ResourceExhausted("radio map: grid too large");
+  m->nx_ = static_cast<int>(fx);
+  m->ny_ = static_cast<int>(fy);
+  if (m->nx_ < 2 || m->ny_ < 2) return Status::FailedPrecondition("radio_map: needs at least 2 x 2 grid nodes");
   m->mean_.assign(n_aps * m->nx_ * m->ny_, std::numeric_limits<double>::quiet_NaN());
   std::vector<int> count(m->mean_.size(), 0);
+  std::vector<size_t> node_at(static_cast<size_t>(m->nx_) * m->ny_, SIZE_MAX);
   std::vector<double> ss(n_aps, 0.0), dof(n_aps, 0.0), nsum(n_aps, 0.0), nn(n_aps, 0.0);
-  for (const RadioMap::Point& p : rm.points()) {
-    const double fa = (p.pos.x() - lo.x()) / pitch, fb = (p.pos.y() - lo.y()) / pitch;
-    const long a = std::lround(fa), b = std::lround(fb);
-    if (std::fabs(fa - a) > 0.01 || std::fabs(fb - b) > 0.01)
-      return Status::InvalidArgument("radio map: survey point (" + std::to_string(p.pos.x()) + ", " +
-                                     std::to_string(p.pos.y()) + ") is not on the " + std::to_string(pitch) + " m grid");
-    for (size_t i = 0; i < n_aps; ++i) {
-      if (p.count[i] == 0) continue;
-      const size_t k = (i * m->ny_ + b) * m->nx_ + a;
-      m->mean_[k] = p.mean[i];
-      count[k] = p.count[i];
-      ss[i] += (p.count[i] - 1) * p.var[i];
-      dof[i] += p.count[i] - 1;
-      nsum[i] += p.count[i];
-      nn[i] += 1;
+  std::vector<char> seen(n_aps, 0);
+  for (size_t j = 0; j < spec.nodes.size(); ++j) {
+    const RadioMapNode& node = spec.nodes[j];
+    const double ga = (node.pos.x() - lo.x()) / pitch, gb = (node.pos.y() - lo.y()) / pitch;
+    const long a = std::lround(ga), b = std::lround(gb);
+    if (std::fabs(ga - a) > 0.01 || std::fabs(gb - b) > 0.01)
+      return Status::InvalidArgument(NodeWhere(j) + ": position (" + FormatNumber(node.pos.x()) + ", " +
+                                     FormatNumber(node.pos.y()) + ") is not on the " + FormatNumber(pitch) +
+                                     " m grid from (" + FormatNumber(lo.x()) + ", " + FormatNumber(lo.y()) + ")");
+    size_t& at = node_at[static_cast<size_t>(b) * m->nx_ + a];
+    if (at != SIZE_MAX)
+      return Status::InvalidArgument(NodeWhere(j) + ": the same grid node as radio_map.nodes[" + std::to_string(at) + "]");
+    at = j;
+    std::fill(seen.begin(), seen.end(), 0);
+    for (size_t r = 0; r < node.readings.size(); ++r) {
+      const RadioMapReading& x = node.readings[r];
+      const std::string w = NodeWhere(j) + ".readings[" + std::to_string(r) + "]";
+      const auto i = cal.FindAp(x.ap_id);
+      if (!i) return Status::InvalidArgument(w + ": unknown access point '" + EscapeForMessage(x.ap_id) + "'");
+      if (seen[*i]) return Status::InvalidArgument(w + ": access point '" + EscapeForMessage(x.ap_id) + "' twice in the node");
+      seen[*i] = 1;
+      if (!std::isfinite(x.mean_dbm) || x.mean_dbm < -200 || x.mean_dbm > 50)
+        return Status::InvalidArgument(w + ": mean_dbm must be finite, in [-200, 50] dBm");
+      if (!(x.var_db2 >= 0) || !std::isfinite(x.var_db2) || x.var_db2 > 1e4)
+        return Status::InvalidArgument(w + ": var_db2 must be in [0, 1e4] dB^2");
+      if (x.count < 1) return Status::InvalidArgument(w + ": count must be >= 1");
+      const size_t k = (*i * m->ny_ + b) * m->nx_ + a;
+      m->mean_[k] = x.mean_dbm;
+      count[k] = x.count;
+      ss[*i] += (x.count - 1) * x.var_db2;
+      dof[*i] += x.count - 1;
+      nsum[*i] += x.count;
+      nn[*i] += 1;
     }
   }
   m->white_.assign(n_aps, 0.0);

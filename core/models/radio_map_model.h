@@ -16,10 +16,12 @@
 //             s²_I,i = max(0, mean d² - 1.5 s²_w,i / n̄_i)   (the midpoint of a 2-pitch span:
 //             an upper bound for a pitch-spaced grid)                                      (R4)
 //
-// Thread safety: immutable after FromRadioMap; safe to share.
+// Thread safety: immutable after Create; safe to share.
 #pragma once
 
 #include <memory>
+#include <string>
+#include <string_view>
 #include <vector>
 
 #include "core/common/geometry.h"
@@ -29,16 +31,17 @@
 
 namespace locd {
 
-class RadioMap;
-
 class RadioMapModel {
  public:
-  // Builds the grid from the survey points of `rm` (each must lie on the grid origin + k pitch,
-  // origin = their minimum x, y, within 1% of the pitch; others are INVALID_ARGUMENT), with
-  // `calibrated`'s path-loss model where a node has no data. FAILED_PRECONDITION for fewer
-  // than 2 x 2 nodes.
-  static StatusOr<std::shared_ptr<const RadioMapModel>> FromRadioMap(const SiteMap& calibrated, const RadioMap& rm,
-                                                                     double pitch);
+  // Builds the grid from the survey nodes of `spec` (each on the grid origin + k pitch, origin =
+  // their minimum x, y, within 1% of the pitch; one node per grid point; readings of access
+  // points of `calibrated`, once per node), with `calibrated`'s path-loss model where a node
+  // has no data. Errors name the node and reading ("radio_map.nodes[3].readings[1]: unknown
+  // access point 'ap9'"); FAILED_PRECONDITION for fewer than 2 x 2 nodes; RESOURCE_EXHAUSTED
+  // past SiteMap::kMaxRadioMapReadings or kMaxRadioMapCells. SiteMap::Create calls it with the
+  // map being built; offline code builds a RadioMapSpec (RadioMap::ToSpec) and puts it in the
+  // map's spec.
+  static StatusOr<std::shared_ptr<const RadioMapModel>> Create(const SiteMap& calibrated, const RadioMapSpec& spec);
 
   double h(ApIndex ap, const Vec2& p) const;  // (R1), dBm
   Vec2 H(ApIndex ap, const Vec2& p) const;    // (R2)
@@ -65,5 +68,12 @@ class RadioMapModel {
   std::vector<double> mean_;        // [(ap * ny + b) * nx + a]
   std::vector<double> white_, correlated_;
 };
+
+// The error of a filter asked for the radio map model over a map that has none.
+inline std::string NoRadioMap(std::string_view kind) {
+  return std::string(kind) +
+         ":radio_map: the site map has no radio map (SiteMap.radio_map: put one in the map with ReplaceSiteMap, or "
+         "build it from survey samples with CalibrateRssi radio_map_pitch, `locctl calibrate --radio-map-pitch`)";
+}
 
 }  // namespace locd

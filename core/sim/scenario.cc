@@ -110,7 +110,7 @@ Eigen::Matrix<double, 3, 4> ParseAlpha(const JsonNode& n) {
 }
 
 void ParseMap(const JsonNode& m, SiteMapSpec* spec) {
-  m.CheckKeys({"tag_grids", "tags", "removed_tags", "access_points", "storage_areas", "zones"});
+  m.CheckKeys({"tag_grids", "tags", "removed_tags", "access_points", "storage_areas", "zones", "radio_map"});
   if (auto g = m.Find("tag_grids")) {
     for (size_t i = 0; i < g->size(); ++i) {
       JsonNode n = g->At(i);
@@ -178,6 +178,26 @@ void ParseMap(const JsonNode& m, SiteMapSpec* spec) {
       for (size_t k = 0; k < p.size(); ++k) z.polygon.push_back(p.At(k).Point());
       spec->zones.push_back(z);
     }
+  }
+  if (auto r = m.Find("radio_map")) {  // SiteMap.radio_map; ranges checked by SiteMap::Create
+    r->CheckKeys({"pitch", "nodes"});
+    RadioMapSpec rs;
+    rs.pitch = Positive(r->Get("pitch"));
+    JsonNode nodes = r->Get("nodes");
+    for (size_t i = 0; i < nodes.size(); ++i) {
+      JsonNode n = nodes.At(i);
+      n.CheckKeys({"x", "y", "readings"});  // as in a locctl apply file: one radio map document
+      RadioMapNode node{Vec2(n.Number("x"), n.Number("y")), {}};
+      JsonNode rd = n.Get("readings");
+      for (size_t k = 0; k < rd.size(); ++k) {
+        JsonNode x = rd.At(k);
+        x.CheckKeys({"ap_id", "mean_dbm", "variance_db2", "count"});
+        node.readings.push_back({x.Get("ap_id").String(), x.Number("mean_dbm"), NonNegative(x.Get("variance_db2")),
+                                 IntIn(x.Get("count"), 1, INT_MAX)});
+      }
+      rs.nodes.push_back(std::move(node));
+    }
+    spec->radio_map = std::move(rs);
   }
 }
 
@@ -463,6 +483,17 @@ StatusOr<Scenario> ParseScenario(const nlohmann::json& root, const std::string& 
   } catch (const SchemaError& e) {
     return Status::InvalidArgument(e.message);
   }
+}
+
+nlohmann::ordered_json RadioMapToJson(const RadioMapSpec& spec) {
+  nlohmann::ordered_json nodes = nlohmann::ordered_json::array();
+  for (const RadioMapNode& n : spec.nodes) {
+    nlohmann::ordered_json readings = nlohmann::ordered_json::array();
+    for (const RadioMapReading& r : n.readings)
+      readings.push_back({{"ap_id", r.ap_id}, {"mean_dbm", r.mean_dbm}, {"variance_db2", r.var_db2}, {"count", r.count}});
+    nodes.push_back({{"x", n.pos.x()}, {"y", n.pos.y()}, {"readings", std::move(readings)}});
+  }
+  return {{"pitch", spec.pitch}, {"nodes", std::move(nodes)}};
 }
 
 StatusOr<Scenario> LoadScenarioFile(const std::string& path) {

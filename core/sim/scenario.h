@@ -208,4 +208,9 @@ StatusOr<Scenario> ParseScenario(const nlohmann::json& root, const std::string& 
 // errors "file: json.path: ...".
 StatusOr<Scenario> LoadScenarioFile(const std::string& path);
 
+// A radio map as the document of a scenario's map.radio_map (and of a locctl apply file's
+// map.radio_map: the same keys): {"pitch", "nodes": [{"x", "y", "readings": [{"ap_id",
+// "mean_dbm", "variance_db2", "count"}]}]}.
+nlohmann::ordered_json RadioMapToJson(const RadioMapSpec& spec);
+
 }  // namespace locd::sim

@@ -63,7 +63,8 @@ StatusOr<CaseResult> RunCase(const Scenario& sc, const StaticEvalOptions& o, uin
   LOCD_ASSIGN_OR_RETURN(RssiCalibrationResult cal, CalibrateRssi(*true_map, samples, PathLossMode::kSharedN));
   SiteMapSpec spec = sc.map;
   LOCD_RETURN_IF_ERROR(ApplyCalibration(cal, /*use_pooled_r=*/false, &spec));
-  LOCD_ASSIGN_OR_RETURN(std::shared_ptr<const SiteMap> map, SiteMap::Create(spec));
+  std::shared_ptr<const SiteMap> map;
+  LOCD_ASSIGN_OR_RETURN(map, SiteMap::Create(spec));
   LOCD_ASSIGN_OR_RETURN(ShadowingFit fit, FitShadowing(*map, samples));
   res.fraction = std::min(fit.fraction, 0.95);
   res.corr_m = fit.corr_m;
@@ -71,8 +72,10 @@ StatusOr<CaseResult> RunCase(const Scenario& sc, const StaticEvalOptions& o, uin
   device.filter.wifi_bias_fraction = res.fraction;
   device.filter.wifi_bias_corr_m = std::max(fit.corr_m, 0.1);
   // 3. Radio map (WKNN's fingerprints and the filters' fingerprint model).
+  //    The filters' map carries the radio map, as a site map in the daemon does.
   LOCD_ASSIGN_OR_RETURN(RadioMap radio, RadioMap::FromSamples(*map, samples));
-  LOCD_ASSIGN_OR_RETURN(device.filter.wifi_radio_map, RadioMapModel::FromRadioMap(*map, radio, sc.survey.pitch_m));
+  spec.radio_map = radio.ToSpec(*map, sc.survey.pitch_m);
+  LOCD_ASSIGN_OR_RETURN(map, SiteMap::Create(std::move(spec)));
   // 4. The static device.
   LOCD_ASSIGN_OR_RETURN(const auto area, SurveyArea(sc));
   SimRng pos_rng = SimRng::ForStream(seed, "static_position");

@@ -182,6 +182,24 @@ StatusOr<SiteMapSpec> SiteMapFromProto(const v1::SiteMap& m) {
     for (const auto& p : z.polygon()) zone.polygon.emplace_back(p.x(), p.y());
     s.zones.push_back(std::move(zone));
   }
+  if (m.has_radio_map()) {
+    const auto& r = m.radio_map();
+    int64_t readings = 0;
+    for (const auto& node : r.nodes()) readings += node.readings_size();
+    if (readings > static_cast<int64_t>(SiteMap::kMaxRadioMapReadings))
+      return Status::ResourceExhausted("map.radio_map: more than " + std::to_string(SiteMap::kMaxRadioMapReadings) +
+                                       " readings (" + std::to_string(readings) + ")");
+    RadioMapSpec rs;
+    rs.pitch = r.pitch();
+    rs.nodes.reserve(static_cast<size_t>(r.nodes_size()));
+    for (const auto& node : r.nodes()) {
+      RadioMapNode n{Vec2(node.x(), node.y()), {}};
+      n.readings.reserve(static_cast<size_t>(node.readings_size()));
+      for (const auto& x : node.readings()) n.readings.push_back({x.ap_id(), x.mean_dbm(), x.variance_db2(), x.count()});
+      rs.nodes.push_back(std::move(n));
+    }
+    s.radio_map = std::move(rs);
+  }
   return s;
 }
 
@@ -192,6 +210,7 @@ void SiteMapSpecToProto(const SiteMapSpec& spec, v1::SiteMap* out) {
   out->clear_access_points();
   out->clear_storage_areas();
   out->clear_zones();
+  out->clear_radio_map();
   for (const Tag& t : spec.tags) {
     auto* p = out->add_tags();
     p->set_id(t.id);
@@ -236,6 +255,22 @@ void SiteMapSpecToProto(const SiteMapSpec& spec, v1::SiteMap* out) {
       auto* q = p->add_polygon();
       q->set_x(v.x());
       q->set_y(v.y());
+    }
+  }
+  if (spec.radio_map) {
+    auto* r = out->mutable_radio_map();
+    r->set_pitch(spec.radio_map->pitch);
+    for (const RadioMapNode& n : spec.radio_map->nodes) {
+      auto* p = r->add_nodes();
+      p->set_x(n.pos.x());
+      p->set_y(n.pos.y());
+      for (const RadioMapReading& x : n.readings) {
+        auto* q = p->add_readings();
+        q->set_ap_id(x.ap_id);
+        q->set_mean_dbm(x.mean_dbm);
+        q->set_variance_db2(x.var_db2);
+        q->set_count(x.count);
+      }
     }
   }
 }
@@ -314,6 +349,7 @@ StatusOr<DeviceSpec> DeviceSpecFromProto(const v1::Device& d) {
   if (f.has_wifi_bias_fraction()) c.filter.wifi_bias_fraction = f.wifi_bias_fraction();
   if (f.has_wifi_bias_corr_m()) c.filter.wifi_bias_corr_m = f.wifi_bias_corr_m();
   if (f.has_wifi_bias_tau_s()) c.filter.wifi_bias_tau_s = f.wifi_bias_tau_s();
+  if (f.has_wifi_radio_map()) c.filter.wifi_use_radio_map = f.wifi_radio_map();
   return spec;
 }
 
@@ -357,6 +393,7 @@ void DeviceConfigToProto(const DeviceConfig& cfg, v1::DeviceKind kind, v1::Devic
   f->set_wifi_bias_fraction(cfg.filter.wifi_bias_fraction);
   f->set_wifi_bias_corr_m(cfg.filter.wifi_bias_corr_m);
   f->set_wifi_bias_tau_s(cfg.filter.wifi_bias_tau_s);
+  f->set_wifi_radio_map(cfg.filter.wifi_use_radio_map);
 }
 
 // --- filters ---
@@ -367,6 +404,7 @@ void FilterSpecToProto(const FilterSpec& spec, v1::FilterConfig* out) {
   if (spec.speed_constraint) out->set_speed_constraint(*spec.speed_constraint);
   if (spec.miss_reads) out->set_miss_reads(*spec.miss_reads);
   if (spec.wifi_gate_chi2) out->set_wifi_gate_chi2(*spec.wifi_gate_chi2);
+  if (spec.wifi_use_radio_map) out->set_wifi_radio_map(*spec.wifi_use_radio_map);
 }
 
 }  // namespace locd::convert

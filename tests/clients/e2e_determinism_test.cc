@@ -16,6 +16,7 @@
 
 #include "clients/client/convert.h"
 #include "clients/client/ingest_session.h"
+#include "core/calib/fingerprint.h"
 #include "core/filters/factory.h"
 #include "core/sim/evaluator.h"
 #include "core/sim/event_log.h"
@@ -49,6 +50,21 @@ std::string PrintCase(const ::testing::TestParamInfo<Case>& i) {
   for (char& c : s)
     if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
   return s;
+}
+
+// The case's scenario; for a filter on the radio map, its map gets the radio map of the case's
+// survey (as CalibrateRssi radio_map_pitch would build it), so that the daemon receives it in
+// the site map (and must keep it across a restart).
+StatusOr<sim::Scenario> LoadCase(const Case& c) {
+  LOCD_ASSIGN_OR_RETURN(sim::Scenario sc, sim::LoadScenarioFile(std::string(LOCD_SOURCE_DIR) + "/tests/scenarios/" + c.scenario));
+  if (c.filter.find("radio_map") == std::string::npos) return sc;
+  LOCD_ASSIGN_OR_RETURN(std::vector<sim::SurveyReading> survey, sim::SimulateSurvey(sc, c.seed));
+  std::vector<RssiSample> samples;
+  for (const sim::SurveyReading& r : survey) samples.push_back({r.pos, r.ap_id, r.rssi_dbm});
+  LOCD_ASSIGN_OR_RETURN(std::shared_ptr<const SiteMap> map, SiteMap::Create(sc.map));
+  LOCD_ASSIGN_OR_RETURN(RadioMap radio, RadioMap::FromSamples(*map, samples));
+  sc.map.radio_map = radio.ToSpec(*map, sc.survey.pitch_m);
+  return sc;
 }
 
 void ExpectPoseEq(const v1::Pose& p, const Estimate& e, const std::string& what) {
@@ -231,7 +247,7 @@ Connection* DeterminismTest::conn_ = nullptr;
 
 TEST_P(DeterminismTest, DaemonPosesEqualOfflineReplay) {
   const Case& c = GetParam();
-  auto sc_or = sim::LoadScenarioFile(std::string(LOCD_SOURCE_DIR) + "/tests/scenarios/" + c.scenario);
+  auto sc_or = LoadCase(c);
   ASSERT_TRUE(sc_or.ok()) << sc_or.status().ToString();
   sim::Scenario sc = *sc_or;
   // Record (what `locsim record --seed` writes), truncated to keep the test short.
@@ -314,7 +330,7 @@ TEST_P(DeterminismTest, DaemonPosesEqualOfflineReplay) {
 // nothing applied twice, and snapshots + log replay rebuilt the exact state.
 TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
   const Case& c = GetParam();
-  auto sc_or = sim::LoadScenarioFile(std::string(LOCD_SOURCE_DIR) + "/tests/scenarios/" + c.scenario);
+  auto sc_or = LoadCase(c);
   ASSERT_TRUE(sc_or.ok()) << sc_or.status().ToString();
   sim::Scenario sc = *sc_or;
   auto log_or = sim::Simulate(sc, c.seed);
@@ -459,7 +475,8 @@ INSTANTIATE_TEST_SUITE_P(Scenarios, DeterminismTest,
                          ::testing::Values(Case{"paper1_reader2.json", "cekf", 3, 60},
                                            Case{"paper1_reader2.json", "pf:200", 4, 30},
                                            Case{"paper2_warehouse.json", "ekf_wifi", 5, 120},
-                                           Case{"paper2_warehouse.json", "pf_wifi:200", 6, 60}),
+                                           Case{"paper2_warehouse.json", "pf_wifi:200", 6, 60},
+                                           Case{"wifi_room_static.json", "pf_wifi:200:radio_map", 7, 40}),
                          PrintCase);
 
 // Resending over a new stream (a reconnecting client) is not applied twice by the real daemon.

@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include <chrono>
+#include <cmath>
 #include <fstream>
 #include <thread>
 
@@ -111,6 +112,59 @@ TEST_F(LocctlManageTest, ApplyPruneDeletesWhatTheFileNoLongerDeclaresAndDryRunDe
   // Pruning again finds nothing to do.
   ASSERT_EQ(Locctl({"--json", "apply", smaller, "--prune"}, &out), 0) << out;
   EXPECT_EQ(out.find("deleted"), std::string::npos) << out;
+}
+
+// The radio map workflow of an operator: `locctl calibrate --radio-map-pitch --apply` builds
+// the site's radio map from a survey and stores it in the map; a device on the radio map runs;
+// re-applying the site's file (which has no radio map) keeps it; `radio_map: none` is refused
+// while the device uses it.
+TEST_F(LocctlManageTest, CalibrateStoresTheRadioMapAndApplyKeepsIt) {
+  const std::string head =
+      "tenants:\n  - id: radio\nsites:\n  - name: tenants/radio/sites/room\n    map:\n      access_points:\n"
+      "        - {id: ap1, x: 0, y: 0, a_dbm: -40, n: 3, r_db2: 4}\n"
+      "        - {id: ap2, x: 10, y: 0, a_dbm: -40, n: 3, r_db2: 4}\n"
+      "        - {id: ap3, x: 5, y: 10, a_dbm: -40, n: 3, r_db2: 4}\n";
+  const std::string devices = "    devices:\n      - {id: hh, kind: handheld, filter: 'pf_wifi:200:radio_map'}\n";
+  std::string out;
+  ASSERT_EQ(Locctl({"apply", WriteFile("radio_site.yaml", head)}, &out), 0) << out;
+  // Before the survey, the device cannot run on a radio map.
+  EXPECT_NE(Locctl({"apply", WriteFile("radio_dev0.yaml", head + devices)}, &out), 0) << out;
+  EXPECT_NE(out.find("the site map has no radio map"), std::string::npos) << out;
+
+  std::string samples;
+  const double aps[3][2] = {{0, 0}, {10, 0}, {5, 10}};
+  for (int b = 0; b <= 5; ++b)
+    for (int a = 0; a <= 5; ++a)
+      for (int i = 0; i < 3; ++i)
+        for (int k = 0; k < 3; ++k) {
+          const double x = 1 + 2.0 * a, y = 1 + 2.0 * b;
+          const double rssi = -40 - 30 * std::log10(std::hypot(x - aps[i][0], y - aps[i][1])) + (k - 1);
+          samples += nlohmann::json({{"x", x}, {"y", y}, {"ap_id", "ap" + std::to_string(i + 1)}, {"rssi_dbm", rssi}}).dump() + "\n";
+        }
+  const std::string survey = WriteFile("radio_survey.jsonl", samples);
+  EXPECT_EQ(Locctl({"calibrate", "tenants/radio/sites/room", survey, "--radio-map-pitch", "3"}, &out), 1) << out;
+  EXPECT_NE(out.find("is not on the 3 m grid"), std::string::npos) << out;
+  ASSERT_EQ(Locctl({"calibrate", "tenants/radio/sites/room", survey, "--radio-map-pitch", "2", "--apply"}, &out), 0) << out;
+  EXPECT_NE(out.find("radio map: 36 nodes, 108 readings on a 2 m grid"), std::string::npos) << out;
+  EXPECT_NE(out.find("stored in tenants/radio/sites/room/map, revision 3"), std::string::npos) << out;
+
+  ASSERT_EQ(Locctl({"apply", WriteFile("radio_dev.yaml", head + devices)}, &out), 0) << out;
+  EXPECT_NE(out.find("radio map kept (36 nodes)"), std::string::npos) << out;
+  ASSERT_EQ(Locctl({"--json", "get", "tenants/radio/sites/room/devices/hh", "--config"}, &out), 0) << out;
+  const auto dev = nlohmann::json::parse(out);
+  EXPECT_EQ(dev["filter"]["kind"], "pf_wifi") << out;
+  EXPECT_EQ(dev["filter"]["wifi_radio_map"], true) << out;
+  ASSERT_EQ(Locctl({"--json", "get", "tenants/radio/sites/room/map"}, &out), 0) << out;
+  const auto map = nlohmann::json::parse(out);
+  EXPECT_EQ(map["revision"], "4") << out;  // site 1, apply 2, calibrate 3, apply 4
+  EXPECT_EQ(map["radio_map"]["nodes"].size(), 36u);
+
+  const std::string none = head + "      radio_map: none\n" + devices;
+  EXPECT_NE(Locctl({"apply", WriteFile("radio_none.yaml", none)}, &out), 0) << out;
+  EXPECT_NE(out.find("FAILED_PRECONDITION"), std::string::npos) << out;
+  EXPECT_NE(out.find("no radio map"), std::string::npos) << out;
+  ASSERT_EQ(Locctl({"--json", "get", "tenants/radio/sites/room/map"}, &out), 0) << out;
+  EXPECT_EQ(nlohmann::json::parse(out)["radio_map"]["nodes"].size(), 36u);
 }
 
 TEST_F(LocctlManageTest, DeleteNeedsConfirmationForWhatCascadesAndChecksEveryNameFirst) {

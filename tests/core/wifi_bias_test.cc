@@ -2,6 +2,8 @@
 // WKNN, RadioMapModel), the shadowing fit and the static-device evaluation (issue 9 §3).
 #include <gtest/gtest.h>
 
+#include <functional>
+
 #include "tests/core/sim_test_util.h"
 
 #include <cmath>
@@ -247,7 +249,7 @@ TEST(RadioMapModel, InterpolatesTheNodesAndItsJacobianMatchesFiniteDifferences) 
   auto map = SquareMap();
   auto rm = RadioMap::FromSamples(*map, GridSamples(*map, 2.0, 9, 9));
   ASSERT_TRUE(rm.ok());
-  auto model = RadioMapModel::FromRadioMap(*map, *rm, 2.0);
+  auto model = RadioMapModel::Create(*map, rm->ToSpec(*map, 2.0));
   ASSERT_TRUE(model.ok()) << model.status().ToString();
   const Vec2 node(5, 7);  // 1 + 2a, 1 + 2b
   EXPECT_NEAR((*model)->h(2, node), RssiModel::h(map->access_point(2), node), 1e-9);
@@ -260,6 +262,87 @@ TEST(RadioMapModel, InterpolatesTheNodesAndItsJacobianMatchesFiniteDifferences) 
     EXPECT_NEAR(J.x(), dx, 1e-5);
     EXPECT_NEAR(J.y(), dy, 1e-5);
   }
+}
+
+// The radio map is part of the site map: SiteMap::Create builds its model (the same as building
+// it from the survey directly), the filters on the radio map take it from the map, and a map
+// without one is refused by name.
+TEST(RadioMapInTheSiteMap, TheMapBuildsTheModelAndTheFiltersUseIt) {
+  auto plain = SquareMap();
+  auto rm = RadioMap::FromSamples(*plain, GridSamples(*plain, 2.0, 9, 9));
+  ASSERT_TRUE(rm.ok());
+  SiteMapSpec spec = plain->spec();
+  spec.radio_map = rm->ToSpec(*plain, 2.0);
+  EXPECT_EQ(spec.radio_map->nodes.size(), 81u);
+  EXPECT_EQ(spec.radio_map->ReadingCount(), 81u * 4);
+  auto with = SiteMap::Create(spec);
+  ASSERT_TRUE(with.ok()) << with.status().ToString();
+  ASSERT_NE((*with)->radio_map(), nullptr);
+  EXPECT_EQ(plain->radio_map(), nullptr);
+  auto direct = RadioMapModel::Create(*plain, *spec.radio_map);
+  ASSERT_TRUE(direct.ok());
+  for (const Vec2 p : {Vec2(5.3, 7.9), Vec2(12.1, 3.3), Vec2(-1.0, 4.0)})
+    for (ApIndex i = 0; i < 4; ++i) EXPECT_EQ((*with)->radio_map()->h(i, p), (*direct)->h(i, p));
+  for (const char* kind : {"pf_wifi", "ekf_wifi_bias"}) {
+    SCOPED_TRACE(kind);
+    DeviceConfig cfg;
+    cfg.filter.kind = kind;
+    cfg.filter.particles = 100;
+    cfg.filter.wifi_use_radio_map = true;
+    auto none = MakeEstimator(cfg, plain);
+    ASSERT_FALSE(none.ok());
+    EXPECT_EQ(none.status().code(), StatusCode::kFailedPrecondition);
+    EXPECT_NE(none.status().message().find("the site map has no radio map"), std::string::npos) << none.status().message();
+    auto ok = MakeEstimator(cfg, *with);
+    EXPECT_TRUE(ok.ok()) << ok.status().ToString();
+  }
+}
+
+TEST(RadioMapInTheSiteMap, BadRadioMapsAreRefusedNamingTheNode) {
+  auto plain = SquareMap();
+  auto rm = RadioMap::FromSamples(*plain, GridSamples(*plain, 2.0, 3, 3));
+  ASSERT_TRUE(rm.ok());
+  const RadioMapSpec good = rm->ToSpec(*plain, 2.0);
+  struct Bad {
+    std::function<void(RadioMapSpec*)> edit;
+    StatusCode code;
+    std::string message;
+  };
+  const std::vector<Bad> bad = {
+      {[](RadioMapSpec* r) { r->pitch = 0; }, StatusCode::kInvalidArgument, "radio_map.pitch must be > 0"},
+      {[](RadioMapSpec* r) { r->pitch = 3; }, StatusCode::kInvalidArgument, "radio_map.nodes[1]: position (3, 1) is not on the 3 m grid"},
+      {[](RadioMapSpec* r) { r->nodes[4].readings[2].ap_id = "zz"; }, StatusCode::kInvalidArgument,
+       "radio_map.nodes[4].readings[2]: unknown access point 'zz'"},
+      {[](RadioMapSpec* r) { r->nodes[4].readings[2].ap_id = "a"; }, StatusCode::kInvalidArgument,
+       "radio_map.nodes[4].readings[2]: access point 'a' twice in the node"},
+      {[](RadioMapSpec* r) { r->nodes[5].pos = r->nodes[0].pos; }, StatusCode::kInvalidArgument,
+       "radio_map.nodes[5]: the same grid node as radio_map.nodes[0]"},
+      {[](RadioMapSpec* r) { r->nodes[2].readings[0].count = 0; }, StatusCode::kInvalidArgument,
+       "radio_map.nodes[2].readings[0]: count must be >= 1"},
+      {[](RadioMapSpec* r) { r->nodes[2].readings[1].var_db2 = -1; }, StatusCode::kInvalidArgument,
+       "radio_map.nodes[2].readings[1]: var_db2 must be in [0, 1e4]"},
+      {[](RadioMapSpec* r) { r->nodes[2].readings[1].mean_dbm = std::nan(""); }, StatusCode::kInvalidArgument,
+       "radio_map.nodes[2].readings[1]: mean_dbm must be finite"},
+      {[](RadioMapSpec* r) { r->nodes[3].pos.x() = std::numeric_limits<double>::infinity(); },
+       StatusCode::kInvalidArgument, "radio_map.nodes[3]: position must be finite"},
+      {[](RadioMapSpec* r) { r->nodes.resize(2); }, StatusCode::kFailedPrecondition, "at least 2 x 2 grid nodes"},
+      {[](RadioMapSpec* r) { r->nodes.clear(); }, StatusCode::kFailedPrecondition, "at least 2 x 2 grid nodes"},
+      {[](RadioMapSpec* r) { r->pitch = 1e-3; }, StatusCode::kResourceExhausted, "exceeds 4000000 values"},
+      {[](RadioMapSpec* r) { r->nodes[8].pos = Vec2(4e5, 4e5); }, StatusCode::kResourceExhausted, "exceeds"},
+  };
+  for (size_t k = 0; k < bad.size(); ++k) {
+    SCOPED_TRACE(k);
+    SiteMapSpec spec = plain->spec();
+    spec.radio_map = good;
+    bad[k].edit(&*spec.radio_map);
+    auto m = SiteMap::Create(spec);
+    ASSERT_FALSE(m.ok());
+    EXPECT_EQ(m.status().code(), bad[k].code) << m.status().ToString();
+    EXPECT_NE(m.status().message().find(bad[k].message), std::string::npos) << m.status().message();
+  }
+  SiteMapSpec spec = plain->spec();
+  spec.radio_map = good;
+  EXPECT_TRUE(SiteMap::Create(spec).ok());
 }
 
 // The variogram fit finds the correlated share and the correlation length of the simulated

@@ -301,6 +301,14 @@ SiteMapSpec FullMap() {
   b.constrained = ConstrainedVelocity::kVy;
   s.storage_areas = {a, b};
   s.zones = {{"dock-3", {Vec2(0, 0), Vec2(1, 0), Vec2(1, 1), Vec2(0, 1)}}, {"tri", {Vec2(5, 5), Vec2(6, 5), Vec2(5, 7)}}};
+  RadioMapSpec rm;
+  rm.pitch = 1.5;
+  for (int b = 0; b < 2; ++b)
+    for (int a = 0; a < 3; ++a)
+      rm.nodes.push_back({Vec2(-0.5 + 1.5 * a, 2 + 1.5 * b),
+                          {{"ap2", -61.0 - 0.1 * a - 1.0 / 3, 2.25 + b, 4 + a}, {ap.id, -70.5 + b, 0.0, 1}}});
+  rm.nodes[3].readings.pop_back();  // an AP not heard at a node
+  s.radio_map = rm;
   return s;
 }
 
@@ -347,6 +355,21 @@ void ExpectSameMap(const SiteMapSpec& a, const SiteMapSpec& b) {
     EXPECT_EQ(a.zones[i].id, b.zones[i].id);
     EXPECT_EQ(a.zones[i].polygon, b.zones[i].polygon);
   }
+  ASSERT_EQ(a.radio_map.has_value(), b.radio_map.has_value());
+  if (!a.radio_map) return;
+  EXPECT_TRUE(SameBits(a.radio_map->pitch, b.radio_map->pitch));
+  ASSERT_EQ(a.radio_map->nodes.size(), b.radio_map->nodes.size());
+  for (size_t i = 0; i < a.radio_map->nodes.size(); ++i) {
+    const RadioMapNode &x = a.radio_map->nodes[i], &y = b.radio_map->nodes[i];
+    EXPECT_EQ(x.pos, y.pos);
+    ASSERT_EQ(x.readings.size(), y.readings.size());
+    for (size_t k = 0; k < x.readings.size(); ++k) {
+      EXPECT_EQ(x.readings[k].ap_id, y.readings[k].ap_id);
+      EXPECT_TRUE(SameBits(x.readings[k].mean_dbm, y.readings[k].mean_dbm));
+      EXPECT_TRUE(SameBits(x.readings[k].var_db2, y.readings[k].var_db2));
+      EXPECT_EQ(x.readings[k].count, y.readings[k].count);
+    }
+  }
 }
 
 TEST(ConvertSiteMapTest, RoundTripsEveryField) {
@@ -356,6 +379,8 @@ TEST(ConvertSiteMapTest, RoundTripsEveryField) {
   EXPECT_EQ(m.tags_size(), 2);
   EXPECT_EQ(m.tag_grids(0).id_prefix(), "G");
   EXPECT_EQ(m.storage_areas(1).constrained(), v1::CONSTRAINED_AXIS_VY);
+  EXPECT_EQ(m.radio_map().nodes_size(), 6);
+  EXPECT_EQ(m.radio_map().nodes(3).readings_size(), 1);
   auto back = SiteMapFromProto(m);
   ASSERT_TRUE(back.ok()) << back.status().message();
   ExpectSameMap(*back, s);
@@ -369,8 +394,16 @@ TEST(ConvertSiteMapTest, RoundTripsEveryField) {
   auto empty = SiteMapFromProto(e);
   ASSERT_TRUE(empty.ok());
   ExpectSameMap(*empty, SiteMapSpec{});
-  // The map validates as a SiteMap after the round trip.
-  EXPECT_TRUE(SiteMap::Create(*back).ok()) << SiteMap::Create(*back).status().message();
+  // The map validates as a SiteMap after the round trip, with its radio map model.
+  auto built = SiteMap::Create(*back);
+  ASSERT_TRUE(built.ok()) << built.status().message();
+  EXPECT_NE((*built)->radio_map(), nullptr);
+  // Without a radio map the field stays unset (and the map has none).
+  SiteMapSpec no_rm = s;
+  no_rm.radio_map.reset();
+  SiteMapSpecToProto(no_rm, &m);
+  EXPECT_FALSE(m.has_radio_map());
+  EXPECT_FALSE(SiteMapFromProto(m)->radio_map.has_value());
 }
 
 TEST(ConvertSiteMapTest, ServerChecksAndDefaults) {
@@ -421,6 +454,7 @@ DeviceSpec FullDevice() {
   c.filter.wifi_bias_fraction = 0.69;
   c.filter.wifi_bias_corr_m = 5.3;
   c.filter.wifi_bias_tau_s = 120;
+  c.filter.wifi_use_radio_map = true;
   return d;
 }
 
@@ -451,6 +485,7 @@ void ExpectSameDevice(const DeviceSpec& a, const DeviceSpec& b) {
   EXPECT_TRUE(SameBits(x.filter.wifi_bias_fraction, y.filter.wifi_bias_fraction));
   EXPECT_TRUE(SameBits(x.filter.wifi_bias_corr_m, y.filter.wifi_bias_corr_m));
   EXPECT_TRUE(SameBits(x.filter.wifi_bias_tau_s, y.filter.wifi_bias_tau_s));
+  EXPECT_EQ(x.filter.wifi_use_radio_map, y.filter.wifi_use_radio_map);
 }
 
 TEST(ConvertDeviceTest, SpecRoundTripsEveryField) {
@@ -540,6 +575,14 @@ TEST(ConvertFilterTest, FilterSpecSetsOnlyTheGivenOptions) {
   ASSERT_TRUE(g.has_speed_constraint());
   EXPECT_FALSE(g.speed_constraint());
   EXPECT_FALSE(g.has_particles());
+  EXPECT_FALSE(g.has_wifi_radio_map());
+  // "radio_map" travels (an apply file's spec string reached the server without it before).
+  v1::FilterConfig r;
+  FilterSpecToProto(*ParseFilterSpec("pf_wifi:300:radio_map"), &r);
+  EXPECT_EQ(r.kind(), "pf_wifi");
+  EXPECT_EQ(r.particles(), 300);
+  ASSERT_TRUE(r.has_wifi_radio_map());
+  EXPECT_TRUE(r.wifi_radio_map());
 }
 
 }  // namespace

@@ -316,6 +316,143 @@ TEST_F(QueryTest, CalibrateRssiFromSamples) {
   EXPECT_EQ(resp.map().revision(), 2);
 }
 
+// The radio map through the Admin API: built from survey samples by CalibrateRssi, stored as
+// part of the site map (versioned with it), used by a device on the radio map, and kept: a
+// map replacement without it while the device uses it is refused.
+TEST_F(QueryTest, RadioMapFromSurveySamplesIsPartOfTheSiteMap) {
+  auto create = [&](const std::string& id) {
+    grpc::ClientContext c;
+    Auth(&c, acme_.admin);
+    v1::CreateDeviceRequest r;
+    r.set_parent(Site());
+    r.set_device_id(id);
+    r.mutable_device()->set_kind(v1::DEVICE_KIND_HANDHELD);
+    r.mutable_device()->mutable_filter()->set_kind("pf_wifi");
+    r.mutable_device()->mutable_filter()->set_particles(200);
+    r.mutable_device()->mutable_filter()->set_wifi_radio_map(true);
+    v1::Device d;
+    return admin_->CreateDevice(&c, r, &d);
+  };
+  auto get_map = [&] {
+    grpc::ClientContext c;
+    Auth(&c, acme_.read);
+    v1::GetSiteMapRequest g;
+    g.set_name(Site() + "/map");
+    v1::SiteMap m;
+    EXPECT_TRUE(admin_->GetSiteMap(&c, g, &m).ok());
+    return m;
+  };
+  grpc::Status st = create("rm-hh");
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_NE(st.error_message().find("the site map has no radio map"), std::string::npos) << st.error_message();
+
+  // A survey: 4 scans at every point of a 2 m grid over [1, 11]², the 3 APs of TestMap.
+  v1::CalibrateRssiRequest req;
+  req.set_site(Site());
+  const double aps[3][2] = {{0, 0}, {10, 0}, {5, 10}};
+  for (int b = 0; b <= 5; ++b)
+    for (int a = 0; a <= 5; ++a)
+      for (int i = 0; i < 3; ++i)
+        for (int k = 0; k < 4; ++k) {
+          auto* x = req.add_samples();
+          x->set_x(1 + 2.0 * a);
+          x->set_y(1 + 2.0 * b);
+          x->set_ap_id("ap" + std::to_string(i + 1));
+          const double d = std::hypot(1 + 2.0 * a - aps[i][0], 1 + 2.0 * b - aps[i][1]);
+          x->set_rssi_dbm(-40 - 30 * std::log10(d) + (k % 2 ? 1.0 : -1.0) + 0.1 * ((a + b) % 3));
+        }
+  auto calibrate = [&](double pitch, bool apply, v1::CalibrateRssiResponse* resp) {
+    grpc::ClientContext c;
+    Auth(&c, acme_.admin);
+    req.set_radio_map_pitch(pitch);
+    req.set_apply(apply);
+    return admin_->CalibrateRssi(&c, req, resp);
+  };
+  v1::CalibrateRssiResponse resp;
+  st = calibrate(-1, false, &resp);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("radio_map_pitch"), std::string::npos) << st.error_message();
+  st = calibrate(3, false, &resp);  // the survey is on a 2 m grid
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("radio_map.nodes[1]: position (3, 1) is not on the 3 m grid"), std::string::npos)
+      << st.error_message();
+  resp.Clear();
+  st = calibrate(2, false, &resp);  // validate only: the summary, nothing stored
+  ASSERT_TRUE(st.ok()) << st.error_message();
+  EXPECT_EQ(resp.radio_map().node_count(), 36);
+  EXPECT_EQ(resp.radio_map().reading_count(), 108);
+  EXPECT_EQ(get_map().revision(), 1);
+  EXPECT_FALSE(get_map().has_radio_map());
+  resp.Clear();
+  st = calibrate(2, true, &resp);
+  ASSERT_TRUE(st.ok()) << st.error_message();
+  EXPECT_EQ(resp.map().revision(), 2);
+  const v1::SiteMap stored = get_map();
+  EXPECT_EQ(stored.revision(), 2);
+  ASSERT_EQ(stored.radio_map().nodes_size(), 36);
+  EXPECT_EQ(stored.radio_map().pitch(), 2.0);
+  EXPECT_EQ(stored.radio_map().nodes(7).readings_size(), 3);
+  EXPECT_EQ(stored.radio_map().nodes(7).readings(0).count(), 4);
+  EXPECT_NE(stored.access_points(0).n(), 3.0);  // A, n, R calibrated in the same revision
+
+  // Now the device runs on it.
+  st = create("rm-hh");
+  ASSERT_TRUE(st.ok()) << st.error_message();
+  v1::EventBatch b;
+  b.set_site(Site());
+  for (int i = 1; i <= 30; ++i) {
+    v1::Event e;
+    e.set_device("rm-hh");
+    e.set_seq(static_cast<uint64_t>(i));
+    SetTime(0.1 * i, e.mutable_time());
+    if (i % 10 == 0) {
+      for (int k = 0; k < 3; ++k) {
+        auto* rd = e.mutable_wifi()->add_readings();
+        rd->set_ap_id("ap" + std::to_string(k + 1));
+        rd->set_rssi_dbm(-40 - 30 * std::log10(std::max(0.5, std::hypot(6.0 - aps[k][0], 4.0 - aps[k][1]))));
+      }
+    } else {
+      e.mutable_imu()->set_dvx(0.0);
+    }
+    *b.add_events() = e;
+  }
+  b.set_flush(true);
+  v1::IngestAck ack;
+  ASSERT_TRUE(Write(b, &ack).ok());
+  EXPECT_EQ(ack.rejected_count(), 0u) << (ack.rejected_size() ? ack.rejected(0).message() : "");
+  EXPECT_EQ(Stats(Dev("rm-hh")).events_applied(), 30u);
+  const v1::Pose p = GetPose(Dev("rm-hh"));
+  EXPECT_EQ(p.filter(), "pf_wifi");
+  EXPECT_EQ(p.status(), v1::TRACK_STATUS_TRACKING);
+  EXPECT_LT(std::hypot(p.x() - 6.0, p.y() - 4.0), 3.0) << p.x() << ", " << p.y();
+
+  // A replacement without the radio map is refused while the device uses it; the stored map stays.
+  {
+    grpc::ClientContext c;
+    Auth(&c, acme_.admin);
+    v1::ReplaceSiteMapRequest r;
+    *r.mutable_map() = TestMap(Site() + "/map");
+    v1::SiteMap m;
+    st = admin_->ReplaceSiteMap(&c, r, &m);
+    EXPECT_EQ(st.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+    EXPECT_NE(st.error_message().find("no radio map"), std::string::npos) << st.error_message();
+    EXPECT_EQ(get_map().revision(), 2);
+    EXPECT_EQ(get_map().radio_map().nodes_size(), 36);
+  }
+  // The map read back is a valid replacement (the radio map round-trips through the API).
+  {
+    grpc::ClientContext c;
+    Auth(&c, acme_.admin);
+    v1::ReplaceSiteMapRequest r;
+    *r.mutable_map() = stored;
+    v1::SiteMap m;
+    st = admin_->ReplaceSiteMap(&c, r, &m);
+    ASSERT_TRUE(st.ok()) << st.error_message();
+    EXPECT_EQ(m.revision(), 3);
+    EXPECT_EQ(m.radio_map().SerializeAsString(), stored.radio_map().SerializeAsString());
+  }
+}
+
 // grpc.health.v1.Health/Check and reflection through the generic stub (no generated client).
 std::string Bytes(const grpc::ByteBuffer& bb) {
   std::vector<grpc::Slice> slices;
