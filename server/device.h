@@ -90,6 +90,8 @@ struct DeviceStatsSnapshot {
   uint64_t rejected_by_filter = 0;
   uint32_t buffered = 0;
   uint64_t buffer_overflows = 0;
+  uint64_t wifi_readings_ignored = 0;  // of APs not in the map
+  uint64_t wifi_readings_gated = 0;    // the filter's outliers
   int64_t latest_event_ns = std::numeric_limits<int64_t>::min();
   int64_t watermark_ns = std::numeric_limits<int64_t>::min();
   uint64_t estimator_bytes = 0;

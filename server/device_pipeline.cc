@@ -94,6 +94,8 @@ void DevicePipeline::Offer(uint64_t seq, int64_t t_ns, const ResolvedEvent& ev, 
       break;
   }
   if (batch_revision != map_revision_) {
+    // The readings ignored against the batch's map are gone from the re-resolved event.
+    if (const auto* w = std::get_if<WifiScan>(&ev.payload)) wifi_ignored_ += w->ignored_readings;
     auto rr = ReResolve(ev, batch_map, *map_);
     if (!rr.ok()) {
       ++rejected_invalid_;
@@ -135,6 +137,7 @@ void DevicePipeline::OfferRaw(uint64_t seq, int64_t t_ns, const Event& ev, int64
 
 void DevicePipeline::Admit(uint64_t seq, int64_t t_ns, ResolvedEvent ev, DeviceBatchOutcome* out) {
   ++out->accepted;
+  if (const auto* w = std::get_if<WifiScan>(&ev.payload)) wifi_ignored_ += w->ignored_readings;
   Buffered b{seq, t_ns, std::move(ev)};
   // Insert keeping (t, seq) order; appending is the common case.
   auto pos = buffer_.end();
@@ -179,6 +182,7 @@ void DevicePipeline::ApplyOne(Buffered&& b, DeviceBatchOutcome* out) {
     return;
   }
   Status st;
+  const uint64_t gated_before = est_->gated_readings();
   if (options_.filter_timing != nullptr && events_applied_ % FilterTiming::kSampleEvery == 0) {
     const auto t0 = std::chrono::steady_clock::now();
     st = est_->Apply(b.ev);
@@ -187,6 +191,10 @@ void DevicePipeline::ApplyOne(Buffered&& b, DeviceBatchOutcome* out) {
   } else {
     st = est_->Apply(b.ev);
   }
+  // The estimator's count restarts with it (a rebuild, a reset, ekf_wifi after a restart: its
+  // snapshot does not hold it); the pipeline's counter, in the device snapshot, keeps the total.
+  const uint64_t gated_after = est_->gated_readings();
+  wifi_gated_ += gated_after >= gated_before ? gated_after - gated_before : gated_after;
   if (st.code() == StatusCode::kResourceExhausted) Quarantine(EventName(b.seq) + ": " + st.message());
   if (!st.ok()) {
     ++rejected_by_filter_;
@@ -371,6 +379,8 @@ DeviceStatsSnapshot DevicePipeline::MakeStats() const {
   s.buffer_overflows = buffer_overflows_;
   s.rejected_invalid = rejected_invalid_;
   s.rejected_by_filter = rejected_by_filter_;
+  s.wifi_readings_ignored = wifi_ignored_;
+  s.wifi_readings_gated = wifi_gated_;
   s.buffered = static_cast<uint32_t>(buffer_.size());
   s.latest_event_ns = order_.state().latest_ns;
   s.watermark_ns = order_.state().watermark_ns;
@@ -445,6 +455,8 @@ void DevicePipeline::Save(store::v1::DeviceSnapshot* s) const {
   if (quarantine_) s->set_quarantine(*quarantine_);
   s->set_rejected_invalid(rejected_invalid_);
   s->set_rejected_by_filter(rejected_by_filter_);
+  s->set_wifi_readings_ignored(wifi_ignored_);
+  s->set_wifi_readings_gated(wifi_gated_);
   s->set_history_begin(history_begin_);
   s->set_history_end(history_end_);
   s->set_last_update_ns(last_update_ns_);
@@ -490,6 +502,8 @@ Status DevicePipeline::Load(const store::v1::DeviceSnapshot& s) {
   if (s.has_quarantine()) quarantine_ = std::make_shared<const std::string>(s.quarantine());
   rejected_invalid_ = s.rejected_invalid();
   rejected_by_filter_ = s.rejected_by_filter();
+  wifi_ignored_ = s.wifi_readings_ignored();
+  wifi_gated_ = s.wifi_readings_gated();
   history_end_ = s.history_end();
   history_begin_ = s.history_begin();
   last_update_ns_ = s.last_update_ns();

@@ -218,6 +218,8 @@ class DevicePipeline {
   std::shared_ptr<const std::string> quarantine_;
   uint64_t rejected_invalid_ = 0;
   uint64_t rejected_by_filter_ = 0;
+  uint64_t wifi_ignored_ = 0;  // readings of APs not in the map, of the events admitted
+  uint64_t wifi_gated_ = 0;    // the advance of the estimator's gated_readings() over Apply
 };
 
 // Re-resolves an event resolved against `from` so that it refers to `to` (by id).

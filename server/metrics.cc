@@ -74,6 +74,7 @@ void AddHistogram(MetricFamily* f, std::vector<ClientMetric::Label> labels, cons
 // "tenant/status/filter" gauges and per-tenant sums over the catalog.
 struct TenantTotals {
   uint64_t applied = 0, duplicates = 0, late = 0, invalid = 0, by_filter = 0, buffer_overflows = 0;
+  uint64_t wifi_ignored = 0, wifi_gated = 0;
   uint64_t history_entries = 0;
   int64_t sites = 0, quarantined = 0;
   std::map<std::pair<std::string, std::string>, int64_t> devices;  // (status, filter) -> count
@@ -162,6 +163,8 @@ std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* 
         tt.invalid += st.rejected_invalid;
         tt.by_filter += st.rejected_by_filter;
         tt.buffer_overflows += st.buffer_overflows;
+        tt.wifi_ignored += st.wifi_readings_ignored;
+        tt.wifi_gated += st.wifi_readings_gated;
         tt.history_entries += d->history_size();
         const auto latest = d->latest();
         std::string filter = latest->filter.empty() ? d->spec().config.filter.kind : latest->filter;
@@ -215,6 +218,12 @@ std::vector<MetricFamily> Metrics::Collect(const Catalog& catalog, const Store* 
   per_tenant_counter("locd_reorder_buffer_overflows_total",
                      "Events applied early because a device's reorder buffer was full",
                      [](const std::string&, const TenantTotals& tt) { return tt.buffer_overflows; });
+  per_tenant_counter("locd_wifi_readings_ignored_total",
+                     "Wi-Fi readings of access points not in the site map (foreign networks), ignored",
+                     [](const std::string&, const TenantTotals& tt) { return tt.wifi_ignored; });
+  per_tenant_counter("locd_wifi_readings_gated_total",
+                     "Wi-Fi readings the filters treated as outliers (chi-square gate, pf_wifi's outlier model)",
+                     [](const std::string&, const TenantTotals& tt) { return tt.wifi_gated; });
 
   {
     MetricFamily f = Family("locd_rpcs_total", "Finished RPCs by tenant (x-tenant of a known tenant, else empty), "

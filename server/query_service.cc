@@ -177,6 +177,8 @@ Status GetDeviceStats(const ServiceEnv& env, const Caller& caller, const v1::Get
   resp->set_buffer_overflows(s.buffer_overflows);
   resp->set_rejected_invalid(s.rejected_invalid);
   resp->set_rejected_by_filter(s.rejected_by_filter);
+  resp->set_wifi_readings_ignored(s.wifi_readings_ignored);
+  resp->set_wifi_readings_gated(s.wifi_readings_gated);
   resp->set_buffered(s.buffered);
   if (s.latest_event_ns != std::numeric_limits<int64_t>::min())
     convert::SetTimestampNanos(s.latest_event_ns, resp->mutable_latest_event_time());

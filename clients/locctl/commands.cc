@@ -146,6 +146,9 @@ int RunGet(const GlobalFlags& g, const GetFlags& f) {
                 << "rejected_late:      " << s.rejected_late() << "\n"
                 << "rejected_invalid:   " << s.rejected_invalid() << "\n"
                 << "rejected_by_filter: " << s.rejected_by_filter() << "\n"
+                << "buffer_overflows:   " << s.buffer_overflows() << "\n"
+                << "wifi_ignored:       " << s.wifi_readings_ignored() << " (readings of APs not in the map)\n"
+                << "wifi_gated:         " << s.wifi_readings_gated() << " (readings the filter took as outliers)\n"
                 << "buffered:           " << s.buffered() << "\n"
                 << "history_size:       " << s.history_size() << "\n"
                 << "estimator_bytes:    " << s.estimator_bytes() << "\n";

@@ -8,7 +8,10 @@
 #include <filesystem>
 #include <fstream>
 #include <future>
+#include <tuple>
 
+#include "core/models/radio_map_model.h"
+#include "locd/v1/ingest.grpc.pb.h"
 #include "server/auth.h"
 #include "server/catalog.h"
 #include "server/server.h"
@@ -77,6 +80,93 @@ TEST(Durability, CatalogKeysAndPosesSurviveARestart) {
   const auto latest = (*dev)->latest();
   EXPECT_EQ(latest->est.status, TrackStatus::kTracking);
   EXPECT_EQ(latest->est.pose, pose_before);  // bit for bit
+  s.Shutdown();
+  fs::remove_all(dir);
+}
+
+// A site's radio map is stored with its map and a device's Wi-Fi counters (readings of
+// foreign APs, outliers) with its state: both come back after a restart.
+TEST(Durability, RadioMapAndWifiCountersSurviveARestart) {
+  const std::string dir = TempDir("radio");
+  SiteMapSpec map;
+  for (auto [id, x, y] : {std::tuple{"ap1", 0.0, 0.0}, {"ap2", 10.0, 0.0}, {"ap3", 5.0, 10.0}})
+    map.access_points.push_back({id, Vec2(x, y), -40, 3.0, 4.0});
+  RadioMapSpec rm;
+  rm.pitch = 5;
+  for (int b = 0; b < 3; ++b)
+    for (int a = 0; a < 3; ++a) {
+      RadioMapNode n{Vec2(5.0 * a, 5.0 * b), {}};
+      for (const AccessPoint& ap : map.access_points)
+        n.readings.push_back({ap.id, -40 - 30 * std::log10(std::max(1.0, (n.pos - ap.pos).norm())), 1.5, 4});
+      rm.nodes.push_back(std::move(n));
+    }
+  map.radio_map = rm;
+  auto stats = [](server::LocdServer& s) {
+    auto dev = s.catalog().FindDevice("acme", "dc", "hh");
+    EXPECT_TRUE(dev.ok());
+    return dev.ok() ? (*dev)->stats() : server::DeviceStatsSnapshot{};
+  };
+  server::DeviceStatsSnapshot before;
+  {
+    server::LocdServer s(Options(dir));
+    ASSERT_TRUE(s.Start().ok());
+    ASSERT_TRUE(s.catalog().CreateTenant("acme", "Acme").ok());
+    ASSERT_TRUE(s.catalog().CreateSite("acme", "dc", "DC", &map).ok());
+    DeviceSpec spec;
+    spec.kind = DeviceKind::kHandheld;
+    spec.config.filter.kind = "ekf_wifi_bias";
+    spec.config.filter.wifi_use_radio_map = true;
+    ASSERT_TRUE(s.catalog().CreateDevice("acme", "dc", "hh", spec).ok());
+    auto ch = grpc::CreateChannel(s.loopback_address(), grpc::InsecureChannelCredentials());
+    auto ingest = v1::Ingest::NewStub(ch);
+    v1::EventBatch b;
+    b.set_site("tenants/acme/sites/dc");
+    b.set_flush(true);
+    for (int i = 1; i <= 40; ++i) {
+      v1::Event e;
+      e.set_device("hh");
+      e.set_seq(static_cast<uint64_t>(i));
+      testing::SetTime(0.1 * i, e.mutable_time());
+      if (i % 10 == 0) {
+        for (const AccessPoint& ap : map.access_points) {
+          auto* r = e.mutable_wifi()->add_readings();
+          r->set_ap_id(ap.id);
+          r->set_rssi_dbm(-40 - 30 * std::log10((Vec2(4, 6) - ap.pos).norm()) - (i == 40 && ap.id == "ap2" ? 45 : 0));
+        }
+        auto* foreign = e.mutable_wifi()->add_readings();  // a neighbour's network
+        foreign->set_ap_id("de:ad:be:ef:00:0" + std::to_string(i / 10));
+        foreign->set_rssi_dbm(-80);
+      } else {
+        e.mutable_imu()->set_dvx(0.0);
+      }
+      *b.add_events() = e;
+    }
+    grpc::ClientContext c;
+    c.AddMetadata("authorization", std::string("Bearer ") + testing::kGlobalKey);
+    c.AddMetadata("x-tenant", "acme");
+    v1::IngestAck ack;
+    grpc::Status st = ingest->WriteEvents(&c, b, &ack);
+    ASSERT_TRUE(st.ok()) << st.error_message();
+    ASSERT_EQ(ack.rejected_count(), 0u) << (ack.rejected_size() ? ack.rejected(0).message() : "");
+    before = stats(s);
+    EXPECT_EQ(before.events_applied, 40u);
+    EXPECT_EQ(before.wifi_readings_ignored, 4u);  // one foreign AP per scan
+    EXPECT_GE(before.wifi_readings_gated, 1u);     // the 45 dB spike of the last scan
+    s.Shutdown();
+  }
+  server::LocdServer s(Options(dir));
+  ASSERT_TRUE(s.Start().ok());
+  auto site = s.catalog().FindSite("acme", "dc");
+  ASSERT_TRUE(site.ok());
+  const auto& m = (*site)->map().map;
+  ASSERT_TRUE(m->spec().radio_map.has_value());
+  ASSERT_NE(m->radio_map(), nullptr);
+  EXPECT_EQ(m->spec().radio_map->nodes.size(), 9u);
+  EXPECT_EQ(m->radio_map()->h(1, Vec2(2.5, 7.5)), RadioMapModel::Create(*m, rm).value()->h(1, Vec2(2.5, 7.5)));
+  const server::DeviceStatsSnapshot after = stats(s);
+  EXPECT_EQ(after.events_applied, before.events_applied);
+  EXPECT_EQ(after.wifi_readings_ignored, before.wifi_readings_ignored);
+  EXPECT_EQ(after.wifi_readings_gated, before.wifi_readings_gated);
   s.Shutdown();
   fs::remove_all(dir);
 }

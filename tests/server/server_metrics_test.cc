@@ -124,6 +124,10 @@ TEST_F(MetricsE2eTest, CountersMoveWithIngestAndLabelsStayBounded) {
   EXPECT_GT(Get(first, "locd_filter_update_seconds_count{filter=\"cekf\"}"), 0);
   EXPECT_EQ(Get(first, "locd_filter_update_seconds_count{filter=\"pf\"}"), 0);
   EXPECT_EQ(Get(first, "locd_ingest_apply_seconds_bucket{le=\"+Inf\"}"), Get(first, "locd_ingest_apply_seconds_count"));
+  // Exported per tenant (vehicles only here: no Wi-Fi readings; the counting is tested in
+  // server_durability_test's RadioMapAndWifiCountersSurviveARestart).
+  EXPECT_EQ(Get(first, "locd_wifi_readings_ignored_total{tenant=\"acme\"}"), 0);
+  EXPECT_EQ(Get(first, "locd_wifi_readings_gated_total{tenant=\"acme\"}"), 0);
 
   // The same devices again from seq 1: the daemon drops what it has as duplicates.
   Simulate({"--no-provision"});

@@ -251,7 +251,8 @@ class Client:
             events_applied=r.events_applied, duplicates_dropped=r.duplicates_dropped,
             rejected_late=r.rejected_late, rejected_invalid=r.rejected_invalid,
             rejected_by_filter=r.rejected_by_filter, buffered=r.buffered,
-            history_size=r.history_size)
+            history_size=r.history_size, wifi_readings_ignored=r.wifi_readings_ignored,
+            wifi_readings_gated=r.wifi_readings_gated)
 
     # -- streams ----------------------------------------------------------------------------
     def watch(self, site: str, devices: Optional[Iterable[str]] = None,

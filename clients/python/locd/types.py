@@ -158,3 +158,5 @@ class DeviceStats:
     rejected_by_filter: int
     buffered: int
     history_size: int
+    wifi_readings_ignored: int = 0  # readings of access points not in the site map
+    wifi_readings_gated: int = 0    # readings the filter took as outliers
