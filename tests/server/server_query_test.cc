@@ -376,6 +376,9 @@ TEST_F(QueryTest, RadioMapFromSurveySamplesIsPartOfTheSiteMap) {
   EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_NE(st.error_message().find("radio_map.nodes[1]: position (3, 1) is not on the 3 m grid"), std::string::npos)
       << st.error_message();
+  st = calibrate(1e-4, false, &resp);  // 100,001² grid nodes: refused before anything is allocated
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_NE(st.error_message().find("exceeds 4000000 values"), std::string::npos) << st.error_message();
   resp.Clear();
   st = calibrate(2, false, &resp);  // validate only: the summary, nothing stored
   ASSERT_TRUE(st.ok()) << st.error_message();
