@@ -196,6 +196,12 @@ int RunGet(const GlobalFlags& g, const GetFlags& f) {
               << " removed), " << map.access_points_size() << " access points, " << map.storage_areas_size()
               << " storage areas, " << map.zones_size() << " zones\n";
     for (const auto& z : map.zones()) std::cout << "  zone " << z.id() << " (" << z.polygon_size() << " vertices)\n";
+    if (map.has_radio_map()) {
+      int64_t readings = 0;
+      for (const auto& n : map.radio_map().nodes()) readings += n.readings_size();
+      std::cout << "  radio map: " << map.radio_map().nodes_size() << " nodes, " << readings << " readings, "
+                << map.radio_map().pitch() << " m grid\n";
+    }
   } else {
     std::cout << out->DebugString();
   }

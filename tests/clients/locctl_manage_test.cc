@@ -158,6 +158,8 @@ TEST_F(LocctlManageTest, CalibrateStoresTheRadioMapAndApplyKeepsIt) {
   const auto map = nlohmann::json::parse(out);
   EXPECT_EQ(map["revision"], "4") << out;  // site 1, apply 2, calibrate 3, apply 4
   EXPECT_EQ(map["radio_map"]["nodes"].size(), 36u);
+  ASSERT_EQ(Locctl({"get", "tenants/radio/sites/room/map"}, &out), 0) << out;
+  EXPECT_NE(out.find("radio map: 36 nodes, 108 readings, 2 m grid"), std::string::npos) << out;
 
   const std::string none = head + "      radio_map: none\n" + devices;
   EXPECT_NE(Locctl({"apply", WriteFile("radio_none.yaml", none)}, &out), 0) << out;
