@@ -54,8 +54,9 @@ class Estimator {
   // Snapshot record header: magic "LCDS" (little-endian u32) and format version.
   static constexpr uint32_t kStateMagic = 0x5344434c;
   // 2: innovation monitor, rolling fixes, cekf_ht passes (issue 9); 3: the odometry covariance of
-  // cekf_ht's passes. LoadState reads versions kOldestStateVersion..kStateVersion.
-  static constexpr uint32_t kStateVersion = 3;
+  // cekf_ht's passes; 4: pf_wifi's per-particle motion modes. LoadState reads versions
+  // kOldestStateVersion..kStateVersion.
+  static constexpr uint32_t kStateVersion = 4;
   static constexpr uint32_t kOldestStateVersion = 2;
 
   virtual ~Estimator() = default;

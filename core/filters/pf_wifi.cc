@@ -81,6 +81,7 @@ std::unique_ptr<Estimator> PfWifi::Clone() const { return std::unique_ptr<Estima
 
 size_t PfWifi::MemoryBytes() const {
   return sizeof(*this) + sizeof(double) * (x_.size() + logw_.size() + b_.size() + P_.size() + window_t_.capacity()) +
+         modes_.capacity() +
          sizeof(WifiReading) * window_.capacity() + reason_.capacity();
 }
 
@@ -92,6 +93,7 @@ void PfWifi::DoReset() {
   logw_.resize(0);
   b_.resize(kSlots, 0);
   P_.resize(kSlots, 0);
+  modes_.clear();
   slots_.fill(Slot{});
   lost_scans_ = 0;
   t_motion_ = -std::numeric_limits<double>::infinity();
@@ -102,6 +104,15 @@ void PfWifi::DoReset() {
 }
 
 void PfWifi::Start(double t, std::string reason) {
+  // The modes from their stationary distribution (M1); a standing particle is at rest.
+  const double pi_stand = 0.5;
+  modes_.assign(n_, kWalking);
+  for (int k = 0; k < n_; ++k)
+    if (rng_.Uniform() < pi_stand) {
+      modes_[k] = kStanding;
+      x_(2, k) = 0;
+      x_(3, k) = 0;
+    }
   b_.setZero(kSlots, n_);
   P_.setOnes(kSlots, n_);
   slots_.fill(Slot{});
@@ -121,6 +132,7 @@ void PfWifi::Lost(std::string why) {
   logw_.resize(0);
   b_.resize(kSlots, 0);
   P_.resize(kSlots, 0);
+  modes_.clear();
   lost_scans_ = 0;
 }
 
@@ -150,7 +162,36 @@ Status PfWifi::Predict(double t, double dt, const ImuIncrement& u) {
   const WifiShadowingModel model = Model();
   std::array<double, kSlots> var{};
   for (int j = 0; j < kSlots; ++j) var[j] = slots_[j].ap == kNoAp ? 1.0 : model.BiasVar(slots_[j].ap);
+  // (M2): the probability α that this step accelerates, from the velocity increment (u is in
+  // the device frame, so α is the same for all particles): accelerations begin with probability
+  // β = 1 - exp(-λ_a Ts) per step; at rest or coasting the increment is the accelerometer's noise.
+  double l0 = 0, la = 0;
+  const double aw = kWalkAccel * Ts * kWalkAccel * Ts;
+  for (int i = 0; i < 2; ++i) {
+    const double ui = i == 0 ? u.dvx : u.dvy, pi = std::max(noise_.P_diag(i), 1e-12);
+    l0 += -0.5 * ui * ui / pi - 0.5 * std::log(pi);
+    la += -0.5 * ui * ui / (pi + aw) - 0.5 * std::log(pi + aw);
+  }
+  const double beta = -std::expm1(-kAccelRate * Ts);
+  const double alpha = 1.0 / (1.0 + std::exp(l0 + std::log1p(-beta) - la - std::log(beta)));
+  const double stop = -std::expm1(-kStopRate * Ts);
+  const double inv_vs2 = 1.0 / (kStopSpeed * kStopSpeed);
   for (int k = 0; k < n_; ++k) {
+    // (M1): an accelerating step is a walking one; otherwise a standing particle stays, a
+    // walker stops with the hazard λ_s exp(-|V|² / (2 v_s²)). The increment's likelihood is the
+    // same under both modes (the mixture of (M2)), so the modes leave the weights alone.
+    bool standing = false;
+    if (!(rng_.Uniform() < alpha)) {
+      standing = modes_[k] == kStanding ||
+                 rng_.Uniform() < stop * std::exp(-0.5 * inv_vs2 * (x_(2, k) * x_(2, k) + x_(3, k) * x_(3, k)));
+    }
+    modes_[k] = standing ? kStanding : kWalking;
+    if (standing) {  // (M3): at rest, turning with the gyro
+      x_(2, k) = 0;
+      x_(3, k) = 0;
+      x_(4, k) = WrapAngle(x_(4, k) + u.dtheta + sp(2) * rng_.Normal() + sq(4) * rng_.Normal());
+      continue;  // no displacement: ρ = exp(-dt/τ) = 1 (the filter's τ is ∞ unless configured)
+    }
     ImuIncrement uk = u;
     uk.dvx += sp(0) * rng_.Normal();
     uk.dvy += sp(1) * rng_.Normal();
@@ -166,14 +207,25 @@ Status PfWifi::Predict(double t, double dt, const ImuIncrement& u) {
       b_(j, k) *= rho;
       P_(j, k) = rho * rho * P_(j, k) + var[j] * (1.0 - rho * rho);
     }
-    if (speed_constraint_) {  // (P3)
-      const Vec2 r = xk.head<2>();
+    if (speed_constraint_) {  // (P3); a standing particle has V_c = 0
+      const Vec2 rk = xk.head<2>();
       for (const StorageArea& a : map_->storage_areas())
-        if (a.Contains(r)) {
+        if (a.Contains(rk)) {
           const double vc = a.constrained == ConstrainedVelocity::kVx ? xk(2) : xk(3);
           logw_(k) -= 0.5 * vc * vc / (a.sigma * a.sigma);
           break;
         }
+    }
+  }
+  if (tau_s_ < std::numeric_limits<double>::infinity()) {  // (P2) for the standing particles: time only
+    const double rho = WifiShadowingModel::Correlation(0.0, Ts, corr_m_, tau_s_);
+    for (int k = 0; k < n_; ++k) {
+      if (modes_[k] != kStanding) continue;
+      for (int j = 0; j < kSlots; ++j) {
+        if (slots_[j].ap == kNoAp) continue;
+        b_(j, k) *= rho;
+        P_(j, k) = rho * rho * P_(j, k) + var[j] * (1.0 - rho * rho);
+      }
     }
   }
   t_motion_ = t;
@@ -182,6 +234,17 @@ Status PfWifi::Predict(double t, double dt, const ImuIncrement& u) {
     return Status::Ok();
   }
   return Commit("imu");
+}
+
+double PfWifi::standing_probability() const {
+  if (status_ != TrackStatus::kTracking || modes_.empty()) return 0;
+  double s = 0, all = 0;
+  for (int k = 0; k < n_; ++k) {
+    const double w = std::exp(logw_(k));
+    all += w;
+    if (modes_[k] == kStanding) s += w;
+  }
+  return all > 0 ? s / all : 0;
 }
 
 // ---------------------------------------------------------------------------------------
@@ -256,12 +319,17 @@ double PfWifi::ElsewhereRatio(const WifiScan& z) const {
   return 2.0 * (best - here);
 }
 
-bool PfWifi::NormalizeAndResample() {
+bool PfWifi::Normalize() {
   const double m = logw_.maxCoeff();
   if (!std::isfinite(m)) return false;
   const double lse = m + std::log((logw_.array() - m).exp().sum());
   if (!std::isfinite(lse)) return false;
   logw_.array() -= lse;
+  return true;
+}
+
+bool PfWifi::NormalizeAndResample() {
+  if (!Normalize()) return false;
   const Eigen::ArrayXd w = logw_.array().exp();
   const double ess = 1.0 / w.square().sum();
   if (ess >= kResampleEss * n_) return true;
@@ -277,6 +345,7 @@ bool PfWifi::NormalizeAndResample() {
   // Systematic resampling.
   Particles nx(5, n_);
   Biases nb(kSlots, n_), nP(kSlots, n_);
+  std::vector<uint8_t> nm(n_);
   const double step = 1.0 / n_;
   double u = rng_.Uniform() * step, c = w(0);
   int i = 0;
@@ -285,12 +354,14 @@ bool PfWifi::NormalizeAndResample() {
     nx.col(k) = x_.col(i);
     nb.col(k) = b_.col(i);
     nP.col(k) = P_.col(i);
+    nm[k] = modes_[i];
   }
   const double h = std::pow(4.0 / (3.0 * n_), 1.0 / 5.0) * std::sqrt(th_var);  // (P6), d = 1
   for (int k = 0; k < n_; ++k) nx(4, k) = WrapAngle(nx(4, k) + h * rng_.Normal());
   x_ = std::move(nx);
   b_ = std::move(nb);
   P_ = std::move(nP);
+  modes_ = std::move(nm);
   logw_.setConstant(n_, -std::log(static_cast<double>(n_)));
   return true;
 }
@@ -526,7 +597,8 @@ Estimate PfWifi::estimate() const {
 // (0xffffffff: empty), last_t f64}, lost_scans (u32), t_motion, outliers (i64); while
 // the reported estimate (pose 3, cov 9, has_velocity, velocity 2, velocity cov 4), the
 // initialization window (u32 count <= APs, then {ap u32, rssi f64, t f64}); while
-// tracking: x (5 n f64, column-major), log w (n), b (kSlots n), P (kSlots n).
+// tracking: x (5 n f64, column-major), log w (n), b (kSlots n), P (kSlots n), from version 4
+// the modes (n u8: 0 walking, 1 standing; a version 3 record loads as all walking).
 
 void PfWifi::DoSaveState(ByteWriter& w) const {
   w.U32(static_cast<uint32_t>(n_));
@@ -556,6 +628,7 @@ void PfWifi::DoSaveState(ByteWriter& w) const {
   w.F64Array(logw_.data(), static_cast<size_t>(logw_.size()));
   w.F64Array(b_.data(), static_cast<size_t>(b_.size()));
   w.F64Array(P_.data(), static_cast<size_t>(P_.size()));
+  for (uint8_t m : modes_) w.U8(m);
 }
 
 Status PfWifi::DoLoadState(ByteReader& r) {
@@ -602,6 +675,7 @@ Status PfWifi::DoLoadState(ByteReader& r) {
     logw_.resize(0);
     b_.resize(kSlots, 0);
     P_.resize(kSlots, 0);
+    modes_.clear();
     return Status::Ok();
   }
   x_.resize(5, n_);
@@ -616,6 +690,18 @@ Status PfWifi::DoLoadState(ByteReader& r) {
   if (!(logw_.array() <= 1e-9).all() || !logw_.allFinite())
     return Status::InvalidArgument("particle weights: not finite log weights <= 0");
   if (!(P_.array() > 0).all()) return Status::InvalidArgument("bias variances: not positive");
+  modes_.assign(n_, kWalking);  // version 3 had no modes: paper 2's walking model throughout
+  if (loading_version() >= 4) {
+    for (int k = 0; k < n_ && r.ok(); ++k) {
+      r.U8(&modes_[k]);
+      if (r.ok() && modes_[k] != kWalking && modes_[k] != kStanding)
+        r.Fail("particle mode: not 0 (walking) or 1 (standing)");
+    }
+    if (!r.ok()) return r.status();
+    for (int k = 0; k < n_; ++k)
+      if (modes_[k] == kStanding && (x_(2, k) != 0 || x_(3, k) != 0))
+        return Status::InvalidArgument("particles: a standing particle with a velocity");
+  }
   return Status::Ok();
 }
 

@@ -1,19 +1,43 @@
 // PfWifi (kind "pf_wifi"): a Rao-Blackwellized particle filter for a Wi-Fi RSSI + IMU handheld
 // with spatially correlated shadowing (issue 9 §3). Not in paper 2: it keeps paper 2's motion
-// model (eqs. 1-3) and soft speed constraint (eqs. 14-18 as a likelihood), and the shadowing
-// model of ekf_wifi_bias ((B1)-(B3), core/models/wifi_shadowing_model.h), but it represents the
-// position by particles, so that a measurement model that is not smooth — the fingerprint radio
-// map (R1), rough at the scale of its pitch — is used as it is instead of linearized, and the
-// posterior may be multimodal (a scan that fits two places). Equations and figures:
-// docs/accuracy.md "pf_wifi".
+// model (eqs. 1-3) as its walking mode, beside a standing mode ((M1)-(M3)), its soft speed
+// constraint (eqs. 14-18 as a likelihood), and the shadowing model of ekf_wifi_bias ((B1)-(B3),
+// core/models/wifi_shadowing_model.h), but it represents the position by particles, so that a
+// measurement model that is not smooth — the fingerprint radio map (R1), rough at the scale of
+// its pitch — is used as it is instead of linearized, and the posterior may be multimodal (a
+// scan that fits two places). Equations and figures: docs/accuracy.md "pf_wifi".
 //
-// Particle k: x_k = [r_x, r_y, V_x, V_y, θ] (ImuModel), log weight, and per bias slot j the
-// Gaussian posterior N(b_kj, P_kj) of the shadowing of the slot's AP given that particle's path
-// (the bias is linear-Gaussian given the path, so it is marginalized exactly, Rao-Blackwell):
+// Particle k: x_k = [r_x, r_y, V_x, V_y, θ] (ImuModel), a motion mode m_k ∈ {walking,
+// standing}, log weight, and per bias slot j the Gaussian posterior N(b_kj, P_kj) of the
+// shadowing of the slot's AP given that particle's path (the bias is linear-Gaussian given the
+// path, so it is marginalized exactly, Rao-Blackwell):
 //
-//   motion      ũ = u + s, s ~ N(0, diag P);  x_k ← f(x_k, ũ, dt) + w, w ~ N(0, diag Q)   (P1)
-//               (eqs. 1-3 sampled, as the EKF's eq. 8 linearizes them)
-//   bias motion ρ_k = exp(-|Δr_k| / L - dt / τ) with the particle's own displacement;
+//   modes       a switching (jump-Markov) motion model, the mode sampled per particle and step:
+//               accelerations begin with probability β = 1 - exp(-λ_a Ts) per step (λ_a =
+//               kAccelRate = 1/30 s: a person stands tens of seconds at a shelf, a walker
+//               changes speed as rarely); an accelerating step is a walking one. Otherwise a
+//               standing particle stays standing and a walker stops with probability
+//               (1 - exp(-λ_s Ts)) exp(-|V_k|² / (2 v_s²)) (λ_s = kStopRate = 1/s, v_s =
+//               kStopSpeed = 0.1 m/s: a walker slowed below a tenth of the walking pace is at
+//               rest within about a second; a walker at speed cannot stop without the
+//               deceleration the accelerometer would see)                                (M1)
+//   IMU evidence the step accelerates with probability
+//               α = β N(u_v; 0, P + σ_a² Ts²) / (β N(u_v; 0, P + σ_a² Ts²) + (1 - β) N(u_v; 0, P)),
+//               u_v = (dV_x, dV_y) the velocity increment, P its noise (diag P of the IMU),
+//               σ_a = kWalkAccel = 0.5 m/s² (a person's or the robot's acceleration); at rest
+//               or coasting the increment is the accelerometer's noise only. α is the same for
+//               every particle (u is in the device frame) and the increment's likelihood is the
+//               same mixture under both modes, so the modes change no weight: they change the
+//               dynamics. The simulated IMU (core/sim/imu_simulator.cc) is the true velocity
+//               increment + white noise: it tells accelerating from not accelerating, not
+//               standing from walking at constant speed (no step signature; a real handheld's
+//               accelerometer has one, not used here)                                      (M2)
+//   motion      standing: V_k = 0, r_k unchanged, θ_k += dθ + s_θ + w_θ (turning in place);
+//               walking: ũ = u + s, s ~ N(0, diag P);  x_k ← f(x_k, ũ, dt) + w,
+//               w ~ N(0, diag Q) (eqs. 1-3 sampled, as the EKF's eq. 8 linearizes them; a
+//               walker that was standing sets off from V = 0)                           (P1 = M3)
+//   bias motion ρ_k = exp(-|Δr_k| / L - dt / τ) with the particle's own displacement (0 while
+//               standing);
 //               b_kj ← ρ_k b_kj,  P_kj ← ρ_k² P_kj + σ_j² (1 - ρ_k²)                      (P2 = B3)
 //   constraint  inside a storage area, log w_k += -V_c² / (2 σ_a²), V_c the constrained
 //               velocity component (paper 2 eq. 14's pseudo-measurement as a likelihood),
@@ -26,7 +50,7 @@
 //               P ← P - γ K P_kj + γ (1 - γ) (K ν)²                                         (P5)
 //               log w_k += log ℓ
 //   resampling  systematic, when the effective sample size 1 / Σ w̄² < kResampleEss N; a copy
-//               keeps its parent's bias posterior. Then the headings only are jittered,
+//               keeps its parent's bias posterior and mode. Then the headings only are jittered,
 //               θ += h σ_θ n, n ~ N(0, 1), h = (4 / (3 N))^(1/5) (the Gaussian kernel width of
 //               a regularized PF in 1 dimension, Musso et al. 2001), σ_θ the weighted heading
 //               spread: the gyro noise is too small to restore the headings' diversity after
@@ -45,11 +69,13 @@
 // or the access points' and storage areas' bounding box + 2 m; pitch 0.5 m, coarser for a large
 // site so that the lattice has <= kMaxLatticePoints), N lattice points drawn by systematic
 // resampling of it, each moved uniformly within its lattice cell and weighted by its
-// likelihood over the lattice point's (the proposal); V ~ N(0, Σ0_V) (the configured prior:
+// likelihood over the lattice point's (the proposal); the mode standing or walking with
+// probability 1/2 each; a walker's V ~ N(0, Σ0_V) (the configured prior:
 // EkfWifi's 1 m/s after a fix from scans made the static room's particles wander, 63-65% in the
 // ellipse), θ ~ N(0, Σ0_θ) (the scans say nothing on the heading). The readings then update
 // the biases (P5).
-// SetPose: r, θ ~ N(pose, cov), V ~ N(0, Σ0_V), biases at their prior.
+// SetPose: r, θ ~ N(pose, cov), the modes as above (V ~ N(0, Σ0_V) for a walker), biases at
+// their prior.
 //
 // Pose fix: weights by the fix's likelihood (core/models/pose_fix_model.h); when that leaves
 // fewer than kMinFixEss effective particles (a fix far more precise than the cloud: the
@@ -69,7 +95,7 @@
 // why. The slot bookkeeping is ekf_wifi_bias's (16 slots, least recently heard replaced).
 //
 // Cost: O(N) per IMU step, O(N m) per scan of m readings; memory (5 + 1 + 2 kSlots) doubles
-// per particle, about 300 kB at N = 1000 (performance.md).
+// and one byte (the mode) per particle, about 300 kB at N = 1000 (performance.md).
 //
 // Thread safety: not thread-safe (one device, one worker thread). The map is shared read-only.
 #pragma once
@@ -103,6 +129,13 @@ class PfWifi : public Estimator {
   static constexpr double kMinFixEss = 50;
   static constexpr double kResampleEss = 0.1;  // resample below N / 10 (P6)
   static constexpr double kInitWindowS = 10.0;
+  // Motion modes (M1)-(M3) (header comment): the onset rate of accelerations (a standing device
+  // setting off, a walker changing its speed), the walking acceleration the accelerometer sees,
+  // the stop rate of a walker slower than kStopSpeed.
+  static constexpr double kAccelRate = 1.0 / 30;  // λ_a, 1/s: stands ~30 s at a shelf
+  static constexpr double kWalkAccel = 0.5;       // σ_a, m/s² per axis (device frame)
+  static constexpr double kStopRate = 1.0;        // λ_s, 1/s: a walker at v_s is at rest within ~1 s
+  static constexpr double kStopSpeed = 0.1;       // v_s, m/s: a tenth of the walking pace
 
   // cfg.filter: particles (N), seed, speed_constraint, wifi_bias_fraction, wifi_bias_corr_m,
   // wifi_bias_tau_s, wifi_use_radio_map + wifi_radio_map (spec "pf_wifi:N:radio_map").
@@ -116,6 +149,9 @@ class PfWifi : public Estimator {
   size_t MemoryBytes() const override;
   // Readings whose inlier probability γ (P5), averaged over the particles, was below 1/2.
   uint64_t gated_readings() const override { return outliers_; }
+  // The posterior probability of the standing mode (M1): the weight of the standing particles;
+  // 0 while not tracking.
+  double standing_probability() const;
 
  protected:
   Status Predict(double t, double dt, const ImuIncrement& u) override;
@@ -129,6 +165,7 @@ class PfWifi : public Estimator {
 
  private:
   static constexpr uint32_t kNoAp = 0xffffffffu;
+  static constexpr uint8_t kWalking = 0, kStanding = 1;
   struct Slot {
     uint32_t ap = kNoAp;
     double last_t = -std::numeric_limits<double>::infinity();
@@ -152,7 +189,9 @@ class PfWifi : public Estimator {
   double PriorLogLikelihood(const WifiScan& z, const Vec2& p) const;
   // The likelihood-ratio statistic of the health test (header comment).
   double ElsewhereRatio(const WifiScan& z) const;
-  // Normalizes the weights; false if they all vanished. Resamples (P6) below kResampleEss N.
+  // Normalizes the weights; false if they all vanished.
+  bool Normalize();
+  // Normalize(), then resamples (P6) below kResampleEss N.
   bool NormalizeAndResample();
   void Lost(std::string why);
   // The moments of the particles into *e; INTERNAL if they are not finite or the pose
@@ -183,6 +222,7 @@ class PfWifi : public Estimator {
   Particles x_;
   Eigen::VectorXd logw_;
   Biases b_, P_;
+  std::vector<uint8_t> modes_;  // per particle: kWalking or kStanding (M1)
   std::array<Slot, kSlots> slots_{};
   int lost_scans_ = 0;
   double t_motion_ = -std::numeric_limits<double>::infinity();

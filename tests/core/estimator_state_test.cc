@@ -335,14 +335,14 @@ TEST(EstimatorStateHeader, AnotherVersionIsRefusedWithBothVersions) {
   std::unique_ptr<Estimator> e = Make(ConfigFor("pf", RfidRun(), 100), RfidRun());
   const std::string before = Snapshot(*e);
   std::string bad = snap;
-  bad[4] = 4;  // version (u32 at byte 4, little-endian)
+  bad[4] = 5;  // version (u32 at byte 4, little-endian)
   Status st = e->LoadState(bad);
   EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
-  EXPECT_EQ(st.message(), "estimator state version 4, this build reads 2 to 3");
+  EXPECT_EQ(st.message(), "estimator state version 5, this build reads 2 to 4");
   bad[4] = 1;
   st = e->LoadState(bad);
-  EXPECT_EQ(st.message(), "estimator state version 1, this build reads 2 to 3");
-  bad[4] = 2;  // the pf's layout did not change in version 3
+  EXPECT_EQ(st.message(), "estimator state version 1, this build reads 2 to 4");
+  bad[4] = 2;  // the pf's layout did not change in versions 3 and 4
   ASSERT_TRUE(e->LoadState(bad).ok());
   EXPECT_EQ(Snapshot(*e), snap);
   e = Make(ConfigFor("pf", RfidRun(), 100), RfidRun());
