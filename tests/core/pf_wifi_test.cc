@@ -10,6 +10,7 @@
 
 #include "core/filters/factory.h"
 #include "core/filters/filter_spec.h"
+#include "core/filters/pf_random.h"
 #include "core/filters/pf_wifi.h"
 #include "core/models/rssi_model.h"
 #include "core/sim/evaluator.h"
@@ -55,9 +56,9 @@ std::string Snap(const Estimator& e) {
 
 // The accuracy goal on rooms with correlated shadowing (20 fixed cases here, 100 in
 // docs/accuracy.md): after 60 s a static device on the radio map is at least as accurate as
-// WKNN on the same survey and scans. Its 95% ellipse holds the truth in 16 of these 20 cases
-// (87% and 83% of two sets of 100 in accuracy.md: the 90% is missed, see
-// wifi_bias_test's DISABLED target test); the bound here, 0.75, guards what it reaches.
+// WKNN on the same survey and scans, and its 95% ellipse holds the truth in >= 90% of the cases
+// (20 of these 20 with the motion modes, 16 without them; 98% and 96% of cases 1-100 and
+// 101-200 in accuracy.md). The bound, 0.9, is the target (2 of the 20 may fall outside).
 TEST(PfWifiStaticRoom, OnTheRadioMapItIsAtLeastAsAccurateAsWknnAndConsistent) {
   Scenario sc = Load("wifi_room_static");
   sim::StaticEvalOptions o;
@@ -74,7 +75,7 @@ TEST(PfWifiStaticRoom, OnTheRadioMapItIsAtLeastAsAccurateAsWknnAndConsistent) {
   ASSERT_EQ(wknn.name, "wknn");
   EXPECT_EQ(pf.scored, 20);
   EXPECT_LE(pf.mean_m, wknn.mean_m) << "pf_wifi:radio_map " << pf.mean_m << " m vs WKNN " << wknn.mean_m << " m";
-  EXPECT_GE(pf.contained, 0.75);
+  EXPECT_GE(pf.contained, 0.9);
   // The same model in the EKF, linearized on the rough map, is neither.
   EXPECT_GT(ekf.mean_m, pf.mean_m);
   EXPECT_LT(ekf.contained, pf.contained);
@@ -147,6 +148,86 @@ TEST(PfWifi, AMultipathSpikeIsCountedAndBarelyMovesTheEstimate) {
   ASSERT_TRUE(b->Apply({11.0, WifiScan{spiked}}).ok());
   EXPECT_EQ(b->gated_readings(), before + 1);
   EXPECT_LT((a->estimate().pose.head<2>() - b->estimate().pose.head<2>()).norm(), 0.5);
+}
+
+// The motion modes (M1)-(M3): a device that stands still is inferred to stand (its particles
+// stop wandering), and sets off — the mode switches to walking and the estimate follows — as
+// soon as the accelerometer shows it accelerating. IMU noise as the configuration's P.
+TEST(PfWifiModes, AStandingDeviceStandsAndWalksAssoonAsItAccelerates) {
+  auto map = SquareMap();
+  DeviceConfig cfg;
+  cfg.filter.kind = "pf_wifi";
+  cfg.filter.particles = 500;
+  cfg.filter.seed = 5;
+  auto made = MakeEstimator(cfg, map);
+  ASSERT_TRUE(made.ok()) << made.status().ToString();
+  std::unique_ptr<Estimator> e = std::move(made).value();
+  const auto* pf = dynamic_cast<const PfWifi*>(e.get());
+  ASSERT_NE(pf, nullptr);
+  Mat3 cov = Mat3::Zero();
+  cov.diagonal() << 1.0, 1.0, 0.01;
+  Vec2 truth(5, 10);
+  ASSERT_TRUE(e->SetPose(0.0, Vec3(truth.x(), truth.y(), 0), cov).ok());
+  PfRandom noise(11);
+  const double sv = std::sqrt(cfg.imu.P_diag(0)), sw = std::sqrt(cfg.imu.P_diag(2));
+  double v = 0;  // the truth's speed along x (heading 0: device frame = world frame)
+  auto step = [&](int k, double dv) {
+    v += dv;
+    truth.x() += 0.1 * v;
+    const double t = 0.1 * k;
+    ASSERT_TRUE(e->Apply({t, ImuIncrement{dv + sv * noise.Normal(), sv * noise.Normal(), sw * noise.Normal()}}).ok());
+    if (k % 10 == 0) {
+      ASSERT_TRUE(e->Apply({t, WifiScan{Readings(*map, truth)}}).ok());
+    }
+  };
+  for (int k = 1; k <= 300; ++k) step(k, 0.0);  // 30 s standing
+  EXPECT_GT(pf->standing_probability(), 0.95);
+  EXPECT_LT(e->estimate().velocity.norm(), 0.01);
+  // Sets off at 0.5 m/s² to 1 m/s: walking within 0.3 s.
+  int walking_after = -1;
+  for (int k = 301; k <= 320; ++k) {
+    step(k, 0.05);
+    if (walking_after < 0 && pf->standing_probability() < 0.05) walking_after = k - 300;
+  }
+  EXPECT_GE(walking_after, 1);
+  EXPECT_LE(walking_after, 3) << "steps of 0.1 s";
+  for (int k = 321; k <= 400; ++k) step(k, 0.0);  // 8 s at 1 m/s, coasting: still walking
+  EXPECT_LT(pf->standing_probability(), 0.05);
+  EXPECT_NEAR(e->estimate().velocity.x(), 1.0, 0.1);
+  EXPECT_LT((e->estimate().pose.head<2>() - truth).norm(), 1.5) << e->estimate().pose.transpose();
+  // Stops (2 s at -0.5 m/s²) and stands again within 3 s.
+  for (int k = 401; k <= 420; ++k) step(k, -0.05);
+  for (int k = 421; k <= 450; ++k) step(k, 0.0);
+  EXPECT_GT(pf->standing_probability(), 0.9);
+}
+
+// Snapshots keep the modes (version 4); a version 3 record, without them, loads as all
+// walking (paper 2's model, what version 3 ran).
+TEST(PfWifiModes, SnapshotsKeepTheModesAndVersionThreeLoadsAsWalking) {
+  auto map = SquareMap();
+  auto e = MakePf(map, 200);
+  ASSERT_TRUE(e->SetPose(0.0, Vec3(5, 5, 0), Mat3::Identity()).ok());
+  for (int k = 1; k <= 20; ++k) ASSERT_TRUE(e->Apply({0.1 * k, ImuIncrement{0, 0, 0}}).ok());
+  ASSERT_GT(dynamic_cast<const PfWifi&>(*e).standing_probability(), 0.5);
+  const std::string v4 = Snap(*e);
+  auto c = MakePf(map, 200);
+  ASSERT_TRUE(c->LoadState(v4).ok());
+  EXPECT_EQ(Snap(*c), v4);
+  EXPECT_EQ(dynamic_cast<const PfWifi&>(*c).standing_probability(),
+            dynamic_cast<const PfWifi&>(*e).standing_probability());
+  // The same record without its 200 mode bytes, as version 3: every particle walking (the
+  // standing ones have V = 0, a valid walker's state).
+  std::string v3 = v4.substr(0, v4.size() - 200);
+  v3[4] = 3;
+  auto old = MakePf(map, 200);
+  ASSERT_TRUE(old->LoadState(v3).ok());
+  EXPECT_EQ(dynamic_cast<const PfWifi&>(*old).standing_probability(), 0.0);
+  // A mode byte other than 0 or 1 is refused, and changes nothing.
+  std::string bad = v4;
+  bad[bad.size() - 1] = 2;
+  const std::string before = Snap(*old);
+  EXPECT_EQ(old->LoadState(bad).code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(Snap(*old), before);
 }
 
 TEST(PfWifi, SpecOptions) {
