@@ -102,29 +102,33 @@ BENCHMARK(BM_MhStep);
 
 // One IMU prediction + one 6-AP correction per iteration, inside a storage area: ekf_wifi
 // (arg 0), ekf_wifi_bias (arg 1, 5 + 16 states: per-AP shadowing bias slots) and pf_wifi
-// with 1000 particles (arg 2), same inputs.
+// with 1000 particles (arg 2), same inputs — an increment of a device at rest (3 and 1.6 σ of
+// the accelerometer noise), so pf_wifi's particles stand (M1); arg 3: pf_wifi on increments
+// of ±0.05 m/s (0.5 m/s², alternating), every step accelerating, every particle walking.
 void BM_Step(benchmark::State& state) {
   auto map = BenchMap();
   DeviceConfig cfg;
-  const char* kinds[] = {"ekf_wifi", "ekf_wifi_bias", "pf_wifi"};
+  const char* kinds[] = {"ekf_wifi", "ekf_wifi_bias", "pf_wifi", "pf_wifi"};
+  const bool walking = state.range(0) == 3;
   cfg.filter.kind = kinds[state.range(0)];
   cfg.filter.particles = 1000;
   auto f = std::move(MakeEstimator(cfg, map).value());
   (void)f->SetPose(0.0, Vec3(20, 50, 0.3), Vec3(1.0, 1.0, 0.1).asDiagonal());
   std::vector<WifiReading> rs;
   for (int i = 0; i < 6; ++i) rs.push_back({static_cast<ApIndex>(i), RssiModel::h(map->access_point(i), {20.5, 50.5})});
-  double t = 0;
+  double t = 0, dv = 0.05;
   for (auto _ : state) {
     t += 0.1;
-    Status a = f->Apply({t, ImuIncrement{0.001, -0.0005, 0.0001}});
+    dv = -dv;
+    Status a = f->Apply({t, walking ? ImuIncrement{dv, 0.0, 0.0001} : ImuIncrement{0.001, -0.0005, 0.0001}});
     Status b = f->Apply({t + 0.01, WifiScan{rs}});
     benchmark::DoNotOptimize(a);
     benchmark::DoNotOptimize(b);
   }
-  state.SetLabel(cfg.filter.kind);
+  state.SetLabel(walking ? "pf_wifi walking" : cfg.filter.kind);
   state.counters["bytes"] = static_cast<double>(f->MemoryBytes());
 }
-BENCHMARK(BM_Step)->Arg(0)->Arg(1)->Arg(2);
+BENCHMARK(BM_Step)->Arg(0)->Arg(1)->Arg(2)->Arg(3);
 
 // The constraint update alone, on a fixed SPD Σ^+ (restored each iteration in both).
 EkfWifi::StateCov BenchCov() {
