@@ -104,11 +104,10 @@ void PfWifi::DoReset() {
 }
 
 void PfWifi::Start(double t, std::string reason) {
-  // The modes from their stationary distribution (M1); a standing particle is at rest.
-  const double pi_stand = 0.5;
+  // The modes standing or walking with probability 1/2 (M1); a standing particle is at rest.
   modes_.assign(n_, kWalking);
   for (int k = 0; k < n_; ++k)
-    if (rng_.Uniform() < pi_stand) {
+    if (rng_.Uniform() < 0.5) {
       modes_[k] = kStanding;
       x_(2, k) = 0;
       x_(3, k) = 0;
@@ -208,9 +207,9 @@ Status PfWifi::Predict(double t, double dt, const ImuIncrement& u) {
       P_(j, k) = rho * rho * P_(j, k) + var[j] * (1.0 - rho * rho);
     }
     if (speed_constraint_) {  // (P3); a standing particle has V_c = 0
-      const Vec2 rk = xk.head<2>();
+      const Vec2 r = xk.head<2>();
       for (const StorageArea& a : map_->storage_areas())
-        if (a.Contains(rk)) {
+        if (a.Contains(r)) {
           const double vc = a.constrained == ConstrainedVelocity::kVx ? xk(2) : xk(3);
           logw_(k) -= 0.5 * vc * vc / (a.sigma * a.sigma);
           break;
@@ -319,17 +318,12 @@ double PfWifi::ElsewhereRatio(const WifiScan& z) const {
   return 2.0 * (best - here);
 }
 
-bool PfWifi::Normalize() {
+bool PfWifi::NormalizeAndResample() {
   const double m = logw_.maxCoeff();
   if (!std::isfinite(m)) return false;
   const double lse = m + std::log((logw_.array() - m).exp().sum());
   if (!std::isfinite(lse)) return false;
   logw_.array() -= lse;
-  return true;
-}
-
-bool PfWifi::NormalizeAndResample() {
-  if (!Normalize()) return false;
   const Eigen::ArrayXd w = logw_.array().exp();
   const double ess = 1.0 / w.square().sum();
   if (ess >= kResampleEss * n_) return true;

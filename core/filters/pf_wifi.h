@@ -189,9 +189,7 @@ class PfWifi : public Estimator {
   double PriorLogLikelihood(const WifiScan& z, const Vec2& p) const;
   // The likelihood-ratio statistic of the health test (header comment).
   double ElsewhereRatio(const WifiScan& z) const;
-  // Normalizes the weights; false if they all vanished.
-  bool Normalize();
-  // Normalize(), then resamples (P6) below kResampleEss N.
+  // Normalizes the weights; false if they all vanished. Resamples (P6) below kResampleEss N.
   bool NormalizeAndResample();
   void Lost(std::string why);
   // The moments of the particles into *e; INTERNAL if they are not finite or the pose

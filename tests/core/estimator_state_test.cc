@@ -354,7 +354,8 @@ TEST(EstimatorStateHeader, AnotherVersionIsRefusedWithBothVersions) {
 
 // State version 3 added the odometry covariance of each cekf_ht / cekf_pass pass in progress.
 // A version 2 state is still read: without passes in progress its layout is the same (it
-// loads, and re-saving it gives the version 3 record); with passes, the version 2 reader
+// loads, and re-saving it gives the current record, which for cekf_pass is version 3's; version 4
+// changed only pf_wifi); with passes, the version 2 reader
 // expects no covariance, so the same bytes relabelled as version 2 are refused — the reader
 // follows the version it is given.
 TEST(EstimatorStateHeader, VersionTwoChordStateIsReadWithoutThePassCovariance) {
