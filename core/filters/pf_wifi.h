@@ -22,9 +22,9 @@
 //               rest within about a second; a walker at speed cannot stop without the
 //               deceleration the accelerometer would see)                                (M1)
 //   IMU evidence the step accelerates with probability
-//               α = β N(u_v; 0, P + σ_a² Ts²) / (β N(u_v; 0, P + σ_a² Ts²) + (1 - β) N(u_v; 0, P)),
+//               α = β N(u_v; 0, P + σ_u² Ts²) / (β N(u_v; 0, P + σ_u² Ts²) + (1 - β) N(u_v; 0, P)),
 //               u_v = (dV_x, dV_y) the velocity increment, P its noise (diag P of the IMU),
-//               σ_a = kWalkAccel = 0.5 m/s² (a person's or the robot's acceleration); at rest
+//               σ_u = kWalkAccel = 0.5 m/s² (a person's or the robot's acceleration); at rest
 //               or coasting the increment is the accelerometer's noise only. α is the same for
 //               every particle (u is in the device frame) and the increment's likelihood is the
 //               same mixture under both modes, so the modes change no weight: they change the
@@ -133,7 +133,7 @@ class PfWifi : public Estimator {
   // setting off, a walker changing its speed), the walking acceleration the accelerometer sees,
   // the stop rate of a walker slower than kStopSpeed.
   static constexpr double kAccelRate = 1.0 / 30;  // λ_a, 1/s: stands ~30 s at a shelf
-  static constexpr double kWalkAccel = 0.5;       // σ_a, m/s² per axis (device frame)
+  static constexpr double kWalkAccel = 0.5;       // σ_u, m/s² per axis (device frame)
   static constexpr double kStopRate = 1.0;        // λ_s, 1/s: a walker at v_s is at rest within ~1 s
   static constexpr double kStopSpeed = 0.1;       // v_s, m/s: a tenth of the walking pace
 
