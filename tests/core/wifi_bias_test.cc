@@ -385,20 +385,10 @@ TEST(StaticRoom, BiasStatesAreConsistentWhereThePapersFilterIsNot) {
 }
 
 // The target (a static device after 60 s at least as accurate as WKNN on the same
-// survey, and its 95% ellipse holding the truth in >= 90% of the cases): pf_wifi:radio_map
-// meets the accuracy (docs/accuracy.md, 100 cases: 1.79 m vs WKNN 2.20 m; pf_wifi_test asserts
-// it) but its ellipse holds the truth in 87% (83% on a second set of 100). Enable when a filter
-// reaches both.
-TEST(StaticRoom, DISABLED_TargetFilterAtLeastAsAccurateAsWknn) {
-  Scenario sc = Load("wifi_room_static");
-  sim::StaticEvalOptions o;
-  o.specs = {"pf_wifi:radio_map"};
-  o.runs = 20;
-  auto ev = sim::EvaluateStatic(sc, o);
-  ASSERT_TRUE(ev.ok());
-  EXPECT_LE(ev->methods[0].mean_m, ev->methods[1].mean_m);
-  EXPECT_GE(ev->methods[0].contained, 0.9);
-}
+// survey, and its 95% ellipse holding the truth in >= 90% of the cases) is met by
+// pf_wifi:radio_map with its motion modes and asserted, on the same 20 cases, by
+// PfWifiStaticRoom.OnTheRadioMapItIsAtLeastAsAccurateAsWknnAndConsistent (pf_wifi_test.cc); the
+// disabled target test that stood here until then is gone (it ran the same cases).
 
 }  // namespace
 }  // namespace locd
