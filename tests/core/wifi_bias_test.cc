@@ -254,7 +254,7 @@ TEST(RadioMapModel, InterpolatesTheNodesAndItsJacobianMatchesFiniteDifferences) 
   const Vec2 node(5, 7);  // 1 + 2a, 1 + 2b
   EXPECT_NEAR((*model)->h(2, node), RssiModel::h(map->access_point(2), node), 1e-9);
   EXPECT_NEAR((*model)->white_var(2), 0.5, 1e-9);
-  for (const Vec2 p : {Vec2(5.3, 7.9), Vec2(12.1, 3.3), Vec2(-1.0, 4.0)}) {  // the last one outside
+  for (const Vec2& p : {Vec2(5.3, 7.9), Vec2(12.1, 3.3), Vec2(-1.0, 4.0)}) {  // the last one outside
     const double eps = 1e-6;
     const Vec2 J = (*model)->H(1, p);
     const double dx = ((*model)->h(1, p + Vec2(eps, 0)) - (*model)->h(1, p - Vec2(eps, 0))) / (2 * eps);
@@ -281,7 +281,7 @@ TEST(RadioMapInTheSiteMap, TheMapBuildsTheModelAndTheFiltersUseIt) {
   EXPECT_EQ(plain->radio_map(), nullptr);
   auto direct = RadioMapModel::Create(*plain, *spec.radio_map);
   ASSERT_TRUE(direct.ok());
-  for (const Vec2 p : {Vec2(5.3, 7.9), Vec2(12.1, 3.3), Vec2(-1.0, 4.0)})
+  for (const Vec2& p : {Vec2(5.3, 7.9), Vec2(12.1, 3.3), Vec2(-1.0, 4.0)})
     for (ApIndex i = 0; i < 4; ++i) EXPECT_EQ((*with)->radio_map()->h(i, p), (*direct)->h(i, p));
   for (const char* kind : {"pf_wifi", "ekf_wifi_bias"}) {
     SCOPED_TRACE(kind);
