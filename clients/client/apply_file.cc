@@ -545,6 +545,12 @@ Status Apply(const Connection* connp, const ApplySpec& spec, bool dry_run,
         v1::SiteMap mout;
         auto mctx = conn.NewContext(name, 60);
         s = conn.admin().ReplaceSiteMap(mctx.get(), mreq, &mout);
+        if (!s.ok() && !kept.empty()) {  // say that the radio map in the error is the site's, not the file's
+          Status st = RpcError("map " + name + "/map", s);
+          return Status(st.code(), st.message() +
+                                       " (the map kept the site's radio map: the file has no radio_map; "
+                                       "`radio_map: none` drops it)");
+        }
         if (!s.ok()) return RpcError("map " + name + "/map", s);
         actions->push_back({"map", name + "/map", "replaced",
                             "revision " + std::to_string(mout.revision()) + ", " +

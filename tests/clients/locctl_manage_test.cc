@@ -161,6 +161,12 @@ TEST_F(LocctlManageTest, CalibrateStoresTheRadioMapAndApplyKeepsIt) {
   ASSERT_EQ(Locctl({"get", "tenants/radio/sites/room/map"}, &out), 0) << out;
   EXPECT_NE(out.find("radio map: 36 nodes, 108 readings, 2 m grid"), std::string::npos) << out;
 
+  // A file that drops an access point the kept radio map names: refused, and the error says
+  // that the radio map is the site's (kept), not the file's.
+  const std::string two_aps = head.substr(0, head.rfind("        - {id: ap3")) + devices;
+  EXPECT_NE(Locctl({"apply", WriteFile("radio_two.yaml", two_aps)}, &out), 0) << out;
+  EXPECT_NE(out.find("unknown access point 'ap3'"), std::string::npos) << out;
+  EXPECT_NE(out.find("the map kept the site's radio map"), std::string::npos) << out;
   const std::string none = head + "      radio_map: none\n" + devices;
   EXPECT_NE(Locctl({"apply", WriteFile("radio_none.yaml", none)}, &out), 0) << out;
   EXPECT_NE(out.find("FAILED_PRECONDITION"), std::string::npos) << out;
