@@ -68,7 +68,7 @@ StatusOr<std::shared_ptr<const RadioMapModel>> RadioMapModel::Create(const SiteM
       if (!std::isfinite(x.mean_dbm) || x.mean_dbm < -200 || x.mean_dbm > 50)
         return Status::InvalidArgument(w + ": mean_dbm must be finite, in [-200, 50] dBm");
       if (!(x.var_db2 >= 0) || !std::isfinite(x.var_db2) || x.var_db2 > 1e4)
-        return Status::InvalidArgument(w + ": var_db2 must be in [0, 1e4] dB^2");
+        return Status::InvalidArgument(w + ": variance_db2 must be in [0, 1e4] dB^2");
       if (x.count < 1) return Status::InvalidArgument(w + ": count must be >= 1");
       const size_t k = (*i * m->ny_ + b) * m->nx_ + a;
       m->mean_[k] = x.mean_dbm;

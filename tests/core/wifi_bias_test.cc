@@ -320,7 +320,7 @@ TEST(RadioMapInTheSiteMap, BadRadioMapsAreRefusedNamingTheNode) {
       {[](RadioMapSpec* r) { r->nodes[2].readings[0].count = 0; }, StatusCode::kInvalidArgument,
        "radio_map.nodes[2].readings[0]: count must be >= 1"},
       {[](RadioMapSpec* r) { r->nodes[2].readings[1].var_db2 = -1; }, StatusCode::kInvalidArgument,
-       "radio_map.nodes[2].readings[1]: var_db2 must be in [0, 1e4]"},
+       "radio_map.nodes[2].readings[1]: variance_db2 must be in [0, 1e4]"},
       {[](RadioMapSpec* r) { r->nodes[2].readings[1].mean_dbm = std::nan(""); }, StatusCode::kInvalidArgument,
        "radio_map.nodes[2].readings[1]: mean_dbm must be finite"},
       {[](RadioMapSpec* r) { r->nodes[3].pos.x() = std::numeric_limits<double>::infinity(); },
