@@ -123,6 +123,39 @@ TEST(ApplyFileTest, FilterSpecsParseLikeEverywhereElse) {
   EXPECT_NE(Error(WithFilter("{kind: pf, particles: 0}")).find("filter.particles: " + range), std::string::npos);
 }
 
+// map.radio_map: the document `locsim calibrate --radio-map-out` writes (JSON, read as YAML), or
+// `none`; absent, the site keeps its radio map (radio_map_declared false).
+TEST(ApplyFileTest, RadioMapDocumentOrNone) {
+  const std::string head = "sites:\n  - name: tenants/a/sites/s\n    map:\n      access_points: [{id: a, x: 1, y: 1}]\n";
+  auto s = Parse(head + "      radio_map: {\"pitch\":0.5,\"nodes\":[{\"x\":0.0,\"y\":0.5,\"readings\":"
+                        "[{\"ap_id\":\"a\",\"mean_dbm\":-61.123456789012345,\"variance_db2\":0.3333333333333333,"
+                        "\"count\":7}]},{\"x\":0.5,\"y\":0.5,\"readings\":[]}]}\n");
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  EXPECT_TRUE(s->sites[0].radio_map_declared);
+  const auto& rm = s->sites[0].map.radio_map();
+  EXPECT_EQ(rm.pitch(), 0.5);
+  ASSERT_EQ(rm.nodes_size(), 2);
+  EXPECT_EQ(rm.nodes(0).y(), 0.5);
+  ASSERT_EQ(rm.nodes(0).readings_size(), 1);
+  EXPECT_EQ(rm.nodes(0).readings(0).mean_dbm(), -61.123456789012345);
+  EXPECT_EQ(rm.nodes(0).readings(0).variance_db2(), 0.3333333333333333);
+  EXPECT_EQ(rm.nodes(0).readings(0).count(), 7);
+  EXPECT_EQ(rm.nodes(1).readings_size(), 0);
+  s = Parse(head + "      radio_map: none\n");
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  EXPECT_TRUE(s->sites[0].radio_map_declared);
+  EXPECT_FALSE(s->sites[0].map.has_radio_map());
+  s = Parse(head);
+  ASSERT_TRUE(s.ok());
+  EXPECT_FALSE(s->sites[0].radio_map_declared);
+  EXPECT_NE(Error(head + "      radio_map: all\n").find("sites[0].map.radio_map: expected a radio map {pitch, nodes} or none"),
+            std::string::npos)
+      << Error(head + "      radio_map: all\n");
+  EXPECT_NE(Error(head + "      radio_map: {pitch: 1, nodes: [{x: 0, y: 0, readings: [{ap_id: a, mean_dbm: -60, count: 0}]}]}\n")
+                .find("sites[0].map.radio_map.nodes[0].readings[0].count: must be an integer >= 1"),
+            std::string::npos);
+}
+
 TEST(ApplyFileTest, UnknownFieldNamesLineAndField) {
   const std::string text =
       "sites:\n"

@@ -228,6 +228,49 @@ TEST(Scenario, SchemaErrorsNameTheJsonPath) {
   EXPECT_EQ(s.status().message().rfind("map: tags[1] (id 'T0-0')", 0), 0u) << s.status().message();
 }
 
+// The radio map document `locsim calibrate --radio-map-out` writes (RadioMapToJson) is what a
+// scenario's map.radio_map reads back, bit for bit; its errors name the path.
+TEST(Scenario, RadioMapDocumentRoundTrips) {
+  RadioMapSpec rm;
+  rm.pitch = 0.5;
+  for (int b = 0; b < 2; ++b)
+    for (int a = 0; a < 2; ++a)
+      rm.nodes.push_back({Vec2(0.5 * a, 0.5 * b), {{"a", -61.123456789012345 - a, 1.0 / 3 + b, 7 + a}}});
+  rm.nodes[3].readings.clear();  // a node where nothing was heard
+  auto base = MinimalScenario();
+  base["map"]["access_points"] = {{{"id", "a"}, {"pos", {1, 1}}, {"a_dbm", -40}, {"n", 2.5}, {"r_db2", 4}}};
+  auto j = base;
+  j["map"]["radio_map"] = nlohmann::json::parse(RadioMapToJson(rm).dump());
+  auto s = ParseScenario(j, "");
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  ASSERT_TRUE(s->map.radio_map.has_value());
+  const RadioMapSpec& back = *s->map.radio_map;
+  EXPECT_EQ(back.pitch, rm.pitch);
+  ASSERT_EQ(back.nodes.size(), rm.nodes.size());
+  for (size_t i = 0; i < rm.nodes.size(); ++i) {
+    EXPECT_EQ(back.nodes[i].pos, rm.nodes[i].pos);
+    ASSERT_EQ(back.nodes[i].readings.size(), rm.nodes[i].readings.size());
+    for (size_t k = 0; k < rm.nodes[i].readings.size(); ++k) {
+      EXPECT_EQ(back.nodes[i].readings[k].ap_id, rm.nodes[i].readings[k].ap_id);
+      EXPECT_EQ(back.nodes[i].readings[k].mean_dbm, rm.nodes[i].readings[k].mean_dbm);  // exactly
+      EXPECT_EQ(back.nodes[i].readings[k].var_db2, rm.nodes[i].readings[k].var_db2);
+      EXPECT_EQ(back.nodes[i].readings[k].count, rm.nodes[i].readings[k].count);
+    }
+  }
+  j = base;
+  j["map"]["radio_map"] = nlohmann::json::parse(RadioMapToJson(rm).dump());
+  j["map"]["radio_map"]["nodes"][1]["readings"][0]["count"] = 0;
+  auto bad = ParseScenario(j, "");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.status().message().rfind("map.radio_map.nodes[1].readings[0].count", 0), 0u) << bad.status().message();
+  j["map"]["radio_map"]["nodes"][1]["readings"][0]["count"] = 3;
+  j["map"]["radio_map"]["nodes"][1]["readings"][0]["ap_id"] = "zz";
+  bad = ParseScenario(j, "");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("radio_map.nodes[1].readings[0]: unknown access point 'zz'"), std::string::npos)
+      << bad.status().message();
+}
+
 // Caught by a property of tests/fuzz/scenario_fuzzer (corpus/scenario/
 // regress_period_rounds_to_zero.json): a period of 1e-12 s became 0 ns and `locsim record`
 // wrote a log without events, silently; an integer beyond an int was narrowed (4294967297
