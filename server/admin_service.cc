@@ -424,30 +424,22 @@ class AdminService final : public RawService<v1::Admin::CallbackService> {
       // RMS residual of this AP from its dof-corrected variance: sqrt(R_i * dof / m_i).
       c->set_rms_residual_db(a.samples > 0 ? std::sqrt(a.r_db2 * a.dof / static_cast<double>(a.samples)) : 0.0);
     }
+    if (!req.apply() && pitch == 0) return Status::Ok();
     SiteMapSpec spec = map.map->spec();
-    if (req.apply() || pitch > 0) LOCD_RETURN_IF_ERROR(ApplyCalibration(*result, /*use_pooled_r=*/false, &spec));
-    if (pitch > 0) {
-      // The radio map over the calibrated access points (its empty nodes use their path loss).
-      spec.radio_map.reset();
-      auto cal_map = SiteMap::Create(spec);
-      if (!cal_map.ok()) return cal_map.status().WithPrefix("map");
-      auto radio = RadioMap::FromSamples(**cal_map, samples);
-      if (!radio.ok()) return radio.status().WithPrefix("samples");
-      spec.radio_map = radio->ToSpec(**cal_map, pitch);
+    LOCD_RETURN_IF_ERROR(ApplyCalibration(*result, /*use_pooled_r=*/false, &spec));
+    if (pitch > 0) {  // over the calibrated access points
+      size_t skipped = 0;
+      LOCD_RETURN_IF_ERROR(AddRadioMap(samples, pitch, &spec, &skipped).WithPrefix("samples"));
       auto* sum = resp->mutable_radio_map();
       sum->set_pitch(pitch);
       sum->set_node_count(static_cast<int32_t>(spec.radio_map->nodes.size()));
       sum->set_reading_count(static_cast<int64_t>(spec.radio_map->ReadingCount()));
-      sum->set_skipped_samples(static_cast<int64_t>(radio->skipped()));
-      if (!req.apply()) {  // what apply would store must be a valid map
-        auto check = SiteMap::Create(spec);
-        if (!check.ok()) return check.status().WithPrefix("samples: map");
-      }
+      sum->set_skipped_samples(static_cast<int64_t>(skipped));
     }
-    if (req.apply()) {
-      LOCD_ASSIGN_OR_RETURN(MapInfo info, env_.catalog->ReplaceMap(n.tenant, n.site, std::move(spec), false));
-      SiteMapToProto(n.tenant, n.site, info, resp->mutable_map());
-    }
+    // Without apply: validated as ReplaceSiteMap's validate_only (the map, and every device over it).
+    auto info = env_.catalog->ReplaceMap(n.tenant, n.site, std::move(spec), /*validate_only=*/!req.apply());
+    if (!info.ok()) return info.status().WithPrefix("samples");
+    if (req.apply()) SiteMapToProto(n.tenant, n.site, *info, resp->mutable_map());
     return Status::Ok();
   }
 

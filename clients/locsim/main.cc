@@ -163,12 +163,8 @@ int Calibrate(const std::string& samples_path, const std::string& scenario_path,
   }
   if (radio_pitch > 0) {  // the radio map over the calibrated access points, as CalibrateRssi builds it
     if (Status st = ApplyCalibration(*res, false, &spec); !st.ok()) return Fail(st);
-    spec.radio_map.reset();
-    auto cal_map = SiteMap::Create(spec);
-    if (!cal_map.ok()) return Fail(cal_map.status().WithPrefix("map"));
-    auto radio = RadioMap::FromSamples(**cal_map, *samples);
-    if (!radio.ok()) return Fail(radio.status().WithPrefix(samples_path));
-    spec.radio_map = radio->ToSpec(**cal_map, radio_pitch);
+    size_t skipped = 0;
+    if (Status st = AddRadioMap(*samples, radio_pitch, &spec, &skipped); !st.ok()) return Fail(st.WithPrefix(samples_path));
     auto check = SiteMap::Create(spec);
     if (!check.ok()) return Fail(check.status().WithPrefix(samples_path + ": map"));
     std::ofstream out(radio_out, std::ios::binary | std::ios::trunc);
@@ -177,7 +173,7 @@ int Calibrate(const std::string& samples_path, const std::string& scenario_path,
     out.flush();
     if (!out) return Fail(Status::Unavailable(radio_out + ": write failed"));
     std::cerr << "locsim: wrote " << radio_out << ": radio map of " << spec.radio_map->nodes.size() << " nodes, "
-              << spec.radio_map->ReadingCount() << " readings (" << radio->skipped()
+              << spec.radio_map->ReadingCount() << " readings (" << skipped
               << " samples of unknown access points skipped)\n";
   }
   return 0;

@@ -58,6 +58,15 @@ RadioMapSpec RadioMap::ToSpec(const SiteMap& map, double pitch) const {
   return spec;
 }
 
+Status AddRadioMap(const std::vector<RssiSample>& samples, double pitch, SiteMapSpec* spec, size_t* skipped) {
+  spec->radio_map.reset();
+  LOCD_ASSIGN_OR_RETURN(std::shared_ptr<const SiteMap> map, SiteMap::Create(*spec));
+  LOCD_ASSIGN_OR_RETURN(RadioMap radio, RadioMap::FromSamples(*map, samples));
+  spec->radio_map = radio.ToSpec(*map, pitch);
+  if (skipped != nullptr) *skipped = radio.skipped();
+  return Status::Ok();
+}
+
 StatusOr<Vec2> RadioMap::Wknn(const std::vector<double>& query, int k) const {
   if (query.size() != n_aps_)
     return Status::InvalidArgument("wknn: query has " + std::to_string(query.size()) + " values, the map " +

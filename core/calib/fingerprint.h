@@ -58,4 +58,12 @@ class RadioMap {
   size_t skipped_ = 0;
 };
 
+// Sets spec->radio_map to the radio map of `samples` on a `pitch` grid over the spec's access
+// points as they are (calibrate them first: a node where an AP was not heard uses its path
+// loss) — what CalibrateRssi radio_map_pitch, `locsim calibrate --radio-map-out` and tests do.
+// The map with it is validated by SiteMap::Create when it is built. `skipped`: the samples of
+// APs not in the spec. Errors: those of SiteMap::Create (the spec without its radio map) and of
+// FromSamples.
+Status AddRadioMap(const std::vector<RssiSample>& samples, double pitch, SiteMapSpec* spec, size_t* skipped = nullptr);
+
 }  // namespace locd

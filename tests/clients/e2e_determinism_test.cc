@@ -61,9 +61,7 @@ StatusOr<sim::Scenario> LoadCase(const Case& c) {
   LOCD_ASSIGN_OR_RETURN(std::vector<sim::SurveyReading> survey, sim::SimulateSurvey(sc, c.seed));
   std::vector<RssiSample> samples;
   for (const sim::SurveyReading& r : survey) samples.push_back({r.pos, r.ap_id, r.rssi_dbm});
-  LOCD_ASSIGN_OR_RETURN(std::shared_ptr<const SiteMap> map, SiteMap::Create(sc.map));
-  LOCD_ASSIGN_OR_RETURN(RadioMap radio, RadioMap::FromSamples(*map, samples));
-  sc.map.radio_map = radio.ToSpec(*map, sc.survey.pitch_m);
+  LOCD_RETURN_IF_ERROR(AddRadioMap(samples, sc.survey.pitch_m, &sc.map));
   return sc;
 }
 
