@@ -249,6 +249,10 @@ Status Catalog::CheckMapQuota(const TenantUsage& u, const SiteMapSpec& spec) {
   const int64_t tags = spec.DeclaredTagCount();
   if (tags > q.max_map_tags)
     return QuotaExceeded(u.tenant(), "max_map_tags", q.max_map_tags, "the map has " + std::to_string(tags) + " tags");
+  const int64_t readings = spec.radio_map ? static_cast<int64_t>(spec.radio_map->ReadingCount()) : 0;
+  if (readings > q.max_radio_map_readings)
+    return QuotaExceeded(u.tenant(), "max_radio_map_readings", q.max_radio_map_readings,
+                         "the radio map has " + std::to_string(readings) + " readings");
   return Status::Ok();
 }
 

@@ -189,7 +189,7 @@ class Catalog {
   static void PutTenant(const TenantInfo& t, WriteSet* w);
   // Devices over all sites of `tenant` (Catalog::mu_ not held).
   int64_t CountDevices(const std::string& tenant) const;
-  // max_map_tags and max_particles.
+  // max_map_tags, max_radio_map_readings and max_particles.
   static Status CheckMapQuota(const TenantUsage& u, const SiteMapSpec& spec);
   static Status CheckDeviceQuota(const TenantUsage& u, const DeviceSpec& spec);
   StatusOr<std::unique_ptr<Estimator>> Build(const std::string& device_id, const DeviceConfig& cfg,

@@ -133,7 +133,8 @@ void TenantUsage::RefundWatchToken() {
   X(max_queued_events)       \
   X(max_watch_updates_per_s) \
   X(max_query_cpu_ms_per_s) \
-  X(max_webhooks)
+  X(max_webhooks)            \
+  X(max_radio_map_readings)
 
 void QuotaToProto(const TenantQuota& q, v1::TenantQuota* out) {
 #define LOCD_TO(f) out->set_##f(q.f);

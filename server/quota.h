@@ -25,6 +25,7 @@ struct TenantQuota {
   int64_t max_sites = 100;
   int64_t max_devices = 10'000;            // over all the tenant's sites
   int64_t max_map_tags = 2'000'000;        // per site map (grids expanded)
+  int64_t max_radio_map_readings = 500'000;  // survey readings of one site map's radio map
   int64_t max_particles = 10'000;          // per particle-filter device
   int64_t max_api_keys = 100;
   int64_t max_watchers = 100;              // concurrent Watch streams

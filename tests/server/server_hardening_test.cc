@@ -566,6 +566,92 @@ TEST_F(HardeningTest, TenantQuotasAreEnforcedNamedAndSettableByTheGlobalAdmin) {
   EXPECT_EQ(got.quota().max_ingest_events_per_s(), 50);
 }
 
+// A radio map's survey readings are a tenant's quota (max_radio_map_readings), checked before
+// the map is built, for ReplaceSiteMap and for CalibrateRssi's apply alike; the refused map
+// leaves the site's map as it was.
+TEST_F(HardeningTest, RadioMapReadingsAreATenantQuota) {
+  auto set_quota = [&](int64_t readings) {
+    grpc::ClientContext c;
+    Auth(&c, kGlobalKey);
+    v1::SetTenantQuotaRequest r;
+    r.set_name("tenants/acme");
+    r.mutable_quota()->set_max_radio_map_readings(readings);
+    v1::Tenant t;
+    grpc::Status st = admin_->SetTenantQuota(&c, r, &t);
+    EXPECT_TRUE(st.ok()) << st.error_message();
+    EXPECT_EQ(t.quota().max_radio_map_readings(), readings);
+  };
+  // 2 x 3 nodes at pitch 2 m, each with the 3 APs: 18 readings.
+  v1::SiteMap m = TestMap(Site() + "/map");
+  m.mutable_radio_map()->set_pitch(2.0);
+  for (int a = 0; a < 2; ++a)
+    for (int b = 0; b < 3; ++b) {
+      auto* n = m.mutable_radio_map()->add_nodes();
+      n->set_x(2.0 + 2.0 * a);
+      n->set_y(2.0 * b);
+      for (int i = 1; i <= 3; ++i) {
+        auto* rd = n->add_readings();
+        rd->set_ap_id("ap" + std::to_string(i));
+        rd->set_mean_dbm(-50 - 3 * a - b - i);
+        rd->set_variance_db2(4);
+        rd->set_count(5);
+      }
+    }
+  auto replace = [&](v1::SiteMap* out) {
+    grpc::ClientContext c;
+    Auth(&c, acme_.admin);
+    v1::ReplaceSiteMapRequest r;
+    *r.mutable_map() = m;
+    return admin_->ReplaceSiteMap(&c, r, out);
+  };
+  auto revision = [&] {
+    grpc::ClientContext c;
+    Auth(&c, acme_.read);
+    v1::GetSiteMapRequest r;
+    r.set_name(Site() + "/map");
+    v1::SiteMap out;
+    EXPECT_TRUE(admin_->GetSiteMap(&c, r, &out).ok());
+    return std::make_pair(out.revision(), out.has_radio_map());
+  };
+  const auto before = revision();
+  set_quota(17);
+  v1::SiteMap out;
+  grpc::Status st = replace(&out);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << st.error_message();
+  EXPECT_NE(st.error_message().find("tenant 'acme': quota max_radio_map_readings (17) exceeded: the radio map has 18 readings"),
+            std::string::npos)
+      << st.error_message();
+  EXPECT_EQ(revision(), before);
+  // CalibrateRssi building a radio map from survey samples pays the same quota.
+  {
+    grpc::ClientContext c;
+    Auth(&c, acme_.admin);
+    v1::CalibrateRssiRequest req;
+    req.set_site(Site());
+    req.set_apply(true);
+    req.set_radio_map_pitch(2.0);
+    for (int a = 0; a < 3; ++a)
+      for (int b = 0; b < 3; ++b)
+        for (int i = 0; i < 3; ++i) {
+          auto* s = req.add_samples();
+          s->set_x(1.0 + 2.0 * a);
+          s->set_y(1.0 + 2.0 * b);
+          s->set_ap_id("ap" + std::to_string(i + 1));
+          s->set_rssi_dbm(-45 - 2.0 * a - 3.0 * b - i);
+        }
+    v1::CalibrateRssiResponse resp;
+    grpc::Status cal = admin_->CalibrateRssi(&c, req, &resp);  // 9 nodes x 3 APs = 27 readings
+    EXPECT_EQ(cal.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << cal.error_message();
+    EXPECT_NE(cal.error_message().find("max_radio_map_readings (17)"), std::string::npos) << cal.error_message();
+  }
+  EXPECT_EQ(revision(), before);
+  set_quota(18);
+  st = replace(&out);
+  ASSERT_TRUE(st.ok()) << st.error_message();
+  EXPECT_EQ(out.radio_map().nodes_size(), 6);
+  EXPECT_EQ(revision(), std::make_pair(before.first + 1, true));
+}
+
 // A count-then-commit quota checked under a per-site lock let creations in two sites of one
 // tenant both pass. A tenant's own admin calls run one at a time (FairExecutor), but the global
 // admin's run beside them: half the creating threads use the global key. Now the tenant's
