@@ -79,6 +79,7 @@ StatusOr<std::shared_ptr<const RadioMapModel>> RadioMapModel::Create(const SiteM
       nn[*i] += 1;
     }
   }
+  m->aps_ = cal.access_points();
   m->white_.assign(n_aps, 0.0);
   m->correlated_.assign(n_aps, 0.0);
   for (size_t i = 0; i < n_aps; ++i) {
@@ -108,29 +109,41 @@ StatusOr<std::shared_ptr<const RadioMapModel>> RadioMapModel::Create(const SiteM
   return std::shared_ptr<const RadioMapModel>(std::move(m));
 }
 
-void RadioMapModel::Locate(const Vec2& p, int* a, int* b, double* u, double* v) const {
-  const double fx = (p.x() - origin_.x()) / pitch_, fy = (p.y() - origin_.y()) / pitch_;
+void RadioMapModel::Locate(const Vec2& q, int* a, int* b, double* u, double* v) const {
+  const double fx = (q.x() - origin_.x()) / pitch_, fy = (q.y() - origin_.y()) / pitch_;
   *a = static_cast<int>(std::clamp(std::floor(fx), 0.0, static_cast<double>(nx_ - 2)));
   *b = static_cast<int>(std::clamp(std::floor(fy), 0.0, static_cast<double>(ny_ - 2)));
-  *u = fx - *a;  // unclamped: linear extrapolation outside the grid
-  *v = fy - *b;
+  *u = std::clamp(fx - *a, 0.0, 1.0);
+  *v = std::clamp(fy - *b, 0.0, 1.0);
+}
+
+double RadioMapModel::Bilinear(ApIndex ap, const Vec2& q) const {
+  int a, b;
+  double u, v;
+  Locate(q, &a, &b, &u, &v);
+  return (1 - u) * (1 - v) * M(ap, a, b) + u * (1 - v) * M(ap, a + 1, b) + (1 - u) * v * M(ap, a, b + 1) +
+         u * v * M(ap, a + 1, b + 1);
+}
+
+Vec2 RadioMapModel::BilinearGradient(ApIndex ap, const Vec2& q) const {
+  int a, b;
+  double u, v;
+  Locate(q, &a, &b, &u, &v);
+  const double m00 = M(ap, a, b), m10 = M(ap, a + 1, b), m01 = M(ap, a, b + 1), m11 = M(ap, a + 1, b + 1);
+  return Vec2(((1 - v) * (m10 - m00) + v * (m11 - m01)) / pitch_, ((1 - u) * (m01 - m00) + u * (m11 - m10)) / pitch_);
 }
 
 double RadioMapModel::h(ApIndex ap, const Vec2& p) const {
-  int a, b;
-  double u, v;
-  Locate(p, &a, &b, &u, &v);
-  return (1 - u) * (1 - v) * M(ap, a, b) + u * (1 - v) * M(ap, a + 1, b) + (1 - u) * v * M(ap, a, b + 1) +
-         u * v * M(ap, a + 1, b + 1);  // (R1)
+  const Vec2 q = p.cwiseMax(lo()).cwiseMin(hi());
+  if (q == p) return Bilinear(ap, p);  // (R1)
+  return Bilinear(ap, q) + RssiModel::h(aps_[ap], p) - RssiModel::h(aps_[ap], q);
 }
 
 Vec2 RadioMapModel::H(ApIndex ap, const Vec2& p) const {
-  int a, b;
-  double u, v;
-  Locate(p, &a, &b, &u, &v);
-  const double m00 = M(ap, a, b), m10 = M(ap, a + 1, b), m01 = M(ap, a, b + 1), m11 = M(ap, a + 1, b + 1);
-  return Vec2(((1 - v) * (m10 - m00) + v * (m11 - m01)) / pitch_,  // (R2)
-              ((1 - u) * (m01 - m00) + u * (m11 - m10)) / pitch_);
+  const Vec2 q = p.cwiseMax(lo()).cwiseMin(hi());
+  if (q == p) return BilinearGradient(ap, p);  // (R2)
+  const Vec2 D((q.x() == p.x()) ? 1.0 : 0.0, (q.y() == p.y()) ? 1.0 : 0.0);
+  return D.cwiseProduct(BilinearGradient(ap, q) - RssiModel::H(aps_[ap], q)) + RssiModel::H(aps_[ap], p);
 }
 
 Vec2 RadioMapModel::BestMatch(const WifiScan& scan) const {

@@ -5,10 +5,16 @@
 //   nodes   g_ab = origin + (a, b) pitch,  a < nx, b < ny
 //   mean    m_i(g_ab) = mean RSSI of the survey scans at g_ab that heard AP i; where it was not
 //           heard (or no survey point): h_i(g_ab) of the calibrated path-loss model (eq. 4)
-//   h_i(p)  = Σ_{corners} w_c m_i(g_c), bilinear weights of p in its cell (outside the grid:
-//           the border cell's bilinear form, i.e. linear extrapolation)                   (R1)
-//   ∇h_i(p) = the derivative of (R1) (piecewise constant in u, v; exact, tests use finite
-//           differences)                                                                  (R2)
+//   h_i(p)  = Σ_{corners} w_c m_i(g_c), bilinear weights of p in its cell; outside the grid,
+//           with q = p clamped to the grid's rectangle (its nearest point on the grid):
+//           h_i(p) = h_i(q) + hpl_i(p) - hpl_i(q), the survey's value at the border carried on
+//           by the calibrated path-loss model hpl_i (eq. 4): continuous at the border, and off
+//           by no more than the map's own error at the border however far the device goes
+//           (the bilinear form extrapolated grows quadratically beyond a corner: tens of dB
+//           within a few pitches)                                                          (R1)
+//   ∇h_i(p) = the derivative of (R1): inside, the bilinear form's (piecewise constant in u, v);
+//           outside, D ∇grid(q) + ∇hpl(p) - D ∇hpl(q), D = diag(1 if that coordinate is not
+//           clamped, else 0) (exact; tests use finite differences)                       (R2)
 //   noise   white:  s²_w,i = pooled within-node variance of AP i's scans                   (R3)
 //           correlated (the error of the map itself, held for the filter's bias state):
 //             s²_c,i = s²_I,i + s²_w,i / n̄_i, with the interpolation error estimated by
@@ -58,8 +64,10 @@ class RadioMapModel {
 
  private:
   RadioMapModel() = default;
-  // Cell (a, b) and local coordinates (u, v) of p, clamped to the border cells.
-  void Locate(const Vec2& p, int* a, int* b, double* u, double* v) const;
+  // Cell (a, b) and local coordinates (u, v) in [0, 1] of a point q on the grid's rectangle.
+  void Locate(const Vec2& q, int* a, int* b, double* u, double* v) const;
+  double Bilinear(ApIndex ap, const Vec2& q) const;
+  Vec2 BilinearGradient(ApIndex ap, const Vec2& q) const;
   double M(ApIndex ap, int a, int b) const { return mean_[(ap * ny_ + b) * nx_ + a]; }
 
   Vec2 origin_ = Vec2::Zero();
@@ -67,6 +75,7 @@ class RadioMapModel {
   int nx_ = 0, ny_ = 0;
   std::vector<double> mean_;        // [(ap * ny + b) * nx + a]
   std::vector<double> white_, correlated_;
+  std::vector<AccessPoint> aps_;  // the calibrated path-loss models (outside the grid)
 };
 
 // The error of a filter asked for the radio map model over a map that has none.

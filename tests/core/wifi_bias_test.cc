@@ -254,13 +254,51 @@ TEST(RadioMapModel, InterpolatesTheNodesAndItsJacobianMatchesFiniteDifferences) 
   const Vec2 node(5, 7);  // 1 + 2a, 1 + 2b
   EXPECT_NEAR((*model)->h(2, node), RssiModel::h(map->access_point(2), node), 1e-9);
   EXPECT_NEAR((*model)->white_var(2), 0.5, 1e-9);
-  for (const Vec2& p : {Vec2(5.3, 7.9), Vec2(12.1, 3.3), Vec2(-1.0, 4.0)}) {  // the last one outside
+  // Inside; outside beside a side (one coordinate clamped); beyond a corner (both).
+  for (const Vec2& p : {Vec2(5.3, 7.9), Vec2(12.1, 3.3), Vec2(-1.0, 4.0), Vec2(9.2, 25.0), Vec2(-7.0, -3.5),
+                        Vec2(30.0, 21.0)}) {
+    SCOPED_TRACE(testing::Message() << p.transpose());
     const double eps = 1e-6;
     const Vec2 J = (*model)->H(1, p);
     const double dx = ((*model)->h(1, p + Vec2(eps, 0)) - (*model)->h(1, p - Vec2(eps, 0))) / (2 * eps);
     const double dy = ((*model)->h(1, p + Vec2(0, eps)) - (*model)->h(1, p - Vec2(0, eps))) / (2 * eps);
     EXPECT_NEAR(J.x(), dx, 1e-5);
     EXPECT_NEAR(J.y(), dy, 1e-5);
+  }
+}
+
+// Outside the surveyed grid (a dock, a yard beyond the survey) the map carries on with the
+// path-loss model from its nearest border point: continuous at the border, and as far from the
+// path-loss model as the survey is at the border, however far out. The bilinear form
+// extrapolated beyond a corner (the model before) grew quadratically: on this survey of a
+// corner-twisted field it was off by more than 100 dB 20 m out.
+TEST(RadioMapModel, OutsideTheGridItFollowsThePathLossModelFromTheBorder) {
+  auto map = SquareMap();
+  // The survey: the path-loss model plus a twist (+3 dB in one corner cell of the grid).
+  std::vector<RssiSample> samples = GridSamples(*map, 2.0, 9, 9);
+  for (RssiSample& s : samples)
+    if (s.pos.x() > 16 && s.pos.y() > 16) s.rssi_dbm += 3;
+  auto rm = RadioMap::FromSamples(*map, samples);
+  ASSERT_TRUE(rm.ok());
+  auto model = RadioMapModel::Create(*map, rm->ToSpec(*map, 2.0));
+  ASSERT_TRUE(model.ok()) << model.status().ToString();
+  const RadioMapModel& m = **model;
+  const Vec2 lo = m.lo(), hi = m.hi();
+  ASSERT_EQ(hi, Vec2(17, 17));
+  for (ApIndex i = 0; i < 4; ++i) {
+    const AccessPoint& ap = map->access_point(i);
+    // Continuous at the border (from inside and outside of each side and the far corner).
+    for (const Vec2& b : {Vec2(lo.x(), 9.0), Vec2(hi.x(), 9.0), Vec2(9.0, lo.y()), Vec2(9.0, hi.y()), hi}) {
+      const Vec2 out = b + (b - Vec2(9, 9)).normalized() * 1e-7;
+      EXPECT_NEAR(m.h(i, out), m.h(i, b), 1e-5);
+    }
+    // Far out: the border value's deviation from the path-loss model, carried on.
+    for (const Vec2& p : {Vec2(37, 37), Vec2(-20, 9), Vec2(9, 60), Vec2(-25, -25)}) {
+      const Vec2 q = p.cwiseMax(lo).cwiseMin(hi);
+      const double border_dev = m.h(i, q) - RssiModel::h(ap, q);
+      EXPECT_NEAR(m.h(i, p) - RssiModel::h(ap, p), border_dev, 1e-9) << p.transpose();
+      EXPECT_LT(std::fabs(border_dev), 4.0);
+    }
   }
 }
 
