@@ -101,7 +101,7 @@ Status Cekf::ApplyConstraints(const Constraint* rows, int m, Vec3* x, Mat3* P) c
   VecM r(m), Rv(m);
   for (int k = 0; k < m; ++k) {
     const Vec2& t = map_->tag(rows[k].tag).pos;
-    const Vec2 zhat = region_.h(*x, t);
+    const Vec2 zhat = region_.h(*x, t) + rows[k].shift;
     const RowVec2 V = region_.dg_dz(zhat);                 // eq. 16
     G.row(k) = V * region_.dh_dx(*x, t);                   // eq. 15
     r(k) = region_.g(zhat) - rows[k].target;               // g(h(x, t_i, 0)) - 0

@@ -106,6 +106,9 @@ class Cekf : public RfidKalmanFilter {
     TagIndex tag = 0;
     double target = 0;     // 0 in the paper
     double extra_var = 0;  // added to V R V^T
+    // The antenna's displacement since the moment the row is about, in the current antenna
+    // frame (0 in the paper): the row is g(h(x, t) + shift) = target.
+    Vec2 shift = Vec2::Zero();
   };
   Status ApplyConstraints(const Constraint* rows, int m, Vec3* x, Mat3* P) const;
 

@@ -15,6 +15,9 @@ namespace {
 
 constexpr double kMaxChordTurn = 5.0 * std::numbers::pi / 180;  // rad
 constexpr double kAmbiguity = 4.0;                             // |d2+ - d2-| below: along-only
+// Once per pass, a pass ends only after the antenna has travelled kExitTravel x the region's
+// bounding radius since the first read cycle without its tag (10 mm for a 0.1 m circle).
+constexpr double kExitTravel = 0.1;
 
 }  // namespace
 
@@ -125,6 +128,7 @@ void CekfHt::OnPredicted(const OdometryIncrement& u) {
     const double th = sg.z() * sg.z();
     for (int k = 0; k < passes_.n; ++k) {
       Pass& p = passes_.p[k];
+      if (once_per_pass_ && p.missed > 0) continue;  // past the exit crossing (or a miss inside)
       p.odo_xx += xx;
       p.odo_xy += xy;
       p.odo_yy += yy;
@@ -135,6 +139,7 @@ void CekfHt::OnPredicted(const OdometryIncrement& u) {
   path_ += (AntennaLocal(xl_) - before).norm();
   for (int k = 0; k < passes_.n; ++k) {
     Pass& p = passes_.p[k];
+    if (once_per_pass_ && p.missed > 0) continue;
     const double turn = WrapAngle(xl_.z() - p.entry_heading);
     p.turn_min = std::min(p.turn_min, turn);
     p.turn_max = std::max(p.turn_max, turn);
@@ -271,16 +276,23 @@ Status CekfHt::Update(double t, const RfidScan& z) {
     if (ScanHas(z, ps.tag)) continue;
     if (ps.missed++ == 0) ps.first_miss = a_now;
     if (ps.missed < options_.miss_reads) continue;  // not yet "no longer detected"
+    // Once per pass: and the antenna has moved on since the first miss (a reader that misses
+    // reads repeats them in place; a tag left behind stays unread while the antenna travels).
+    if (once_per_pass_ && (a_now - ps.first_miss).norm() < kExitTravel * region_.BoundingRadius()) continue;
     auto r = ChordUpdate(ps, &x, &P);
     if (!r.ok()) return Diverge("chord update", r.status());
     if (*r == 0) {
       ++n0;
       // Once per pass: the exit crossing (between the last read and the first miss) as one
       // equality g = 0, if the estimate is still inside - the faithful case 3, applied once.
+      // The exit crossing lies between the last read and the first miss; the antenna has moved
+      // on since (shift: that motion in the current antenna frame, as in ChordUpdate).
       const Vec2& tp = map_->tag(ps.tag).pos;
-      if (once_per_pass_ && m_pass < kMaxRows && region_.g(region_.h(x, tp)) < 0) {
+      const Vec2 exit = 0.5 * (ps.first_miss + ps.last);
+      const Vec2 shift = Rot(xl_.z() + region_.antenna().theta).transpose() * (a_now - exit);
+      if (once_per_pass_ && m_pass < kMaxRows && region_.g(region_.h(x, tp) + shift) < 0) {
         const double travel = (ps.first_miss - ps.last).norm();
-        pass_rows[m_pass++] = Constraint{ps.tag, 0, travel * travel / 12.0};
+        pass_rows[m_pass++] = Constraint{ps.tag, 0, travel * travel / 12.0, shift};
         ++case3;
       }
     } else {

@@ -78,9 +78,16 @@ class CekfHt final : public Cekf {
   // Kind "cekf_pass": the same chord update, but every pass over a tag gives at most one
   // constraint row besides it: at the first read, g = 0 if the estimate does not explain the
   // read (variance of the entry crossing, travel^2 / 12, when the entry was seen); at the exit
-  // of a pass without a chord update, g = 0 if the estimate is still inside. No repeated case
-  // 2 / case 3 rows (they re-use the same information in every read cycle and make the
-  // covariance over-confident).
+  // of a pass without a chord update, g = 0 at the exit crossing if the estimate is still
+  // inside there (the row shifted by the antenna's motion since the crossing). No repeated
+  // case 2 / case 3 rows (they re-use the same information in every read cycle and make the
+  // covariance over-confident). A pass ends after miss_reads cycles without its tag *and*
+  // once the antenna has travelled 0.1 x the region's bounding radius since the first of them
+  // (a reader that misses reads at random repeats them in place; a tag left behind stays
+  // unread while the antenna moves on); from that first miss on, the pass's odometry noise and
+  // turn range stop growing (they belong to the path up to the exit crossing). Before
+  // (2026-12-24) three random misses in a row ended a slow pass in the middle and started a
+  // new one there with a wrong "entry": 20% missed reads made cekf_mh 4x worse.
   static StatusOr<std::unique_ptr<Estimator>> CreateOncePerPass(std::shared_ptr<const SiteMap> map,
                                                                 const DeviceConfig& cfg);
 

@@ -156,6 +156,19 @@ TEST(Paper1Reader2Miss20, MissReadsKeepsTheCekfOnTheTags) {
   EXPECT_LT(Rmse(r, "qekf"), 0.045);
 }
 
+// A pass of the once-per-pass chord filters ends only after the antenna has moved on since its
+// tag stopped being read, so random missed reads inside a pass (20% here) no longer end it in
+// the middle and start a new one mid-region: cekf_mh with the default miss_reads was 134 mm
+// and 4.6% consistent on these runs (3 missed cycles in a row happen on most slow passes),
+// now 33 mm and 89%, as without misses (32.8 mm).
+TEST(Paper1Reader2Miss20, MissedReadsDoNotEndAPassOfTheChordFilters) {
+  const auto missing = RunScenario("paper1_reader2_miss20", {"cekf_pass", "cekf_mh"}, 10);
+  const auto clean = RunScenario("paper1_reader2", {"cekf_mh"}, 10);
+  EXPECT_LT(Rmse(missing, "cekf_mh"), 1.1 * Rmse(clean, "cekf_mh"));
+  EXPECT_LT(Rmse(missing, "cekf_pass"), 0.040);
+  EXPECT_GT(missing.at("cekf_mh").nees_in_bound.mean, 0.85);
+}
+
 // With truth "planned" the odometry increments are noisy; cekf_ht's chord update used to be
 // skipped on every pass there (cekf_ht identical to cekf). Over 100 runs: cekf 55.7 mm,
 // cekf_ht 37.1, cekf_pass 33.9 (91.0% in the NEES bound).
