@@ -3,6 +3,8 @@
 // real inputs: batches of the four event kinds for the fixture's devices (tests/fuzz/fuzz_util.h),
 // their log records as ValidateBatch + ToRecord make them, the device commands the engine logs,
 // and the maps of the shipped scenarios and of deploy/examples/warehouse.yaml.
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -167,6 +169,27 @@ void SiteMaps(const fs::path& dir) {
   v1::SiteMap m;
   convert::SiteMapSpecToProto(TheSite().map->spec(), &m);
   Write(dir, "fixture.pb", m);
+  {
+    // The fixture's map with a 3 x 3 radio map (pitch 5 m): some nodes lack an AP (its path-loss
+    // model fills in), one reading from a single scan (variance 0).
+    SiteMapSpec spec = TheSite().map->spec();
+    RadioMapSpec rm;
+    rm.pitch = 5;
+    for (int a = 0; a < 3; ++a)
+      for (int b = 0; b < 3; ++b) {
+        RadioMapNode node{Vec2(5.0 * a, 5.0 * b), {}};
+        for (const AccessPoint& ap : spec.access_points) {
+          if ((a + b + node.readings.size()) % 4 == 3) continue;
+          const double d = std::max(1.0, (node.pos - ap.pos).norm());
+          node.readings.push_back({ap.id, -40 - 30 * std::log10(d) + a - b, a == 1 && b == 1 ? 0.0 : 4.0 + a, a == 1 && b == 1 ? 1 : 6});
+        }
+        rm.nodes.push_back(std::move(node));
+      }
+    spec.radio_map = std::move(rm);
+    v1::SiteMap p;
+    convert::SiteMapSpecToProto(spec, &p);
+    Write(dir, "radio_map.pb", p);
+  }
   const fs::path src(LOCD_SOURCE_DIR);
   for (const char* name : {"paper1_reader2", "paper2_warehouse", "labyrinth_rfid"}) {
     auto s = sim::LoadScenarioFile((src / "tests/scenarios" / (std::string(name) + ".json")).string());

@@ -2,13 +2,17 @@
 // SiteMap::Create (core/map/site_map.h), then the lookups every event uses.
 //
 // Properties beyond "no crash": every tag of a created map is found by its id and by a
-// TagsNear search at its own position; every access point by its id; the map's spec goes
+// TagsNear search at its own position; every access point by its id; a map with a radio map
+// has its model, whose means, gradients and noise are finite at every survey node and whose
+// best match of a node's own readings lies on the grid; the map's spec goes
 // through the wire and back unchanged (SiteMapFromProto(SiteMapSpecToProto(s)) == s).
 #include <algorithm>
+#include <cmath>
 #include <string>
 #include <vector>
 
 #include "core/map/site_map.h"
+#include "core/models/radio_map_model.h"
 #include "locd/v1/resources.pb.h"
 #include "proto/convert/convert.h"
 #include "tests/fuzz/fuzz_proto.h"
@@ -45,6 +49,29 @@ void TestOne(const uint8_t* data, size_t size) {
   for (ApIndex i = 0; i < map.access_points().size(); ++i) {
     auto found = map.FindAp(map.access_point(i).id);
     FUZZ_CHECK(found && *found == i, "access point '" + map.access_point(i).id + "' not found by id");
+  }
+  FUZZ_CHECK((map.radio_map() != nullptr) == map.spec().radio_map.has_value(), "radio map model present iff spec has one");
+  if (const RadioMapModel* rm = map.radio_map().get()) {
+    FUZZ_CHECK(rm->access_points() == map.access_points().size(), "radio map model over another AP set");
+    const Vec2 lo = rm->lo(), hi = rm->hi();
+    for (const RadioMapNode& node : map.spec().radio_map->nodes) {
+      WifiScan scan;
+      for (const RadioMapReading& r : node.readings) {
+        const auto ap = map.FindAp(r.ap_id);
+        FUZZ_CHECK(ap.has_value(), "radio map reading of an unknown AP '" + r.ap_id + "' accepted");
+        const double h = rm->h(*ap, node.pos);
+        const Vec2 g = rm->H(*ap, node.pos);
+        FUZZ_CHECK(std::isfinite(h) && g.allFinite(), "radio map mean or gradient not finite at a node");
+        FUZZ_CHECK(std::isfinite(rm->white_var(*ap)) && rm->white_var(*ap) >= 0 && std::isfinite(rm->correlated_var(*ap)) &&
+                       rm->correlated_var(*ap) >= 0,
+                   "radio map noise not a finite variance");
+        scan.readings.push_back(WifiReading{*ap, r.mean_dbm});
+      }
+      const Vec2 m = rm->BestMatch(scan);
+      const double tol = 1e-9 * std::max(1.0, hi.cwiseAbs().maxCoeff());
+      FUZZ_CHECK(m.allFinite() && (m.array() >= lo.array() - tol).all() && (m.array() <= hi.array() + tol).all(),
+                 "radio map best match off the grid");
+    }
   }
   std::vector<size_t> zones;
   for (const auto& z : map.zones())
