@@ -8,6 +8,7 @@
 #include "core/common/byte_io.h"
 #include "core/filters/rfid_common.h"
 #include "core/filters/state_io.h"
+#include "core/models/pose_fix_model.h"
 
 namespace locd {
 namespace {
@@ -254,103 +255,205 @@ StatusOr<int> CekfHt::ChordUpdate(const Pass& pass, Vec3* x, Mat3* P) const {
   return 2;
 }
 
-Status CekfHt::Update(double t, const RfidScan& z) {
-  const Vec2 a_now = AntennaLocal(xl_);
-  Passes passes = passes_;
-  Vec3 x = x_;
-  Mat3 P = P_;
-  TagIndex chorded[kMaxContacts];
-  int n_chorded = 0, n2 = 0, n1 = 0, n0 = 0;
-  // Once-per-pass mode: the entry and exit equalities of this cycle; the paper's cases 2-3
-  // otherwise.
-  Constraint pass_rows[kMaxRows];
-  int m_pass = 0, case2 = 0, case3 = 0;
+void CekfHt::Cycle(const RfidScan& z, const Vec2& a_now, Passes* passes, CycleUpdate* u, int n) const {
   // Exits: first read cycle without a tag being passed.
-  for (int k = passes.n - 1; k >= 0; --k) {
-    Pass& ps = passes.p[k];
+  for (int k = passes->n - 1; k >= 0; --k) {
+    Pass& ps = passes->p[k];
     if (ScanHas(z, ps.tag)) continue;
     if (ps.missed++ == 0) ps.first_miss = a_now;
     if (ps.missed < options_.miss_reads) continue;  // not yet "no longer detected"
-    auto r = ChordUpdate(ps, &x, &P);
-    if (!r.ok()) return Diverge("chord update", r.status());
-    if (*r == 0) {
-      ++n0;
-      // Once per pass: the exit crossing (between the last read and the first miss) as one
-      // equality g = 0, if the estimate is still inside - the faithful case 3, applied once.
-      const Vec2& tp = map_->tag(ps.tag).pos;
-      if (once_per_pass_ && m_pass < kMaxRows && region_.g(region_.h(x, tp)) < 0) {
-        const double travel = (ps.first_miss - ps.last).norm();
-        pass_rows[m_pass++] = Constraint{ps.tag, 0, travel * travel / 12.0};
-        ++case3;
-      }
-    } else {
-      chorded[n_chorded++] = ps.tag;
-      (*r == 1 ? n2 : n1)++;
-    }
-    passes.p[k] = passes.p[--passes.n];
+    for (int j = 0; j < n; ++j) ExitUpdate(ps, &u[j]);
+    passes->p[k] = passes->p[--passes->n];
   }
   // Reads: start or continue passes.
   for (TagIndex i : z.tags) {
     Pass* p = nullptr;
-    for (int k = 0; k < passes.n; ++k)
-      if (passes.p[k].tag == i) p = &passes.p[k];
+    for (int k = 0; k < passes->n; ++k)
+      if (passes->p[k].tag == i) p = &passes->p[k];
     if (!p) {
-      int slot = passes.n;
-      if (passes.n == kMaxContacts) {
+      int slot = passes->n;
+      if (passes->n == kMaxContacts) {
         slot = 0;
-        for (int k = 1; k < passes.n; ++k)
-          if (passes.p[k].last_path < passes.p[slot].last_path) slot = k;
+        for (int k = 1; k < passes->n; ++k)
+          if (passes->p[k].last_path < passes->p[slot].last_path) slot = k;
       } else {
-        ++passes.n;
+        ++passes->n;
       }
-      p = &passes.p[slot];
+      p = &passes->p[slot];
       *p = Pass{};
       p->tag = i;
       p->entry_known = have_prev_ && !ScanHas(prev_scan_, i);
       p->entry = 0.5 * (prev_antenna_ + a_now);
       p->entry_travel = (a_now - prev_antenna_).norm();
       p->entry_heading = xl_.z();
-      // Once per pass: a first read the estimate does not explain pulls it onto the border, once
-      // (the tag crossed the border within the last read period when the entry was seen).
-      if (once_per_pass_ && m_pass < kMaxRows && region_.g(region_.h(x, map_->tag(i).pos)) > 0) {
-        const double var = p->entry_known ? p->entry_travel * p->entry_travel / 12.0 : 0.0;
-        pass_rows[m_pass++] = Constraint{i, 0, var};
-        ++case2;
-      }
+      for (int j = 0; j < n; ++j) StartUpdate(*p, &u[j]);
     }
     p->last = a_now;
     p->last_path = path_;
     p->missed = 0;
   }
+}
+
+void CekfHt::ExitUpdate(const Pass& ps, CycleUpdate* u) const {
+  if (!u->failed.ok()) return;
+  auto r = ChordUpdate(ps, &u->x, &u->P);
+  if (!r.ok()) {
+    u->failed = r.status();
+    return;
+  }
+  if (*r == 0) {
+    ++u->n0;
+    // Once per pass: the exit crossing (between the last read and the first miss) as one
+    // equality g = 0, if the estimate is still inside - the faithful case 3, applied once.
+    const Vec2& tp = map_->tag(ps.tag).pos;
+    if (once_per_pass_ && u->m_pass < kMaxRows && region_.g(region_.h(u->x, tp)) < 0) {
+      const double travel = (ps.first_miss - ps.last).norm();
+      u->pass_rows[u->m_pass++] = Constraint{ps.tag, 0, travel * travel / 12.0};
+      ++u->case3;
+    }
+  } else {
+    u->chorded[u->n_chorded++] = ps.tag;
+    (*r == 1 ? u->n2 : u->n1)++;
+  }
+}
+
+void CekfHt::StartUpdate(const Pass& p, CycleUpdate* u) const {
+  if (!u->failed.ok()) return;
+  // Once per pass: a first read the estimate does not explain pulls it onto the border, once
+  // (the tag crossed the border within the last read period when the entry was seen).
+  if (once_per_pass_ && u->m_pass < kMaxRows && region_.g(region_.h(u->x, map_->tag(p.tag).pos)) > 0) {
+    const double var = p.entry_known ? p.entry_travel * p.entry_travel / 12.0 : 0.0;
+    u->pass_rows[u->m_pass++] = Constraint{p.tag, 0, var};
+    ++u->case2;
+  }
+}
+
+Status CekfHt::ApplyRows(double t, const RfidScan& z, CycleUpdate* u, Contacts* contacts) const {
   // Cases 1-3 of the paper (case 3 only for tags without a chord update), at the updated x;
-  // in once-per-pass mode the entry and exit rows collected above instead.
-  Contacts contacts = contacts_;
+  // in once-per-pass mode the entry and exit rows collected by the cycle instead.
   Constraint rows[kMaxRows];
-  const Constraint* applied = pass_rows;
-  int m = m_pass;
+  const Constraint* applied = u->pass_rows;
+  u->m = u->m_pass;
   if (!once_per_pass_) {
-    m = CollectConstraints(t, z, x, chorded, n_chorded, &contacts, rows, &case2, &case3);
+    u->m = CollectConstraints(t, z, u->x, u->chorded, u->n_chorded, contacts, rows, &u->case2, &u->case3);
     applied = rows;
   }
-  if (m > 0) {
-    Status st = ApplyConstraints(applied, m, &x, &P);
-    if (!st.ok()) return Diverge("constraint update", st);
+  return u->m > 0 ? ApplyConstraints(applied, u->m, &u->x, &u->P) : Status::Ok();
+}
+
+void CekfHt::Count(const CycleUpdate& u, Stats* stats, HtStats* ht) {
+  if (u.commit()) {
+    ++stats->updates;
+    stats->case2_rows += u.case2;
+    stats->case3_rows += u.case3;
   }
-  if (m > 0 || n_chorded > 0) {
-    LOCD_RETURN_IF_ERROR(CommitState(x, P, std::string(kind()) + " update"));
-    ++stats_.updates;
-    stats_.case2_rows += case2;
-    stats_.case3_rows += case3;
-  }
-  ht_stats_.chord_updates += n2;
-  ht_stats_.along_updates += n1;
-  ht_stats_.chord_skipped += n0;
-  contacts_ = contacts;
+  ht->chord_updates += u.n2;
+  ht->along_updates += u.n1;
+  ht->chord_skipped += u.n0;
+}
+
+void CekfHt::CommitPasses(const RfidScan& z, const Vec2& a_now, const Passes& passes) {
   passes_ = passes;
   have_prev_ = true;
   prev_antenna_ = a_now;
   prev_scan_.tags.assign(z.tags.begin(), z.tags.end());
+}
+
+Status CekfHt::Update(double t, const RfidScan& z) {
+  const Vec2 a_now = AntennaLocal(xl_);
+  Passes passes = passes_;
+  CycleUpdate u;
+  u.x = x_;
+  u.P = P_;
+  Cycle(z, a_now, &passes, &u, 1);
+  if (!u.failed.ok()) return Diverge("chord update", u.failed);
+  Contacts contacts = contacts_;
+  const Status st = ApplyRows(t, z, &u, &contacts);
+  if (!st.ok()) return Diverge("constraint update", st);
+  if (u.commit()) LOCD_RETURN_IF_ERROR(CommitState(u.x, u.P, std::string(kind()) + " update"));
+  Count(u, &stats_, &ht_stats_);
+  contacts_ = contacts;
+  CommitPasses(z, a_now, passes);
   return Status::Ok();
+}
+
+// Once per pass, the contacts do not depend on the state (ApplyRows leaves them as they are).
+Status CekfHt::FollowUpdate(double t, const RfidScan& z) {
+  if (!once_per_pass_) return RfidKalmanFilter::FollowUpdate(t, z);
+  const Vec2 a_now = AntennaLocal(xl_);
+  Passes passes = passes_;
+  Cycle(z, a_now, &passes, nullptr, 0);
+  CommitPasses(z, a_now, passes);
+  return Status::Ok();
+}
+
+// ---------------------------------------------------------------------------------------
+// Heads of a bank (header).
+
+std::unique_ptr<CekfHt> CekfHt::WithHead(const Head& h) const {
+  std::unique_ptr<CekfHt> f(new CekfHt(*this));
+  f->x_ = h.x;
+  f->P_ = h.P;
+  f->monitor_ = h.monitor;
+  f->stats_ = h.stats;
+  f->ht_stats_ = h.ht;
+  return f;
+}
+
+bool CekfHt::PredictHeads(const OdometryIncrement& u, Head* const* h, int n) const {
+  if (!CanLead() || n > kMaxHeads) return false;
+  const Mat3 Q = odometry_.Q(u);
+  Vec3 x[kMaxHeads];
+  Mat3 P[kMaxHeads];
+  for (int j = 0; j < n; ++j) {
+    MotionUpdate(h[j]->x, h[j]->P, u, Q, &x[j], &P[j]);
+    if (!HealthCheck(x[j], P[j]).ok()) return false;
+  }
+  for (int j = 0; j < n; ++j) Committed(x[j], P[j], &h[j]->x, &h[j]->P);
+  return true;
+}
+
+bool CekfHt::CorrectHeads(double t, const RfidScan& z, Head* const* h, int n) const {
+  if (!CanLead() || n > kMaxHeads) return false;
+  CycleUpdate u[kMaxHeads];
+  InnovationMonitor monitor[kMaxHeads];
+  for (int j = 0; j < n; ++j) {
+    monitor[j] = h[j]->monitor;
+    monitor[j].Observe(z, h[j]->x, h[j]->P, *map_, region_, R_);  // at the prior (Correct)
+    if (monitor[j].inconsistent()) return false;
+    u[j].x = h[j]->x;
+    u[j].P = h[j]->P;
+  }
+  const Vec2 a_now = AntennaLocal(xl_);
+  Passes passes = passes_;
+  Cycle(z, a_now, &passes, u, n);
+  for (int j = 0; j < n; ++j) {
+    Contacts contacts = contacts_;  // not used once per pass
+    if (!u[j].failed.ok() || !ApplyRows(t, z, &u[j], &contacts).ok()) return false;
+    if (u[j].commit() && !HealthCheck(u[j].x, u[j].P).ok()) return false;
+  }
+  for (int j = 0; j < n; ++j) {
+    if (u[j].commit()) Committed(u[j].x, u[j].P, &h[j]->x, &h[j]->P);
+    h[j]->monitor = monitor[j];
+    Count(u[j], &h[j]->stats, &h[j]->ht);
+  }
+  return true;
+}
+
+bool CekfHt::CorrectHeads(const PoseFix& z, Head* const* h, int n) const {
+  if (!CanLead() || n > kMaxHeads) return false;
+  Vec3 x[kMaxHeads];
+  Mat3 P[kMaxHeads];
+  for (int j = 0; j < n; ++j) {
+    // Tracking consistently, a fix is the Kalman update (RfidKalmanFilter::Correct).
+    if (h[j]->monitor.inconsistent()) return false;
+    auto r = PoseFixModel::Update<3>(h[j]->x, h[j]->P, PoseIndices{}, z);
+    if (!r.ok() || !HealthCheck(r->x, r->P).ok()) return false;
+    x[j] = r->x;
+    P[j] = r->P;
+  }
+  for (int j = 0; j < n; ++j) Committed(x[j], P[j], &h[j]->x, &h[j]->P);
+  return true;
 }
 
 }  // namespace locd

@@ -91,6 +91,35 @@ class CekfHt final : public Cekf {
   }
   const HtStats& ht_stats() const { return ht_stats_; }
 
+  // For a bank of hypotheses in lockstep (CekfMh). A Head is the part of the filter's state
+  // that depends on its hypothesis: pose, covariance, innovation monitor and update counters.
+  // In once-per-pass mode everything else evolves from the events alone — global localization,
+  // the pass bookkeeping in the local odometry frame (which tags are being passed, entries,
+  // last reads, misses, the chords' odometry noise), the contacts, the time, the status and its
+  // reason — as long as the filter neither diverges nor re-initializes. So a bank whose
+  // hypotheses all track consistently keeps one CekfHt for that shared part (the lead, advanced
+  // once per event by Follow; its own head is then meaningless) and a Head per hypothesis.
+  struct Head {
+    Vec3 x = Vec3::Zero();
+    Mat3 P = Mat3::Zero();
+    InnovationMonitor monitor;
+    Stats stats;
+    HtStats ht;
+  };
+  static constexpr int kMaxHeads = 8;  // per CorrectHeads call
+  Head head() const { return {x_, P_, monitor_, stats_, ht_stats_}; }
+  // A copy of this filter with head h: the complete filter of that hypothesis.
+  std::unique_ptr<CekfHt> WithHead(const Head& h) const;
+  // One event for the heads *h[0..n) (n <= kMaxHeads) of a bank this filter leads, before
+  // Follow(e) (this filter is not changed): true iff for every j, Apply(e) on WithHead(*h[j])
+  // succeeds and leaves it tracking consistently; *h[j] is then that filter's new head. False
+  // (the heads unchanged) otherwise, and unless this filter tracks in once-per-pass mode. e must
+  // have been validated as Apply does.
+  bool PredictHeads(const OdometryIncrement& u, Head* const* h, int n) const;
+  bool CorrectHeads(double t, const RfidScan& z, Head* const* h, int n) const;
+  bool CorrectHeads(const PoseFix& z, Head* const* h, int n) const;
+  using RfidKalmanFilter::Follow;
+
  private:
   // A tag being passed: its entry crossing and its last read, in the local odometry frame.
   struct Pass {
@@ -113,6 +142,19 @@ class CekfHt final : public Cekf {
     std::array<Pass, kMaxContacts> p;
     int n = 0;
   };
+  // One hypothesis's measurement update during a read cycle (Update), from its prior (x, P):
+  // the chord updates at exits, the once-per-pass rows, the counts.
+  struct CycleUpdate {
+    Vec3 x = Vec3::Zero();
+    Mat3 P = Mat3::Zero();
+    Constraint pass_rows[kMaxRows];
+    int m_pass = 0, case2 = 0, case3 = 0;
+    TagIndex chorded[kMaxContacts];
+    int n_chorded = 0, n2 = 0, n1 = 0, n0 = 0;
+    int m = 0;      // constraint rows applied (ApplyRows)
+    Status failed;  // the chord update that failed (INTERNAL); the rest of the cycle is skipped
+    bool commit() const { return m > 0 || n_chorded > 0; }
+  };
 
   static StatusOr<std::unique_ptr<Estimator>> Create(std::shared_ptr<const SiteMap> map, const DeviceConfig& cfg,
                                                      bool once_per_pass);
@@ -122,6 +164,19 @@ class CekfHt final : public Cekf {
   CekfHt(const CekfHt&) = default;
 
   Status Update(double t, const RfidScan& z) override;
+  Status FollowUpdate(double t, const RfidScan& z) override;
+  // The pass bookkeeping of read cycle z (antenna at a_now) on *passes (a copy of passes_):
+  // exits, then first reads and continued reads; u[0..n) are updated at each exit (ExitUpdate)
+  // and first read (StartUpdate). Does not depend on the hypotheses.
+  void Cycle(const RfidScan& z, const Vec2& a_now, Passes* passes, CycleUpdate* u, int n) const;
+  void ExitUpdate(const Pass& ps, CycleUpdate* u) const;
+  void StartUpdate(const Pass& p, CycleUpdate* u) const;
+  // After the cycle: the constraint rows of u (once per pass: its pass rows; otherwise the
+  // paper's cases 1-3 on *contacts) applied to (u->x, u->P). INTERNAL iff that failed.
+  Status ApplyRows(double t, const RfidScan& z, CycleUpdate* u, Contacts* contacts) const;
+  static void Count(const CycleUpdate& u, Stats* stats, HtStats* ht);
+  void CommitPasses(const RfidScan& z, const Vec2& a_now, const Passes& passes);
+  bool CanLead() const { return once_per_pass_ && status_ == TrackStatus::kTracking; }
   void OnTrackingStarted(double t, const RfidScan& z) override;
   void OnPredicted(const OdometryIncrement& u) override;
   void OnTrackingStopped() override;

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <string>
+#include <type_traits>
+#include <variant>
 
 #include "core/common/byte_io.h"
 #include "core/filters/rfid_common.h"
@@ -21,25 +23,26 @@ struct Moments {
 
 // Mixture moments: circular mean for theta, then mean and covariance with every component's
 // theta expressed around it (sum_j w_j (P_j + (x_j - x)(x_j - x)^T)).
-Moments Mix(const std::vector<const CekfHt*>& fs, const std::vector<double>& w) {
+Moments Mix(const Vec3* const* xs_in, const Mat3* const* Ps, const std::vector<double>& w) {
+  const size_t n = w.size();
   double C = 0, S = 0;
-  for (size_t j = 0; j < fs.size(); ++j) {
-    C += w[j] * std::cos(fs[j]->state().z());
-    S += w[j] * std::sin(fs[j]->state().z());
+  for (size_t j = 0; j < n; ++j) {
+    C += w[j] * std::cos(xs_in[j]->z());
+    S += w[j] * std::sin(xs_in[j]->z());
   }
   const double theta_bar = std::atan2(S, C);
   const double Rbar = std::min(1.0, std::hypot(C, S));
   Moments m;
   m.heading_spread = Rbar > 0 ? std::sqrt(std::max(0.0, -2.0 * std::log(Rbar))) : INFINITY;
   Vec3 xs[CekfMh::kHypotheses];
-  for (size_t j = 0; j < fs.size(); ++j) {
-    xs[j] = fs[j]->state();
+  for (size_t j = 0; j < n; ++j) {
+    xs[j] = *xs_in[j];
     xs[j].z() = theta_bar + WrapAngle(xs[j].z() - theta_bar);
     m.x += w[j] * xs[j];
   }
-  for (size_t j = 0; j < fs.size(); ++j) {
+  for (size_t j = 0; j < n; ++j) {
     const Vec3 d = xs[j] - m.x;
-    m.P += w[j] * (fs[j]->covariance() + d * d.transpose());
+    m.P += w[j] * (*Ps[j] + d * d.transpose());
   }
   m.P = (0.5 * (m.P + m.P.transpose())).eval();
   m.x.z() = WrapAngle(m.x.z());
@@ -70,44 +73,110 @@ CekfMh::CekfMh(const CekfMh& o)
       lever_(o.lever_),
       num_tags_(o.num_tags_),
       resplit_std_(o.resplit_std_),
-      travel_(o.travel_), prev_tags_(o.prev_tags_) {
+      lead_(o.lead_ ? CloneAs(*o.lead_) : nullptr),
+      heads_(o.heads_),
+      travel_(o.travel_),
+      prev_tags_(o.prev_tags_) {
   comps_.reserve(kHypotheses);
   for (const Component& c : o.comps_) comps_.push_back({CloneAs(*c.f), c.logw});
 }
 
 std::unique_ptr<Estimator> CekfMh::Clone() const { return std::unique_ptr<Estimator>(new CekfMh(*this)); }
 
+// Everything this instance owns: itself, its vectors' capacity, every full filter, the lead
+// (its configuration, global localization and pass bookkeeping, counted once) and the heads.
+// Not counted: the site map, shared with the catalog.
 size_t CekfMh::MemoryBytes() const {
-  size_t b = sizeof(*this) + comps_.capacity() * sizeof(Component) + (near_.capacity() + prev_tags_.capacity()) * sizeof(TagIndex);
+  size_t b = sizeof(*this) + comps_.capacity() * sizeof(Component) + heads_.capacity() * sizeof(LeanHypothesis) +
+             (near_.capacity() + prev_tags_.capacity()) * sizeof(TagIndex);
   for (const Component& c : comps_) b += c.f->MemoryBytes();
+  if (lead_) b += lead_->MemoryBytes();
   return b;
 }
 
-std::vector<double> CekfMh::weights() const { return BankWeights(comps_); }
+std::vector<double> CekfMh::weights() const { return lean() ? BankWeights(heads_) : BankWeights(comps_); }
 
 std::vector<Vec3> CekfMh::means() const {
   std::vector<Vec3> v;
-  for (const Component& c : comps_) v.push_back(c.f->state());
+  for (size_t j = 0; j < size(); ++j) v.push_back(MeanOf(j));
   return v;
 }
 
 std::vector<Mat3> CekfMh::covariances() const {
   std::vector<Mat3> v;
-  for (const Component& c : comps_) v.push_back(c.f->covariance());
+  for (size_t j = 0; j < size(); ++j) v.push_back(CovOf(j));
   return v;
 }
 
 void CekfMh::InjectNumericalFailureForTest() {
+  if (lean()) lead_->InjectNumericalFailureForTest();  // the heads' next commit (HealthCheck)
   for (Component& c : comps_) c.f->InjectNumericalFailureForTest();
 }
 
-void CekfMh::Normalize() { NormalizeLogWeights(&comps_); }
+void CekfMh::Normalize() { lean() ? NormalizeLogWeights(&heads_) : NormalizeLogWeights(&comps_); }
+
+void CekfMh::Views(const Vec3** xs, const Mat3** Ps) const {
+  for (size_t j = 0; j < size(); ++j) {
+    xs[j] = &MeanOf(j);
+    Ps[j] = &CovOf(j);
+  }
+}
+
+// ---------------------------------------------------------------------------------------
+// Shapes (header: full and lean).
+
+std::unique_ptr<CekfHt> CekfMh::FilterOf(size_t j) const {
+  return lean() ? lead_->WithHead(heads_[j].head) : CloneAs(*comps_[j].f);
+}
+
+void CekfMh::SetSingle(std::unique_ptr<CekfHt> f) {
+  comps_.clear();
+  comps_.push_back({std::move(f), 0.0});
+  lead_.reset();
+  heads_ = std::vector<LeanHypothesis>();
+}
+
+void CekfMh::Materialize() {
+  comps_.clear();
+  for (const LeanHypothesis& h : heads_) comps_.push_back({lead_->WithHead(h.head), h.logw});
+  lead_.reset();
+  heads_ = std::vector<LeanHypothesis>();
+}
+
+void CekfMh::MakeLeanIfLockstep() {
+  if (lean() || comps_.size() < 2) return;
+  // Hypothesis j shares everything but its head with hypothesis 0 iff hypothesis 0 with j's
+  // head has j's complete state record.
+  std::string a, b;
+  for (const Component& c : comps_) {
+    if (!c.f->tracking_consistently()) return;
+    a.clear();
+    b.clear();
+    c.f->SaveState(&a);
+    comps_[0].f->WithHead(c.f->head())->SaveState(&b);
+    if (a != b) return;
+  }
+  std::vector<LeanHypothesis> heads;
+  heads.reserve(kHypotheses);
+  for (const Component& c : comps_) heads.push_back({c.f->head(), c.logw});
+  lead_ = std::move(comps_[0].f);
+  comps_.clear();
+  heads_ = std::move(heads);
+}
+
+void CekfMh::KeepOnly(size_t j) {
+  if (lean()) return SetSingle(lead_->WithHead(heads_[j].head));
+  Component c = std::move(comps_[j]);
+  comps_.clear();
+  comps_.push_back(std::move(c));
+  comps_[0].logw = 0;
+}
 
 // ---------------------------------------------------------------------------------------
 // Split, prune, merge (docs/estimators.md, "Heading-hypothesis bank (cekf_mh)").
 
 void CekfMh::MaybeSplit() {
-  if (comps_.size() != 1) return;
+  if (lean() || comps_.size() != 1) return;
   const CekfHt& f = *comps_[0].f;
   if (!f.tracking_consistently()) return;
   const Mat3 P = f.covariance();
@@ -125,54 +194,120 @@ void CekfMh::MaybeSplit() {
   const Vec3 k = s / var;
   Mat3 Pc = P - s * s.transpose() / var + var_c * (k * k.transpose());
   Pc = (0.5 * (Pc + Pc.transpose())).eval();
-  std::vector<Component> split;
+  // Every hypothesis is f with another pose and covariance (ReplaceState): lean shape, f leads.
+  const CekfHt::Head h0 = f.head();
+  std::vector<LeanHypothesis> split;
   split.reserve(kHypotheses);
   for (int j = -kSide; j <= kSide; ++j) {
     const double d = j * delta;
     Vec3 xj = x + k * d;
     xj.z() = WrapAngle(x.z() + d);
-    std::unique_ptr<CekfHt> c = CloneAs(f);
-    if (!c->ReplaceState(xj, Pc).ok()) return;  // keep the single filter
-    split.push_back({std::move(c), -0.5 * d * d / var_lattice});
+    LeanHypothesis c{h0, -0.5 * d * d / var_lattice};
+    if (!RfidKalmanFilter::Replaced(xj, Pc, &c.head.x, &c.head.P).ok()) return;  // keep the single filter
+    split.push_back(c);
   }
-  comps_ = std::move(split);
+  lead_ = std::move(comps_[0].f);
+  comps_.clear();
+  heads_ = std::move(split);
   Normalize();
 }
 
 void CekfMh::PruneAndMerge() {
-  if (comps_.size() <= 1) return;
+  if (size() <= 1) return;
   Normalize();
   const std::vector<double> w = weights();
-  std::vector<Component> kept;
   std::vector<double> kw;
-  kept.reserve(kHypotheses);
-  for (size_t j = 0; j < comps_.size(); ++j)
-    if (w[j] >= kPruneWeight) {
-      kept.push_back(std::move(comps_[j]));
-      kw.push_back(w[j]);
+  auto prune = [&](auto* bank) {
+    if (std::all_of(w.begin(), w.end(), [](double v) { return v >= kPruneWeight; })) {
+      kw = w;  // nothing to prune
+      return;
     }
-  comps_ = std::move(kept);
+    std::remove_reference_t<decltype(*bank)> kept;
+    kept.reserve(kHypotheses);
+    for (size_t j = 0; j < bank->size(); ++j)
+      if (w[j] >= kPruneWeight) {
+        kept.push_back(std::move((*bank)[j]));
+        kw.push_back(w[j]);
+      }
+    *bank = std::move(kept);
+  };
+  if (lean())
+    prune(&heads_);
+  else
+    prune(&comps_);
   double sum = 0;
   for (double v : kw) sum += v;
   for (double& v : kw) v /= sum;
   const size_t best = std::max_element(kw.begin(), kw.end()) - kw.begin();
-  auto keep_best = [&] {
-    Component c = std::move(comps_[best]);
-    comps_.clear();
-    comps_.push_back(std::move(c));
-    comps_[0].logw = 0;
-  };
-  if (comps_.size() == 1 || kw[best] > kCollapseWeight) return keep_best();
-  std::vector<const CekfHt*> fs;
-  for (const Component& c : comps_) fs.push_back(c.f.get());
-  const Moments m = Mix(fs, kw);
-  if (m.heading_spread < kMergeStd && comps_[best].f->ReplaceState(m.x, m.P).ok()) keep_best();
+  if (size() == 1 || kw[best] > kCollapseWeight) return KeepOnly(best);
+  const Vec3* xs[kHypotheses];
+  const Mat3* Ps[kHypotheses];
+  Views(xs, Ps);
+  const Moments m = Mix(xs, Ps, kw);
+  if (!(m.heading_spread < kMergeStd)) return;
+  std::unique_ptr<CekfHt> f = FilterOf(best);
+  if (f->ReplaceState(m.x, m.P).ok()) SetSingle(std::move(f));
+}
+
+void CekfMh::AfterEvent(bool single_started) {
+  PruneAndMerge();
+  // Split after a (re)initialization, or when the single filter's heading std has grown
+  // beyond resplit_std_ (real odometry on turns).
+  if (single_started || (size() == 1 && comps_[0].f->tracking_consistently() &&
+                         comps_[0].f->covariance()(2, 2) > resplit_std_ * resplit_std_))
+    MaybeSplit();
 }
 
 // ---------------------------------------------------------------------------------------
 // Events
 
 Status CekfMh::ApplyToAll(const ResolvedEvent& e, const RfidScan* z, const PoseFix* fix) {
+  return lean() ? ApplyLean(e, z, fix) : ApplyFull(e, z, fix);
+}
+
+// Every hypothesis tracks consistently here (the bank is split only from a filter that does and
+// keeps no other). ApplyFull's outcome when none fails and all still track consistently: each
+// weight times its likelihood, nothing dropped, no (re)initialization.
+Status CekfMh::ApplyLean(const ResolvedEvent& e, const RfidScan* z, const PoseFix* fix) {
+  const size_t n = heads_.size();
+  const OdometryIncrement* u = std::get_if<OdometryIncrement>(&e.payload);
+  if (u) LOCD_RETURN_IF_ERROR(ValidateIncrement(*u));  // as the first hypothesis would
+  const double kappa = std::min(1.0, travel_ / diameter_);
+  double dll[kHypotheses] = {};
+  CekfHt::Head* h[kHypotheses];
+  for (size_t j = 0; j < n; ++j) {
+    h[j] = &heads_[j].head;
+    // Predictive likelihood at the prior.
+    if (z) dll[j] = lead_->ReadLogLikelihood(h[j]->x, h[j]->P, *z, prev_tags_, kappa, &near_);
+    if (fix) dll[j] = PoseFixModel::LogLikelihood<3>(h[j]->x, h[j]->P, PoseIndices{}, *fix);
+  }
+  // The heads (all or none changed); if one would leave the lockstep, the full shape from the
+  // same prior.
+  const int ni = static_cast<int>(n);
+  const bool lockstep = u ? lead_->PredictHeads(*u, h, ni)
+                          : z ? lead_->CorrectHeads(e.t, *z, h, ni) : lead_->CorrectHeads(*fix, h, ni);
+  if (!lockstep) {
+    Materialize();
+    return ApplyFull(e, z, fix);
+  }
+  // The shared part. It cannot fail: the input was validated as Apply would (time, increment,
+  // scan, fix), the lead tracks once per pass (or the heads' step was refused) and nothing
+  // here charges the work budget; were it to, the bank would be inconsistent, so it resets.
+  const Status st = lead_->Follow(e);
+  if (!st.ok()) {
+    Reset();
+    return Status::Internal("cekf_mh: shared state: " + st.message());
+  }
+  for (size_t j = 0; j < n; ++j) heads_[j].logw += dll[j];
+  if (z) {
+    travel_ = 0;
+    prev_tags_.assign(z->tags.begin(), z->tags.end());
+  }
+  AfterEvent(false);
+  return Status::Ok();
+}
+
+Status CekfMh::ApplyFull(const ResolvedEvent& e, const RfidScan* z, const PoseFix* fix) {
   const size_t n = comps_.size();
   double dll[kHypotheses] = {};
   bool failed[kHypotheses] = {};
@@ -185,7 +320,7 @@ Status CekfMh::ApplyToAll(const ResolvedEvent& e, const RfidScan* z, const PoseF
     // Predictive likelihood at the prior; computed before Apply, used only if Apply succeeds.
     double ll = 0.0;
     if (n > 1 && was_tracking[j]) {
-      if (z) ll = f.ReadLogLikelihood(*z, prev_tags_, kappa, &near_);
+      if (z) ll = f.ReadLogLikelihood(f.state(), f.covariance(), *z, prev_tags_, kappa, &near_);
       if (fix) ll = PoseFixModel::LogLikelihood<3>(f.state(), f.covariance(), PoseIndices{}, *fix);
     }
     Status st = f.Apply(e);
@@ -216,15 +351,13 @@ Status CekfMh::ApplyToAll(const ResolvedEvent& e, const RfidScan* z, const PoseF
     for (size_t j = 1; j < n; ++j)
       if (comps_[j].logw > comps_[best].logw) best = j;
     if (n > 1) {
-      std::vector<const CekfHt*> fs;
-      for (const Component& c : comps_) fs.push_back(c.f.get());
-      const Moments m = Mix(fs, weights());
+      const Vec3* xs[kHypotheses];
+      const Mat3* Ps[kHypotheses];
+      Views(xs, Ps);
+      const Moments m = Mix(xs, Ps, weights());
       (void)comps_[best].f->ReplaceState(m.x, m.P);  // on failure: the component's own state
     }
-    Component c = std::move(comps_[best]);
-    comps_.clear();
-    comps_.push_back(std::move(c));
-    comps_[0].logw = 0;
+    KeepOnly(best);
     return internal;
   }
   const bool single_started = n == 1 && !was_tracking[0] && consistent == 1;
@@ -245,12 +378,7 @@ Status CekfMh::ApplyToAll(const ResolvedEvent& e, const RfidScan* z, const PoseF
     next.push_back(std::move(comps_[j]));
   }
   comps_ = std::move(next);
-  PruneAndMerge();
-  // Split after a (re)initialization, or when the single filter's heading std has grown
-  // beyond resplit_std_ (real odometry on turns).
-  if (single_started || (comps_.size() == 1 && comps_[0].f->tracking_consistently() &&
-                         comps_[0].f->covariance()(2, 2) > resplit_std_ * resplit_std_))
-    MaybeSplit();
+  AfterEvent(single_started);
   return Status::Ok();
 }
 
@@ -277,30 +405,33 @@ Status CekfMh::Correct(double t, const PoseFix& z) {
 }
 
 Status CekfMh::DoSetPose(double t, const Vec3& pose, const Mat3& cov) {
-  std::unique_ptr<CekfHt> f = CloneAs(*comps_[0].f);
+  std::unique_ptr<CekfHt> f = FilterOf(0);
   LOCD_RETURN_IF_ERROR(f->SetPose(t, pose, cov));
-  comps_.clear();
-  comps_.push_back({std::move(f), 0.0});
+  SetSingle(std::move(f));
   MaybeSplit();
   return Status::Ok();
 }
 
 void CekfMh::DoReset() {
-  comps_.resize(1);
+  SetSingle(FilterOf(0));
   comps_[0].f->Reset();
-  comps_[0].logw = 0;
   travel_ = 0;
   prev_tags_.clear();
 }
 
 // ---------------------------------------------------------------------------------------
-// Snapshots. Record: travel (f64), previous read cycle's tags (u32 count + u32 each), u32 n (1..kHypotheses), then per hypothesis its log
-// weight (f64) and its cekf_pass state record (str, Estimator::SaveState).
+// Snapshots. Record: travel (f64), previous read cycle's tags (u32 count + u32 each), u32 n
+// (1..kHypotheses), then per hypothesis its log weight (f64) and its complete cekf_pass state
+// record (str, Estimator::SaveState; of the lead with the hypothesis's head in the lean shape,
+// so that both shapes write the same record).
 
 void CekfMh::DoSaveState(ByteWriter& w) const {
   w.F64(travel_);
   WriteIndices(w, prev_tags_);
-  SaveHypotheses(w, comps_);
+  if (!lean()) return SaveHypotheses(w, comps_);
+  std::vector<Component> full;
+  for (size_t j = 0; j < heads_.size(); ++j) full.push_back({FilterOf(j), heads_[j].logw});
+  SaveHypotheses(w, full);
 }
 
 Status CekfMh::DoLoadState(ByteReader& r) {
@@ -310,11 +441,14 @@ Status CekfMh::DoLoadState(ByteReader& r) {
   std::vector<TagIndex> prev;
   if (!ReadIndices(r, num_tags_, &prev, "previous tags")) return r.status();
   std::vector<Component> comps;
-  LOCD_RETURN_IF_ERROR(LoadHypotheses(r, kHypotheses, *comps_[0].f, &comps));
+  LOCD_RETURN_IF_ERROR(LoadHypotheses(r, kHypotheses, lean() ? *lead_ : *comps_[0].f, &comps));
   comps.reserve(kHypotheses);  // as a bank that was never saved
   comps_ = std::move(comps);
+  lead_.reset();
+  heads_ = std::vector<LeanHypothesis>();
   travel_ = travel;
   prev_tags_ = std::move(prev);
+  MakeLeanIfLockstep();
   return Status::Ok();
 }
 
@@ -328,12 +462,13 @@ Status CekfMh::AdoptState(Estimator& loaded) {
 // Output
 
 Estimate CekfMh::estimate() const {
-  if (comps_.size() == 1) return comps_[0].f->estimate();
+  if (size() == 1) return comps_[0].f->estimate();
   const std::vector<double> w = weights();
-  std::vector<const CekfHt*> fs;
-  for (const Component& c : comps_) fs.push_back(c.f.get());
-  const Moments m = Mix(fs, w);
-  Estimate e = comps_[0].f->estimate();  // time
+  const Vec3* xs[kHypotheses];
+  const Mat3* Ps[kHypotheses];
+  Views(xs, Ps);
+  const Moments m = Mix(xs, Ps, w);
+  Estimate e = lean() ? lead_->estimate() : comps_[0].f->estimate();  // time
   e.pose = m.x;
   e.cov = m.P;
   e.status = TrackStatus::kTracking;

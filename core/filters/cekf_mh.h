@@ -70,14 +70,16 @@ class CekfMh final : public Estimator {
   size_t MemoryBytes() const override;
 
   // Number of live hypotheses (1 when collapsed or not yet initialized).
-  int hypotheses() const { return static_cast<int>(comps_.size()); }
+  int hypotheses() const { return static_cast<int>(size()); }
   // Normalized weights, in component order.
   std::vector<double> weights() const;
   // The components' poses and covariances, in component order (tests).
   std::vector<Vec3> means() const;
   std::vector<Mat3> covariances() const;
   // The innovation monitor of the first hypothesis (of the only one when collapsed).
-  const InnovationMonitor& monitor() const { return comps_[0].f->monitor(); }
+  const InnovationMonitor& monitor() const { return lean() ? heads_[0].head.monitor : comps_[0].f->monitor(); }
+  // True while the split bank keeps one shared part and a head per hypothesis (tests).
+  bool lean_for_test() const { return lean(); }
   // Test hook: the next state commit of every component fails (RfidKalmanFilter's hook).
   void InjectNumericalFailureForTest();
 
@@ -93,17 +95,47 @@ class CekfMh final : public Estimator {
 
  private:
   using Component = Hypothesis<CekfHt>;
+  struct LeanHypothesis {
+    CekfHt::Head head;
+    double logw = 0;  // as Hypothesis::logw
+  };
+  static_assert(kHypotheses <= CekfHt::kMaxHeads);
 
   CekfMh(std::unique_ptr<CekfHt> first, double diameter, double lever, size_t num_tags, double resplit_std);
   CekfMh(const CekfMh& o);
   CekfMh& operator=(CekfMh&&) = default;
 
-  // Applies one event to every component (read cycles `z` and pose fixes `fix`: reweighted
-  // first, at the priors), drops failed and inconsistent components, prunes, merges, splits.
+  bool lean() const { return lead_ != nullptr; }
+  size_t size() const { return lean() ? heads_.size() : comps_.size(); }
+  // Hypothesis j's pose and covariance, and its complete cekf_pass (a copy).
+  const Vec3& MeanOf(size_t j) const { return lean() ? heads_[j].head.x : comps_[j].f->state(); }
+  const Mat3& CovOf(size_t j) const { return lean() ? heads_[j].head.P : comps_[j].f->covariance(); }
+  std::unique_ptr<CekfHt> FilterOf(size_t j) const;
+  // The bank becomes the single filter f.
+  void SetSingle(std::unique_ptr<CekfHt> f);
+  // Lean to full shape: every hypothesis as its complete cekf_pass (same state).
+  void Materialize();
+  // Full to lean shape after a snapshot was loaded, if the hypotheses share everything but
+  // their heads.
+  void MakeLeanIfLockstep();
+
+  // Applies one event to every hypothesis (read cycles `z` and pose fixes `fix`: reweighted
+  // first, at the priors), drops failed and inconsistent ones, prunes, merges, splits.
+  // ApplyLean: the lean shape, as long as every hypothesis stays in lockstep (none fails or
+  // stops tracking consistently); otherwise it turns the bank to the full shape and ApplyFull
+  // applies the event from the same prior.
   Status ApplyToAll(const ResolvedEvent& e, const RfidScan* z, const PoseFix* fix);
+  Status ApplyLean(const ResolvedEvent& e, const RfidScan* z, const PoseFix* fix);
+  Status ApplyFull(const ResolvedEvent& e, const RfidScan* z, const PoseFix* fix);
+  // Prune and merge, then split again after a (re)initialization or when the single filter's
+  // heading std has grown beyond resplit_std_.
+  void AfterEvent(bool single_started);
   void MaybeSplit();
   void Normalize();
   void PruneAndMerge();
+  void KeepOnly(size_t j);
+  // The hypotheses' poses and covariances, for the mixture's moments.
+  void Views(const Vec3** xs, const Mat3** Ps) const;
 
   // Constant after construction.
   double diameter_ = 0.2;  // 2 x DetectionRegion::BoundingRadius()
@@ -111,8 +143,17 @@ class CekfMh final : public Estimator {
   size_t num_tags_ = 0;
   double resplit_std_ = 0.1;  // BoundingRadius() / kResplitDistance (rad)
 
-  // State.
+  // State, in one of two shapes:
+  // * full: comps_ holds complete cekf_pass filters - the single filter (collapsed, or before
+  //   the first fix; always this shape), or a split bank whose hypotheses have left the
+  //   lockstep (one failed, stopped tracking consistently or re-initialized on its own, or a
+  //   snapshot whose hypotheses differ in more than their heads) until it collapses;
+  // * lean (a split bank, normally): lead_ carries what every hypothesis shares (configuration,
+  //   global localization, pass bookkeeping, contacts, time: CekfHt::Head) and is advanced once
+  //   per event (Follow); heads_ holds each hypothesis's head and log weight.
   std::vector<Component> comps_;
+  std::unique_ptr<CekfHt> lead_;
+  std::vector<LeanHypothesis> heads_;
   double travel_ = 0;  // antenna travel since the previous read cycle (m)
   std::vector<TagIndex> prev_tags_;  // tags of the previous read cycle
 

@@ -34,9 +34,10 @@ std::unique_ptr<F> CloneAs(const F& f) {
   return std::unique_ptr<F>(static_cast<F*>(f.Clone().release()));
 }
 
-// The normalized weights exp(logw_j - max) / sum, in the bank's order.
-template <class F>
-std::vector<double> BankWeights(const std::vector<Hypothesis<F>>& bank) {
+// The normalized weights exp(logw_j - max) / sum, in the bank's order (H: any hypothesis type
+// with a member logw).
+template <class H>
+std::vector<double> BankWeights(const std::vector<H>& bank) {
   double mx = -INFINITY;
   for (const auto& h : bank) mx = std::max(mx, h.logw);
   std::vector<double> w;
@@ -50,8 +51,8 @@ std::vector<double> BankWeights(const std::vector<Hypothesis<F>>& bank) {
 }
 
 // Shifts the log weights so that the best is 0 (keeps them in range as likelihoods multiply).
-template <class F>
-void NormalizeLogWeights(std::vector<Hypothesis<F>>* bank) {
+template <class H>
+void NormalizeLogWeights(std::vector<H>* bank) {
   double mx = -INFINITY;
   for (const auto& h : *bank) mx = std::max(mx, h.logw);
   for (auto& h : *bank) h.logw -= mx;

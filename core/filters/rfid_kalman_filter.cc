@@ -24,18 +24,20 @@ RfidKalmanFilter::RfidKalmanFilter(std::shared_ptr<const SiteMap> map, const Dev
 
 Mat2 RfidKalmanFilter::TagR(TagIndex i) const { return TagNoise(R_, map_->tag(i)); }
 
-double RfidKalmanFilter::ReadLogLikelihood(const RfidScan& z, const std::vector<TagIndex>& prev, double kappa,
+double RfidKalmanFilter::ReadLogLikelihood(const Vec3& x, const Mat3& P, const RfidScan& z,
+                                           const std::vector<TagIndex>& prev, double kappa,
                                            std::vector<TagIndex>* near) const {
   constexpr double kScale = 1.0 - kBankMissRate - kBankFalseRate;
   // Probability that tag i is inside A under the prior (probit of the linearized border
   // function along its gradient).
+  const double c = std::cos(x.z()), sn = std::sin(x.z());  // one cos/sin for every tag
   auto p_read = [&](TagIndex i) {
     const Vec2& t = map_->tag(i).pos;
-    const Vec2 s = region_.h(x_, t);
+    const Vec2 s = region_.h(x, t, c, sn);
     const double g = region_.g(s);
     const RowVec2 V = region_.dg_dz(s);
-    const RowVec3 G = V * region_.dh_dx(x_, t);
-    const double var = (G * P_ * G.transpose())(0, 0) + (V * TagR(i) * V.transpose())(0, 0);
+    const RowVec3 G = V * region_.dh_dx(x, t, c, sn);
+    const double var = (G * P * G.transpose())(0, 0) + (V * TagR(i) * V.transpose())(0, 0);
     const double p = var > 0 ? 0.5 * std::erfc(g / std::sqrt(2.0 * var)) : (g <= 0 ? 1.0 : 0.0);
     return kBankFalseRate + kScale * p;
   };
@@ -49,10 +51,10 @@ double RfidKalmanFilter::ReadLogLikelihood(const RfidScan& z, const std::vector<
   // Other unread tags the prior could have read (within the reach plus 3 sigma of the position
   // and of the heading times the reach), with weight kappa.
   const double reach = region_.VehicleReach();
-  const double sp = std::sqrt(std::max(0.0, P_(0, 0) + P_(1, 1)));
-  const double sth = std::sqrt(std::max(0.0, P_(2, 2)));
+  const double sp = std::sqrt(std::max(0.0, P(0, 0) + P(1, 1)));
+  const double sth = std::sqrt(std::max(0.0, P(2, 2)));
   near->clear();
-  map_->TagsNear(x_.head<2>(), reach + 3.0 * sp + 3.0 * std::min(sth, 1.0) * reach, near, 64);
+  map_->TagsNear(x.head<2>(), reach + 3.0 * sp + 3.0 * std::min(sth, 1.0) * reach, near, 64);
   for (TagIndex i : *near)
     if (!ScanHas(z, i) && !in(prev, i)) ll += kappa * std::log(1.0 - p_read(i));
   return ll;
@@ -60,13 +62,17 @@ double RfidKalmanFilter::ReadLogLikelihood(const RfidScan& z, const std::vector<
 
 Status RfidKalmanFilter::ReplaceState(const Vec3& x, const Mat3& P) {
   if (status_ == TrackStatus::kInitializing) return Status::FailedPrecondition("initializing");
+  return Replaced(x, P, &x_, &P_);
+}
+
+Status RfidKalmanFilter::Replaced(const Vec3& x, const Mat3& P, Vec3* xo, Mat3* Po) {
   if (!x.allFinite()) return Status::InvalidArgument("state is not finite");
   const Mat3 Ps = 0.5 * (P + P.transpose());
   const Status st = CheckCovariance(Ps);
   if (!st.ok()) return Status::InvalidArgument(st.message());
-  x_ = x;
-  x_.z() = WrapAngle(x_.z());
-  P_ = Ps;
+  *xo = x;
+  xo->z() = WrapAngle(xo->z());
+  *Po = Ps;
   return Status::Ok();
 }
 
@@ -88,21 +94,46 @@ Estimate RfidKalmanFilter::estimate() const {
   return e;
 }
 
+Status RfidKalmanFilter::HealthCheck(const Vec3& x, const Mat3& P) const {
+  if (inject_failure_) return Status::Internal("covariance has non-finite entries (injected)");
+  if (!x.allFinite()) return Status::Internal("state is not finite");
+  return CheckCovariance(P);
+}
+
+void RfidKalmanFilter::Committed(const Vec3& x, const Mat3& P, Vec3* xo, Mat3* Po) {
+  const Mat3 Ps = 0.5 * (P + P.transpose());
+  *xo = x;
+  xo->z() = WrapAngle(xo->z());
+  *Po = Ps;
+}
+
 Status RfidKalmanFilter::CommitState(const Vec3& x, const Mat3& P, const std::string& what) {
-  Status st;
-  if (inject_failure_) {
-    inject_failure_ = false;
-    st = Status::Internal("covariance has non-finite entries (injected)");
-  } else if (!x.allFinite()) {
-    st = Status::Internal("state is not finite");
-  } else {
-    st = CheckCovariance(P);
-  }
+  const Status st = HealthCheck(x, P);
+  inject_failure_ = false;  // consumed by this commit
   if (!st.ok()) return Diverge(what, st);
-  x_ = x;
-  x_.z() = WrapAngle(x_.z());
-  P_ = 0.5 * (P + P.transpose());
+  Committed(x, P, &x_, &P_);
   return Status::Ok();
+}
+
+void RfidKalmanFilter::MotionUpdate(const Vec3& x, const Mat3& P, const OdometryIncrement& u, const Mat3& Q,
+                                    Vec3* xo, Mat3* Po) {
+  const OdometryModel::Step m = OdometryModel::Propagate(x, u);
+  // Constructed, not assigned: Eigen evaluates a product into a new matrix without the aliasing
+  // temporary of an assignment, which rounds differently.
+  const Mat3 Pm = m.Phi * P * m.Phi.transpose() + m.W * Q * m.W.transpose();
+  *xo = m.x;
+  *Po = Pm;
+}
+
+Status RfidKalmanFilter::Follow(const ResolvedEvent& e) {
+  following_ = true;
+  const Status st = Apply(e);
+  following_ = false;
+  return st;
+}
+
+Status RfidKalmanFilter::FollowUpdate(double t, const RfidScan& z) {
+  return Status::FailedPrecondition(std::string(kind()) + ": cannot follow a bank");
 }
 
 Status RfidKalmanFilter::Diverge(const std::string& what, const Status& why) {
@@ -121,10 +152,12 @@ Status RfidKalmanFilter::Predict(double t, const OdometryIncrement& u) {
     t_ = t;
     return Status::Ok();
   }
-  // Eqs. 21-22.
-  const OdometryModel::Step m = OdometryModel::Propagate(x_, u);
-  const Mat3 P = m.Phi * P_ * m.Phi.transpose() + m.W * odometry_.Q(u) * m.W.transpose();
-  LOCD_RETURN_IF_ERROR(CommitState(m.x, P, "motion update"));
+  if (!following_) {  // eqs. 21-22
+    Vec3 x;
+    Mat3 P;
+    MotionUpdate(x_, P_, u, odometry_.Q(u), &x, &P);
+    LOCD_RETURN_IF_ERROR(CommitState(x, P, "motion update"));
+  }
   gl_.Predict(u);  // rolling fixes (after the commit: a failed update changes nothing)
   t_ = t;
   OnPredicted(u);
@@ -135,13 +168,15 @@ Status RfidKalmanFilter::Correct(double t, const RfidScan& z) {
   LOCD_RETURN_IF_ERROR(ValidateScan(z, map_->tags().size()));
   const bool tracking = status_ == TrackStatus::kTracking;
   InnovationMonitor monitor = monitor_;
-  if (tracking) {
+  if (tracking && following_) {
+    LOCD_RETURN_IF_ERROR(FollowUpdate(t, z));
+  } else if (tracking) {
     monitor.Observe(z, x_, P_, *map_, region_, R_);  // at the prior, before this cycle's update
     LOCD_RETURN_IF_ERROR(Update(t, z));               // on error nothing was committed
   }
   std::optional<GlobalLocalization::Result> fix = gl_.Correct(z, *map_);
   t_ = t;
-  const bool recover = tracking && monitor.inconsistent() && fix && RecoversFromInnovations();
+  const bool recover = tracking && !following_ && monitor.inconsistent() && fix && RecoversFromInnovations();
   if (tracking && !recover) {
     monitor_ = monitor;
     return Status::Ok();
@@ -182,11 +217,11 @@ void RfidKalmanFilter::StartTracking(double t, const Vec3& pose, const Mat3& cov
 Status RfidKalmanFilter::Correct(double t, const PoseFix& z) {
   LOCD_RETURN_IF_ERROR(ValidatePoseFix(z));
   const bool tracking = status_ == TrackStatus::kTracking;
-  if (z.has_theta && (!tracking || monitor_.inconsistent())) {
+  if (z.has_theta && !following_ && (!tracking || monitor_.inconsistent())) {
     StartTracking(t, Vec3(z.x, z.y, z.theta), PoseFixModel::R3(z), "tracking from a pose fix");
     return Status::Ok();
   }
-  if (!tracking) {
+  if (!tracking || following_) {
     t_ = t;
     return Status::Ok();
   }

@@ -55,7 +55,8 @@ class RfidKalmanFilter : public Estimator {
 
   // For banks of filters (CekfMh): the pose x_ and covariance P_ (meaningful while tracking),
   // whether the filter tracks and its innovations are consistent, and the log-likelihood of
-  // the events of a read cycle z at the prior (x_, P_), `prev` the previous cycle's tags:
+  // the events of a read cycle z at a prior (x, P) (a hypothesis's; this filter's map, detection
+  // region and R), `prev` the previous cycle's tags:
   //   sum over first reads (i in z, not in prev)       log p_i
   //   + kappa * sum over continued reads (in both)      log p_i
   //   + sum over exits (i in prev, not in z)            log(1 - p_i)
@@ -69,13 +70,17 @@ class RfidKalmanFilter : public Estimator {
   const Vec3& state() const { return x_; }
   const Mat3& covariance() const { return P_; }
   bool tracking_consistently() const { return status_ == TrackStatus::kTracking && !monitor_.inconsistent(); }
-  double ReadLogLikelihood(const RfidScan& z, const std::vector<TagIndex>& prev, double kappa,
-                           std::vector<TagIndex>* near) const;
+  double ReadLogLikelihood(const Vec3& x, const Mat3& P, const RfidScan& z, const std::vector<TagIndex>& prev,
+                           double kappa, std::vector<TagIndex>* near) const;
   // Replaces x_, P_ while tracking or diverged (a bank's split, merge, or its collapse after a
   // numerical failure of every hypothesis); everything else is kept.
   // FAILED_PRECONDITION while initializing, INVALID_ARGUMENT for a non-finite x or a P that fails
   // CheckCovariance; nothing changes then.
   Status ReplaceState(const Vec3& x, const Mat3& P);
+  // ReplaceState's checks and form without the filter: INVALID_ARGUMENT for a non-finite x or a
+  // P whose symmetric part fails CheckCovariance; otherwise *xo = x (heading wrapped), *Po = the
+  // symmetric part of P.
+  static Status Replaced(const Vec3& x, const Mat3& P, Vec3* xo, Mat3* Po);
 
  protected:
   // `map` must have tags and `cfg` must have passed ValidateRfidSetup (the subclasses' Create
@@ -109,6 +114,24 @@ class RfidKalmanFilter : public Estimator {
   // iff x is finite and P passes CheckCovariance; otherwise marks the filter diverged
   // ("<what>: <reason>"), restarts global localization and returns INTERNAL.
   Status CommitState(const Vec3& x, const Mat3& P, const std::string& what);
+  // CommitState's parts for state that is not x_, P_ (a bank's hypotheses): the health check
+  // (including the injected failure; INTERNAL with the reason) and the committed form.
+  Status HealthCheck(const Vec3& x, const Mat3& P) const;
+  static void Committed(const Vec3& x, const Mat3& P, Vec3* xo, Mat3* Po);
+  // The motion update (eqs. 21-22) of (x, P) by u, Q = the odometry model's Q(u), before the
+  // health check.
+  static void MotionUpdate(const Vec3& x, const Mat3& P, const OdometryIncrement& u, const Mat3& Q, Vec3* xo,
+                           Mat3* Po);
+
+  // For a bank whose hypotheses share everything but the pose, covariance and innovation
+  // monitor (CekfMh): applies e as Apply does to everything else — time, global localization,
+  // the subclass's bookkeeping (OnPredicted, FollowUpdate) — and leaves x_, P_ and monitor_ as
+  // they are (they are then meaningless). Only while tracking with a consistent monitor; the
+  // hypotheses' own updates are the caller's (with the functions above).
+  Status Follow(const ResolvedEvent& e);
+  // The part of Update(t, z) that does not depend on x_, P_ (Follow). FAILED_PRECONDITION by
+  // default: a filter whose bookkeeping depends on its state cannot follow.
+  virtual Status FollowUpdate(double t, const RfidScan& z);
   // Marks the filter diverged because step `what` failed with `why` (not OK), restarts global
   // localization and returns INTERNAL. x_ and P_ are kept.
   Status Diverge(const std::string& what, const Status& why);
@@ -144,6 +167,7 @@ class RfidKalmanFilter : public Estimator {
   void DoReset() final;
 
   bool inject_failure_ = false;
+  bool following_ = false;  // inside Follow
 };
 
 }  // namespace locd

@@ -43,17 +43,15 @@ double DetectionRegion::VehicleReach() const {
   return std::hypot(antenna_.x, antenna_.y) + BoundingRadius();
 }
 
-Vec2 DetectionRegion::h(const Vec3& x, const Vec2& t) const {
+Vec2 DetectionRegion::h(const Vec3& x, const Vec2& t, double c, double s) const {
   // Eq. 2: z = ^A T_V * ^V T_W(x) * t.
-  const double c = std::cos(x.z()), s = std::sin(x.z());
   const double dx = t.x() - x.x(), dy = t.y() - x.y();
   const double vx = c * dx + s * dy - antenna_.x;
   const double vy = -s * dx + c * dy - antenna_.y;
   return {ca_ * vx + sa_ * vy, -sa_ * vx + ca_ * vy};
 }
 
-Mat23 DetectionRegion::dh_dx(const Vec3& x, const Vec2& t) const {
-  const double c = std::cos(x.z()), s = std::sin(x.z());
+Mat23 DetectionRegion::dh_dx(const Vec3& x, const Vec2& t, double c, double s) const {
   const double dx = t.x() - x.x(), dy = t.y() - x.y();
   // Vehicle-frame point v = Rv^T (t - p) - a: dv/dp = -Rv^T, dv/dtheta = dRv^T/dtheta (t - p).
   Mat23 Jv;

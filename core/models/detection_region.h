@@ -22,6 +22,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <cmath>
 #include <utility>
 
 #include "core/common/geometry.h"
@@ -60,9 +61,12 @@ class DetectionRegion {
   double VehicleReach() const;
 
   // z = h(x, t): tag position in the antenna frame (eq. 1/2).
-  Vec2 h(const Vec3& x, const Vec2& t) const;
+  Vec2 h(const Vec3& x, const Vec2& t) const { return h(x, t, std::cos(x.z()), std::sin(x.z())); }
   // dz/dx at (x, t), 2x3.
-  Mat23 dh_dx(const Vec3& x, const Vec2& t) const;
+  Mat23 dh_dx(const Vec3& x, const Vec2& t) const { return dh_dx(x, t, std::cos(x.z()), std::sin(x.z())); }
+  // The same with c = cos(x.z()), s = sin(x.z()) given: many tags at one pose, one cos/sin.
+  Vec2 h(const Vec3& x, const Vec2& t, double c, double s) const;
+  Mat23 dh_dx(const Vec3& x, const Vec2& t, double c, double s) const;
 
   // Signed border function g(z) (eq. 6/7, 14); <= 0 inside.
   double g(const Vec2& z) const;
