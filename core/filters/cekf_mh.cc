@@ -22,8 +22,9 @@ struct Moments {
 };
 
 // Mixture moments: circular mean for theta, then mean and covariance with every component's
-// theta expressed around it (sum_j w_j (P_j + (x_j - x)(x_j - x)^T)).
-Moments Mix(const Vec3* const* xs_in, const Mat3* const* Ps, const std::vector<double>& w) {
+// theta expressed around it (sum_j w_j (P_j + (x_j - x)(x_j - x)^T)); only the heading spread
+// if `spread_only` (x, P zero).
+Moments Mix(const Vec3* const* xs_in, const Mat3* const* Ps, const std::vector<double>& w, bool spread_only = false) {
   const size_t n = w.size();
   double C = 0, S = 0;
   for (size_t j = 0; j < n; ++j) {
@@ -34,6 +35,7 @@ Moments Mix(const Vec3* const* xs_in, const Mat3* const* Ps, const std::vector<d
   const double Rbar = std::min(1.0, std::hypot(C, S));
   Moments m;
   m.heading_spread = Rbar > 0 ? std::sqrt(std::max(0.0, -2.0 * std::log(Rbar))) : INFINITY;
+  if (spread_only) return m;
   Vec3 xs[CekfMh::kHypotheses];
   for (size_t j = 0; j < n; ++j) {
     xs[j] = *xs_in[j];
@@ -73,6 +75,7 @@ CekfMh::CekfMh(const CekfMh& o)
       lever_(o.lever_),
       num_tags_(o.num_tags_),
       resplit_std_(o.resplit_std_),
+      lean_allowed_(o.lean_allowed_),
       lead_(o.lead_ ? CloneAs(*o.lead_) : nullptr),
       heads_(o.heads_),
       travel_(o.travel_),
@@ -144,7 +147,7 @@ void CekfMh::Materialize() {
 }
 
 void CekfMh::MakeLeanIfLockstep() {
-  if (lean() || comps_.size() < 2) return;
+  if (lean() || comps_.size() < 2 || !lean_allowed_) return;
   // Hypothesis j shares everything but its head with hypothesis 0 iff hypothesis 0 with j's
   // head has j's complete state record.
   std::string a, b;
@@ -210,6 +213,7 @@ void CekfMh::MaybeSplit() {
   comps_.clear();
   heads_ = std::move(split);
   Normalize();
+  if (!lean_allowed_) Materialize();
 }
 
 void CekfMh::PruneAndMerge() {
@@ -243,8 +247,8 @@ void CekfMh::PruneAndMerge() {
   const Vec3* xs[kHypotheses];
   const Mat3* Ps[kHypotheses];
   Views(xs, Ps);
+  if (!(Mix(xs, Ps, kw, true).heading_spread < kMergeStd)) return;
   const Moments m = Mix(xs, Ps, kw);
-  if (!(m.heading_spread < kMergeStd)) return;
   std::unique_ptr<CekfHt> f = FilterOf(best);
   if (f->ReplaceState(m.x, m.P).ok()) SetSingle(std::move(f));
 }
@@ -472,7 +476,7 @@ Estimate CekfMh::estimate() const {
   e.pose = m.x;
   e.cov = m.P;
   e.status = TrackStatus::kTracking;
-  e.reason = std::to_string(comps_.size()) + " heading hypotheses (best weight " +
+  e.reason = std::to_string(size()) + " heading hypotheses (best weight " +
              std::to_string(*std::max_element(w.begin(), w.end())) + ")";
   return e;
 }

@@ -80,6 +80,9 @@ class CekfMh final : public Estimator {
   const InnovationMonitor& monitor() const { return lean() ? heads_[0].head.monitor : comps_[0].f->monitor(); }
   // True while the split bank keeps one shared part and a head per hypothesis (tests).
   bool lean_for_test() const { return lean(); }
+  // Test hook: the bank always keeps complete filters (the full shape; the code before the lean
+  // one), to compare the two. Not part of snapshots.
+  void DisableLeanForTest() { lean_allowed_ = false; }
   // Test hook: the next state commit of every component fails (RfidKalmanFilter's hook).
   void InjectNumericalFailureForTest();
 
@@ -142,6 +145,7 @@ class CekfMh final : public Estimator {
   double lever_ = 0;       // |antenna offset| from the vehicle origin
   size_t num_tags_ = 0;
   double resplit_std_ = 0.1;  // BoundingRadius() / kResplitDistance (rad)
+  bool lean_allowed_ = true;  // DisableLeanForTest
 
   // State, in one of two shapes:
   // * full: comps_ holds complete cekf_pass filters - the single filter (collapsed, or before

@@ -189,6 +189,11 @@ TEST(CekfMh, RestoredBankContinuesBitForBit) {
     std::unique_ptr<Estimator> copy = MakeEstimator(d.cfg, d.map).value();
     ASSERT_TRUE(copy->LoadState(Snapshot(*d.est)).ok());
     EXPECT_EQ(Snapshot(*copy), Snapshot(*d.est));
+    // A split bank is restored in the lean shape (its hypotheses differ only in their heads).
+    EXPECT_EQ(dynamic_cast<CekfMh*>(copy.get())->lean_for_test(), d.mh->lean_for_test());
+    if (cut < 1) {
+      EXPECT_TRUE(d.mh->lean_for_test());
+    }
     int events = 0;
     d.sim.Run(d.est.get(), 15.0, [&](const ResolvedEvent& e, Status st) {
       ASSERT_TRUE(st.ok()) << st.ToString();
@@ -218,6 +223,85 @@ TEST(CekfMh, FailureOfTheLastComponentDivergesAndRelocalizes) {
   d.sim.Run(d.est.get(), 10.0, [&](const ResolvedEvent&, Status) { split_again = split_again || d.mh->hypotheses() > 1; });
   EXPECT_TRUE(split_again);
   EXPECT_EQ(d.est->estimate().status, TrackStatus::kTracking) << d.est->estimate().reason;
+}
+
+
+// The lean shape (one lead filter, a head per hypothesis) gives bit for bit what a bank of
+// complete cekf_pass filters gives (the full shape, the bank's code before the lean one), at
+// every event: splits after the two-tag fix and after SetPose, collapses and re-splits on noisy
+// turning odometry, a pose fix while split, reads of a tag far from every hypothesis (their
+// monitors find them inconsistent: the lean bank falls back to the full shape), and a numerical
+// failure of every hypothesis.
+TEST(CekfMh, LeanBankIsBitForBitTheBankOfCompleteFilters) {
+  const std::shared_ptr<const SiteMap> map = testing::GridMap(80, 80);
+  const DeviceConfig cfg = testing::Reader2Config("cekf_mh");
+  std::unique_ptr<Estimator> lean_est = MakeEstimator(cfg, map).value(), full_est = MakeEstimator(cfg, map).value();
+  CekfMh* lean = dynamic_cast<CekfMh*>(lean_est.get());
+  CekfMh* full = dynamic_cast<CekfMh*>(full_est.get());
+  full->DisableLeanForTest();
+  testing::DriveSim sim{map, cfg.reader, Vec3(1.0, 1.2, 10 * kDeg)};
+  sim.vx = 0.2;
+  sim.omega = 0.02;
+  sim.noise_scale = 3.0;
+  int events = 0, lean_split = 0, full_split = 0, fallback_split = 0;
+  auto apply_both = [&](const ResolvedEvent& e, Status st) {
+    const Status st2 = full->Apply(e);
+    ASSERT_EQ(st.code(), st2.code()) << st.ToString() << " vs " << st2.ToString();
+    testing::ExpectSameEstimate(lean->estimate(), full->estimate());
+    ASSERT_EQ(lean->weights(), full->weights());
+    ASSERT_FALSE(full->lean_for_test());
+    if (lean->hypotheses() > 1) (lean->lean_for_test() ? lean_split : fallback_split)++;
+    if (full->hypotheses() > 1) ++full_split;
+    if (++events % 500 == 0) ASSERT_EQ(Snapshot(*lean), Snapshot(*full)) << "event " << events;
+  };
+  auto event = [&](const ResolvedEvent& e) { apply_both(e, lean->Apply(e)); };
+  auto run = [&](double s) {
+    sim.t = std::max(sim.t, lean->last_time());  // after the events applied here
+    sim.next_rfid = std::max(sim.next_rfid, sim.t);
+    sim.Run(lean, s, apply_both);
+  };
+  auto set_pose = [&] {  // heading std 0.2 rad: a split at once
+    const Vec3 p = sim.truth + Vec3(0.01, -0.01, 0.05);
+    const Mat3 cov = Vec3(1e-4, 1e-4, 0.04).asDiagonal();
+    const double t = lean->last_time() + 0.001;
+    ASSERT_TRUE(lean->SetPose(t, p, cov).ok());
+    ASSERT_TRUE(full->SetPose(t, p, cov).ok());
+    ASSERT_TRUE(lean->lean_for_test());
+    ASSERT_GT(full->hypotheses(), 1);
+    testing::ExpectSameEstimate(lean->estimate(), full->estimate());
+  };
+  run(8.0);
+  ASSERT_GT(lean_split, 10) << "never split after the fix: " << lean->estimate().reason;
+  // A pose fix without a heading while split: every hypothesis's Kalman update and likelihood.
+  set_pose();
+  PoseFix fix;
+  fix.x = sim.truth.x() + 0.01;
+  fix.y = sim.truth.y() - 0.01;
+  fix.cov = {4e-4, 0, 0, 0, 4e-4, 0, 0, 0, 0};
+  event(ResolvedEvent{lean->last_time(), fix});
+  run(15.0);
+  // Reads of a tag far from the vehicle while split: inconsistent innovations everywhere.
+  set_pose();
+  // Two distinct tags (the monitor needs both), metres away.
+  ASSERT_GT((map->tag(1).pos - sim.truth.head<2>()).norm(), 1.0);
+  // A detection of the monitor happens only in the full shape (the lean step refuses it).
+  const int64_t detections = lean->monitor().detections();
+  for (int k = 0; k < 40; ++k) event(testing::Scan(lean->last_time() + 0.02, {static_cast<TagIndex>(k % 2)}));
+  EXPECT_GT(lean->monitor().detections(), detections) << "no fallback to the full shape";
+  run(10.0);
+  // A numerical failure of every hypothesis while split.
+  set_pose();
+  const size_t lean_bytes = lean->MemoryBytes(), full_bytes = full->MemoryBytes();
+  EXPECT_LT(lean_bytes, full_bytes / 2) << lean_bytes << " vs " << full_bytes;
+  lean->InjectNumericalFailureForTest();
+  full->InjectNumericalFailureForTest();
+  run(15.0);
+  EXPECT_EQ(Snapshot(*lean), Snapshot(*full));
+  EXPECT_GT(lean_split, 1000);
+  EXPECT_EQ(lean_split + fallback_split, full_split);
+  std::printf("[ cekf_mh  ] %d events, %d split (%d of them in the full shape after a fallback); split bank %zu "
+              "bytes lean, %zu full\n",
+              events, full_split, fallback_split, lean_bytes, full_bytes);
 }
 
 }  // namespace
