@@ -33,8 +33,22 @@
 // bank unchanged. A component that fails numerically is dropped; if it was the last one the
 // bank reports INTERNAL and is diverged (that component re-runs global localization).
 //
+// Shapes (cost and size, issue 9 §2; the estimates are the same bit for bit in both). While the
+// hypotheses track consistently, a cekf_pass's state apart from its pose, covariance, innovation
+// monitor and update counters (CekfHt::Head) evolves from the events alone and is the same for
+// every hypothesis: configuration, global localization, the pass bookkeeping in the local
+// odometry frame, contacts, time, status. So a split bank is normally lean: one lead cekf_pass
+// holds that shared part, advanced once per event (RfidKalmanFilter::Follow), and each
+// hypothesis is a Head and a log weight, updated by CekfHt::PredictHeads / CorrectHeads with
+// the lead's pass bookkeeping computed once. An event that would take a hypothesis out of that
+// lockstep — a numerical failure, an inconsistent monitor, a re-initialization of its own —
+// turns the bank into complete cekf_pass filters from the same prior (the full shape, also the
+// shape of the single filter) and applies it with the code of the full shape; a split bank
+// stays full until it collapses. Memory (MemoryBytes): the lead counted once plus the heads.
+//
 // Snapshots hold the bank's own state (the antenna travel since the last read cycle) and every
-// hypothesis: its log weight and its cekf_pass's complete state record.
+// hypothesis: its log weight and its cekf_pass's complete state record (the same in both
+// shapes; a loaded bank is made lean again if its hypotheses differ only in their heads).
 //
 // Thread safety: not thread-safe (one device, one worker thread).
 #pragma once

@@ -252,7 +252,9 @@ TEST(CekfMh, LeanBankIsBitForBitTheBankOfCompleteFilters) {
     ASSERT_FALSE(full->lean_for_test());
     if (lean->hypotheses() > 1) (lean->lean_for_test() ? lean_split : fallback_split)++;
     if (full->hypotheses() > 1) ++full_split;
-    if (++events % 500 == 0) ASSERT_EQ(Snapshot(*lean), Snapshot(*full)) << "event " << events;
+    if (++events % 500 == 0) {
+      ASSERT_EQ(Snapshot(*lean), Snapshot(*full)) << "event " << events;
+    }
   };
   auto event = [&](const ResolvedEvent& e) { apply_both(e, lean->Apply(e)); };
   auto run = [&](double s) {
