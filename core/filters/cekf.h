@@ -102,10 +102,12 @@ class Cekf : public RfidKalmanFilter {
   // V R_k V^T + extra_var_k (eq. 9) to (x, P), in place. Returns INTERNAL iff the innovation
   // covariance is not positive definite.
   static constexpr int kMaxRows = 2 * kMaxContacts;
+  // No default values: the row arrays of an update are filled before they are read (only the
+  // first m rows), and are not zeroed on every read cycle and hypothesis.
   struct Constraint {
-    TagIndex tag = 0;
-    double target = 0;     // 0 in the paper
-    double extra_var = 0;  // added to V R V^T
+    TagIndex tag;
+    double target;     // 0 in the paper
+    double extra_var;  // added to V R V^T
   };
   Status ApplyConstraints(const Constraint* rows, int m, Vec3* x, Mat3* P) const;
 
