@@ -131,7 +131,7 @@ int Cekf::CollectConstraints(double t, const RfidScan& z, const Vec3& x, const T
     c->last_seen = t;
     c->missed = 0;
     if (m < kMaxRows && region_.g(region_.h(x, map_->tag(i).pos)) > 0) {
-      rows[m++] = Constraint{i, 0, 0};  // case 2
+      rows[m++] = Constraint{i, 0, 0, Vec2::Zero()};  // case 2
       ++*case2;
     }
   }
@@ -152,7 +152,7 @@ int Cekf::CollectConstraints(double t, const RfidScan& z, const Vec3& x, const T
       continue;
     }
     if (m < kMaxRows) {
-      rows[m++] = Constraint{c.tag, 0, 0};  // case 3
+      rows[m++] = Constraint{c.tag, 0, 0, Vec2::Zero()};  // case 3
       ++*case3;
     }
   }

@@ -33,8 +33,22 @@
 // bank unchanged. A component that fails numerically is dropped; if it was the last one the
 // bank reports INTERNAL and is diverged (that component re-runs global localization).
 //
+// Shapes (cost and size, issue 9 §2; the estimates are the same bit for bit in both). While the
+// hypotheses track consistently, a cekf_pass's state apart from its pose, covariance, innovation
+// monitor and update counters (CekfHt::Head) evolves from the events alone and is the same for
+// every hypothesis: configuration, global localization, the pass bookkeeping in the local
+// odometry frame, contacts, time, status. So a split bank is normally lean: one lead cekf_pass
+// holds that shared part, advanced once per event (RfidKalmanFilter::Follow), and each
+// hypothesis is a Head and a log weight, updated by CekfHt::PredictHeads / CorrectHeads with
+// the lead's pass bookkeeping computed once. An event that would take a hypothesis out of that
+// lockstep — a numerical failure, an inconsistent monitor, a re-initialization of its own —
+// turns the bank into complete cekf_pass filters from the same prior (the full shape, also the
+// shape of the single filter) and applies it with the code of the full shape; a split bank
+// stays full until it collapses. Memory (MemoryBytes): the lead counted once plus the heads.
+//
 // Snapshots hold the bank's own state (the antenna travel since the last read cycle) and every
-// hypothesis: its log weight and its cekf_pass's complete state record.
+// hypothesis: its log weight and its cekf_pass's complete state record (the same in both
+// shapes; a loaded bank is made lean again if its hypotheses differ only in their heads).
 //
 // Thread safety: not thread-safe (one device, one worker thread).
 #pragma once
@@ -70,14 +84,19 @@ class CekfMh final : public Estimator {
   size_t MemoryBytes() const override;
 
   // Number of live hypotheses (1 when collapsed or not yet initialized).
-  int hypotheses() const { return static_cast<int>(comps_.size()); }
+  int hypotheses() const { return static_cast<int>(size()); }
   // Normalized weights, in component order.
   std::vector<double> weights() const;
   // The components' poses and covariances, in component order (tests).
   std::vector<Vec3> means() const;
   std::vector<Mat3> covariances() const;
   // The innovation monitor of the first hypothesis (of the only one when collapsed).
-  const InnovationMonitor& monitor() const { return comps_[0].f->monitor(); }
+  const InnovationMonitor& monitor() const { return lean() ? heads_[0].head.monitor : comps_[0].f->monitor(); }
+  // True while the split bank keeps one shared part and a head per hypothesis (tests).
+  bool lean_for_test() const { return lean(); }
+  // Test hook: the bank always keeps complete filters (the full shape; the code before the lean
+  // one), to compare the two. Not part of snapshots.
+  void DisableLeanForTest() { lean_allowed_ = false; }
   // Test hook: the next state commit of every component fails (RfidKalmanFilter's hook).
   void InjectNumericalFailureForTest();
 
@@ -93,26 +112,66 @@ class CekfMh final : public Estimator {
 
  private:
   using Component = Hypothesis<CekfHt>;
+  struct LeanHypothesis {
+    CekfHt::Head head;
+    double logw = 0;  // as Hypothesis::logw
+  };
+  static_assert(kHypotheses <= CekfHt::kMaxHeads);
 
   CekfMh(std::unique_ptr<CekfHt> first, double diameter, double lever, size_t num_tags, double resplit_std);
   CekfMh(const CekfMh& o);
   CekfMh& operator=(CekfMh&&) = default;
 
-  // Applies one event to every component (read cycles `z` and pose fixes `fix`: reweighted
-  // first, at the priors), drops failed and inconsistent components, prunes, merges, splits.
+  bool lean() const { return lead_ != nullptr; }
+  size_t size() const { return lean() ? heads_.size() : comps_.size(); }
+  // Hypothesis j's pose and covariance, and its complete cekf_pass (a copy).
+  const Vec3& MeanOf(size_t j) const { return lean() ? heads_[j].head.x : comps_[j].f->state(); }
+  const Mat3& CovOf(size_t j) const { return lean() ? heads_[j].head.P : comps_[j].f->covariance(); }
+  std::unique_ptr<CekfHt> FilterOf(size_t j) const;
+  // The bank becomes the single filter f.
+  void SetSingle(std::unique_ptr<CekfHt> f);
+  // Lean to full shape: every hypothesis as its complete cekf_pass (same state).
+  void Materialize();
+  // Full to lean shape after a snapshot was loaded, if the hypotheses share everything but
+  // their heads.
+  void MakeLeanIfLockstep();
+
+  // Applies one event to every hypothesis (read cycles `z` and pose fixes `fix`: reweighted
+  // first, at the priors), drops failed and inconsistent ones, prunes, merges, splits.
+  // ApplyLean: the lean shape, as long as every hypothesis stays in lockstep (none fails or
+  // stops tracking consistently); otherwise it turns the bank to the full shape and ApplyFull
+  // applies the event from the same prior.
   Status ApplyToAll(const ResolvedEvent& e, const RfidScan* z, const PoseFix* fix);
+  Status ApplyLean(const ResolvedEvent& e, const RfidScan* z, const PoseFix* fix);
+  Status ApplyFull(const ResolvedEvent& e, const RfidScan* z, const PoseFix* fix);
+  // Prune and merge, then split again after a (re)initialization or when the single filter's
+  // heading std has grown beyond resplit_std_.
+  void AfterEvent(bool single_started);
   void MaybeSplit();
   void Normalize();
   void PruneAndMerge();
+  void KeepOnly(size_t j);
+  // The hypotheses' poses and covariances, for the mixture's moments.
+  void Views(const Vec3** xs, const Mat3** Ps) const;
 
   // Constant after construction.
   double diameter_ = 0.2;  // 2 x DetectionRegion::BoundingRadius()
   double lever_ = 0;       // |antenna offset| from the vehicle origin
   size_t num_tags_ = 0;
   double resplit_std_ = 0.1;  // BoundingRadius() / kResplitDistance (rad)
+  bool lean_allowed_ = true;  // DisableLeanForTest
 
-  // State.
+  // State, in one of two shapes:
+  // * full: comps_ holds complete cekf_pass filters - the single filter (collapsed, or before
+  //   the first fix; always this shape), or a split bank whose hypotheses have left the
+  //   lockstep (one failed, stopped tracking consistently or re-initialized on its own, or a
+  //   snapshot whose hypotheses differ in more than their heads) until it collapses;
+  // * lean (a split bank, normally): lead_ carries what every hypothesis shares (configuration,
+  //   global localization, pass bookkeeping, contacts, time: CekfHt::Head) and is advanced once
+  //   per event (Follow); heads_ holds each hypothesis's head and log weight.
   std::vector<Component> comps_;
+  std::unique_ptr<CekfHt> lead_;
+  std::vector<LeanHypothesis> heads_;
   double travel_ = 0;  // antenna travel since the previous read cycle (m)
   std::vector<TagIndex> prev_tags_;  // tags of the previous read cycle
 
