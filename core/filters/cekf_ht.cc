@@ -19,6 +19,8 @@ constexpr double kAmbiguity = 4.0;                             // |d2+ - d2-| be
 // Once per pass, a pass ends only after the antenna has travelled kExitTravel x the region's
 // bounding radius since the first read cycle without its tag (10 mm for a 0.1 m circle).
 constexpr double kExitTravel = 0.1;
+// Pass::missed saturates here (a pass of a standing vehicle can wait for hours).
+constexpr int kMaxMissed = 1'000'000;
 
 }  // namespace
 
@@ -92,7 +94,8 @@ Status CekfHt::DoLoadState(ByteReader& r) {
     ReadFinite(r, &p.turn_max, "pass turn_max");
     ReadFinite(r, &p.last, "pass last");
     ReadFinite(r, &p.last_path, "pass last_path");
-    ReadSmallInt(r, options_.miss_reads, &p.missed, "pass missed");
+    // Once per pass a pass stays open past miss_reads until the antenna has moved on.
+    ReadSmallInt(r, once_per_pass_ ? kMaxMissed : options_.miss_reads, &p.missed, "pass missed");
     ReadFinite(r, &p.first_miss, "pass first_miss");
     p.odo_xx = p.odo_xy = p.odo_yy = p.odo_th = 0;
     if (loading_version() >= 3) {
@@ -265,7 +268,8 @@ void CekfHt::Cycle(const RfidScan& z, const Vec2& a_now, Passes* passes, CycleUp
   for (int k = passes->n - 1; k >= 0; --k) {
     Pass& ps = passes->p[k];
     if (ScanHas(z, ps.tag)) continue;
-    if (ps.missed++ == 0) ps.first_miss = a_now;
+    if (ps.missed == 0) ps.first_miss = a_now;
+    if (ps.missed < kMaxMissed) ++ps.missed;  // saturates: a pass may wait long for the travel
     if (ps.missed < options_.miss_reads) continue;  // not yet "no longer detected"
     // Once per pass: and the antenna has moved on since the first miss (a reader that misses
     // reads repeats them in place; a tag left behind stays unread while the antenna travels).

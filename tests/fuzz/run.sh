@@ -21,7 +21,7 @@ src=$PWD
 dir=${LOCD_FUZZ_BUILD_DIR:-build-fuzz}
 jobs=${FUZZ_JOBS:-$(nproc)}
 nice_cmd=(nice -n "${NICE:-0}")
-all=(ingest_batch log_record event_log scenario apply_file site_map)
+all=(ingest_batch log_record event_log scenario apply_file site_map filter_events)
 
 build_only=0 seeds=0 targets=()
 for a in "$@"; do
