@@ -186,12 +186,18 @@ void CekfHt::OnTrackingStarted(double t, const RfidScan& z) {
   prev_scan_.tags.assign(z.tags.begin(), z.tags.end());
 }
 
+Vec2 CekfHt::ExitCrossing(const Pass& pass) { return 0.5 * (pass.last + pass.first_miss); }
+
+Vec2 CekfHt::SinceExit(const Pass& pass, const Vec2& a_now) const {
+  return Rot(xl_.z() + region_.antenna().theta).transpose() * (a_now - ExitCrossing(pass));
+}
+
 StatusOr<int> CekfHt::ChordUpdate(const Pass& pass, Vec3* x, Mat3* P) const {
   if (!pass.entry_known) return 0;
   if (pass.turn_max - pass.turn_min > kMaxChordTurn) return 0;  // not a straight pass
   const Vec2 a_now = AntennaLocal(xl_);
   // Exit crossing: between the last read and the first unread cycle.
-  const Vec2 exit = 0.5 * (pass.last + pass.first_miss);
+  const Vec2 exit = ExitCrossing(pass);
   const double exit_travel = (pass.first_miss - pass.last).norm();
   const Vec2 c_local = exit - pass.entry;
   const double L = c_local.norm();
@@ -200,7 +206,7 @@ StatusOr<int> CekfHt::ChordUpdate(const Pass& pass, Vec3* x, Mat3* P) const {
   const Mat2 RaT = Rot(xl_.z() + region_.antenna().theta).transpose();
   const Vec2 c = RaT * c_local;
   const Vec2 d = c / L;
-  const Vec2 since_exit = RaT * (a_now - exit);
+  const Vec2 since_exit = SinceExit(pass, a_now);
   const double delta = 0.5 * (pass.entry_travel + exit_travel) + 1e-4;
   // Odometry noise of the chord (header): the antenna displacement's covariance, antenna frame.
   const Vec2 arm = region_.AntennaPosition(xl_) - xl_.head<2>();  // the antenna offset, local frame
@@ -320,8 +326,7 @@ void CekfHt::ExitUpdate(const Pass& ps, const Vec2& a_now, CycleUpdate* u) const
     // once. The antenna has moved on since the crossing (shift: that motion in the current
     // antenna frame, as in ChordUpdate).
     const Vec2& tp = map_->tag(ps.tag).pos;
-    const Vec2 exit = 0.5 * (ps.first_miss + ps.last);
-    const Vec2 shift = Rot(xl_.z() + region_.antenna().theta).transpose() * (a_now - exit);
+    const Vec2 shift = SinceExit(ps, a_now);
     if (once_per_pass_ && u->m_pass < kMaxRows && region_.g(region_.h(u->x, tp) + shift) < 0) {
       const double travel = (ps.first_miss - ps.last).norm();
       u->pass_rows[u->m_pass++] = Constraint{ps.tag, 0, travel * travel / 12.0, shift};

@@ -197,6 +197,10 @@ class CekfHt final : public Cekf {
   Status AdoptState(Estimator& loaded) override;
 
   Vec2 AntennaLocal(const Vec3& xl) const;
+  // The antenna at a pass's exit crossing (between its last read and first miss), local frame,
+  // and the antenna's motion since, in the current antenna frame (a_now: the antenna now).
+  static Vec2 ExitCrossing(const Pass& pass);
+  Vec2 SinceExit(const Pass& pass, const Vec2& a_now) const;
   // Chord update of tag `pass.tag` at its exit (pass.first_miss: the antenna at the first
   // unread cycle) into (x, P). Returns 0 (skipped), 1 (2-D) or 2 (1-D along the chord);
   // INTERNAL iff S is not positive definite.

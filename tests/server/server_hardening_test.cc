@@ -605,12 +605,7 @@ TEST_F(HardeningTest, RadioMapReadingsAreATenantQuota) {
     return admin_->ReplaceSiteMap(&c, r, out);
   };
   auto revision = [&] {
-    grpc::ClientContext c;
-    Auth(&c, acme_.read);
-    v1::GetSiteMapRequest r;
-    r.set_name(Site() + "/map");
-    v1::SiteMap out;
-    EXPECT_TRUE(admin_->GetSiteMap(&c, r, &out).ok());
+    const v1::SiteMap out = GetSiteMap();
     return std::make_pair(out.revision(), out.has_radio_map());
   };
   const auto before = revision();

@@ -333,15 +333,6 @@ TEST_F(QueryTest, RadioMapFromSurveySamplesIsPartOfTheSiteMap) {
     v1::Device d;
     return admin_->CreateDevice(&c, r, &d);
   };
-  auto get_map = [&] {
-    grpc::ClientContext c;
-    Auth(&c, acme_.read);
-    v1::GetSiteMapRequest g;
-    g.set_name(Site() + "/map");
-    v1::SiteMap m;
-    EXPECT_TRUE(admin_->GetSiteMap(&c, g, &m).ok());
-    return m;
-  };
   grpc::Status st = create("rm-hh");
   EXPECT_EQ(st.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
   EXPECT_NE(st.error_message().find("the site map has no radio map"), std::string::npos) << st.error_message();
@@ -384,13 +375,13 @@ TEST_F(QueryTest, RadioMapFromSurveySamplesIsPartOfTheSiteMap) {
   ASSERT_TRUE(st.ok()) << st.error_message();
   EXPECT_EQ(resp.radio_map().node_count(), 36);
   EXPECT_EQ(resp.radio_map().reading_count(), 108);
-  EXPECT_EQ(get_map().revision(), 1);
-  EXPECT_FALSE(get_map().has_radio_map());
+  EXPECT_EQ(GetSiteMap().revision(), 1);
+  EXPECT_FALSE(GetSiteMap().has_radio_map());
   resp.Clear();
   st = calibrate(2, true, &resp);
   ASSERT_TRUE(st.ok()) << st.error_message();
   EXPECT_EQ(resp.map().revision(), 2);
-  const v1::SiteMap stored = get_map();
+  const v1::SiteMap stored = GetSiteMap();
   EXPECT_EQ(stored.revision(), 2);
   ASSERT_EQ(stored.radio_map().nodes_size(), 36);
   EXPECT_EQ(stored.radio_map().pitch(), 2.0);
@@ -439,8 +430,8 @@ TEST_F(QueryTest, RadioMapFromSurveySamplesIsPartOfTheSiteMap) {
     st = admin_->ReplaceSiteMap(&c, r, &m);
     EXPECT_EQ(st.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
     EXPECT_NE(st.error_message().find("no radio map"), std::string::npos) << st.error_message();
-    EXPECT_EQ(get_map().revision(), 2);
-    EXPECT_EQ(get_map().radio_map().nodes_size(), 36);
+    EXPECT_EQ(GetSiteMap().revision(), 2);
+    EXPECT_EQ(GetSiteMap().radio_map().nodes_size(), 36);
   }
   // The map read back is a valid replacement (the radio map round-trips through the API).
   {

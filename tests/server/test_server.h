@@ -235,6 +235,18 @@ class ServerTest : public ::testing::Test {
     return p;
   }
 
+  // The site's map (GetSiteMap with the tenant's read key).
+  v1::SiteMap GetSiteMap(const std::string& site = Site(), const std::string& key = "") {
+    grpc::ClientContext c;
+    Auth(&c, key.empty() ? acme_.read : key);
+    v1::GetSiteMapRequest r;
+    r.set_name(site + "/map");
+    v1::SiteMap m;
+    grpc::Status st = admin_->GetSiteMap(&c, r, &m);
+    EXPECT_TRUE(st.ok()) << st.error_message();
+    return m;
+  }
+
   v1::DeviceStats Stats(const std::string& device, const std::string& key = "") {
     grpc::ClientContext c;
     Auth(&c, key.empty() ? acme_.read : key);
