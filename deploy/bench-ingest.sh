@@ -7,10 +7,11 @@
 #   deploy/bench-ingest.sh                      # 100 and 1000 vehicles, 10 s each
 #   DEVICES="100" DURATION=5 deploy/bench-ingest.sh
 #   MEM_DEVICES=200 deploy/bench-ingest.sh      # devices per filter kind for the RSS figures
+#   VEHICLE_FILTER=cekf deploy/bench-ingest.sh  # the vehicles' filter (default: the server's, cekf_mh)
 #
 #   LOCD_STATE="--data-dir DIR --sync always" deploy/bench-ingest.sh   # durable (DIR is replaced)
 #
-# Environment: LOCD_BUILD_DIR (default build), LOCD_STATE, DEVICES, DURATION, STREAMS, MEM_DEVICES,
+# Environment: LOCD_BUILD_DIR (default build), LOCD_STATE, DEVICES, DURATION, STREAMS, VEHICLE_FILTER, MEM_DEVICES,
 # SKIP_MEMORY=1. Everything listens on 127.0.0.1 only and stops by itself.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,6 +21,9 @@ DURATION=${DURATION:-10}
 STREAMS=${STREAMS:-4}
 MEM_DEVICES=${MEM_DEVICES:-200}
 OUT=${OUT:-/tmp/locd-bench-ingest}
+VEHICLE_FILTER=${VEHICLE_FILTER:-}
+FILTER_ARGS=()
+[ -n "$VEHICLE_FILTER" ] && FILTER_ARGS=(--vehicle-filter "$VEHICLE_FILTER")
 LOCD=$BUILD/server/locd
 LOCCTL=$BUILD/clients/locctl
 SINK=$BUILD/clients/grpc_sink
@@ -54,7 +58,7 @@ SINK_PID=$!
 PIDS+=("$SINK_PID")
 wait_port "$SINK_PORT"
 
-echo "# Daemon ingest, $(date -u +%Y-%m-%dT%H:%M:%SZ), $(nproc) cores, duration ${DURATION}s, ${STREAMS} streams"
+echo "# Daemon ingest, $(date -u +%Y-%m-%dT%H:%M:%SZ), $(nproc) cores, duration ${DURATION}s, ${STREAMS} streams, vehicle filter ${VEHICLE_FILTER:-(server default)}"
 echo
 echo "| devices | offered ev/s | locd acked ev/s | sink acked ev/s | ratio | locd ack p50/p99 ms | sink ack p50/p99 ms | ingest->watch p50/p99 ms | locd CPU % | generator CPU % (locd run) | max gen lag ms |"
 echo "|---|---|---|---|---|---|---|---|---|---|---|"
@@ -63,7 +67,7 @@ for n in $DEVICES; do
   c0=$(cpu_s "$LOCD_PID")
   t0=$(date +%s.%N)
   "$LOCCTL" --server "127.0.0.1:$LOCD_PORT" --json simulate --vehicles "$n" --duration "$DURATION" \
-    --streams "$STREAMS" --watch-latency > "$OUT/locd_$n.json"
+    --streams "$STREAMS" --watch-latency "${FILTER_ARGS[@]}" > "$OUT/locd_$n.json"
   t1=$(date +%s.%N)
   c1=$(cpu_s "$LOCD_PID")
   stop_locd
@@ -88,7 +92,7 @@ if [ "${SKIP_MEMORY:-0}" != 1 ]; then
   echo
   echo "| filter | KiB/device created | KiB/device after 5 s |"
   echo "|---|---|---|"
-  for spec in vehicle:cekf vehicle:qekf vehicle:odometry vehicle:pf:1000 vehicle:pf:100 handheld:ekf_wifi; do
+  for spec in vehicle:cekf_mh vehicle:cekf_pass vehicle:cekf vehicle:qekf vehicle:odometry vehicle:pf:1000 vehicle:pf:100 handheld:ekf_wifi; do
     kind=${spec%%:*}; filter=${spec#*:}
     start_locd
     sleep 0.5

@@ -4,6 +4,7 @@
 # restart is a graceful SIGTERM. At the end: zero acknowledged events lost (checked after every
 # restart), zero applied twice (events_applied + rejected_by_filter == events), and the final
 # pose, stats, whole trajectory and pose-at-time equal the offline replay to 1e-9 — for cekf,
+# cekf_mh (the vehicles' default, with 20% missed reads),
 # pf:200 and ekf_wifi. CI runs 4 cycles per filter (ctest); this runs as many as you ask.
 #
 #   deploy/crash-test.sh               # 100 cycles per filter, seed 1

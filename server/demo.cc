@@ -82,7 +82,7 @@ StatusOr<DemoSetup> ProvisionDemo(LocdServer& server, const DemoOptions& o) {
     const int n = vehicle ? i + 1 : i - o.vehicles + 1;
     spec.display_name = (vehicle ? "AGV " : "Handheld ") + std::to_string(n);
     spec.config.filter.seed = static_cast<uint64_t>(i + 1);
-    spec.config.filter.kind = DefaultFilterKind(spec.kind);  // DeviceConfig defaults to "cekf"
+    spec.config.filter.kind = DefaultFilterKind(spec.kind);  // DeviceConfig alone defaults to "cekf"
     const std::string id = (vehicle ? "agv-" : "hh-") + std::to_string(n);
     auto info = cat.CreateDevice(o.tenant, o.site, id, spec);
     if (info.ok()) {

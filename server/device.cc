@@ -8,7 +8,7 @@
 namespace locd::server {
 
 const char* DeviceKindName(DeviceKind k) { return k == DeviceKind::kVehicle ? "vehicle" : "handheld"; }
-const char* DefaultFilterKind(DeviceKind k) { return k == DeviceKind::kVehicle ? "cekf" : "ekf_wifi"; }
+const char* DefaultFilterKind(DeviceKind k) { return k == DeviceKind::kVehicle ? "cekf_mh" : "ekf_wifi"; }
 
 HistoryEntry MakeHistoryEntry(int64_t t_ns, const Estimate& e, uint64_t seq, int64_t update_ns,
                               std::shared_ptr<const std::string> reason) {

@@ -35,7 +35,8 @@ using locd::DeviceKind;
 using locd::DeviceSpec;
 const char* DeviceKindName(DeviceKind k);  // "vehicle", "handheld"
 
-// Default filter kind of a device kind: "cekf" for vehicles, "ekf_wifi" for handhelds.
+// Default filter kind of a device kind: "cekf_mh" for vehicles (the most accurate consistent RFID
+// Kalman filter, docs/accuracy.md), "ekf_wifi" for handhelds.
 const char* DefaultFilterKind(DeviceKind k);
 
 // An immutable estimate of one device, shared between queries and watchers.

@@ -201,7 +201,15 @@ Status IngestSession::Reconnect() {
       inflight_.clear();
     }
     if (attempt > 0) {
-      std::this_thread::sleep_for(std::chrono::microseconds(static_cast<int64_t>(delay * 1e6)));
+      const auto wake = std::chrono::steady_clock::now() + std::chrono::microseconds(static_cast<int64_t>(delay * 1e6));
+      if (deadline_ && wake > *deadline_) {
+        std::lock_guard<std::mutex> l(mu_);
+        for (Inflight& g : resend) inflight_.push_back(std::move(g));  // kept for a later Flush()/Drain()
+        return Status::Unavailable("ingest stream to " + conn_->options().server + " lost; not reconnected within the " +
+                                   "drain timeout after " + std::to_string(attempt) + " attempts (last: " +
+                                   GrpcStatusString(last_stream_status_) + ")");
+      }
+      std::this_thread::sleep_until(wake);
       delay = std::min(delay * 2, 2.0);
     }
     LOCD_RETURN_IF_ERROR(OpenStreamLocked());
@@ -237,7 +245,16 @@ Status IngestSession::Reconnect() {
 }
 
 Status IngestSession::EnsureStream() {
-  if (!stream_) return OpenStreamLocked();
+  if (!stream_) {
+    // No stream: the first one, or the reconnect attempts gave up with batches unacknowledged,
+    // which the new stream resends first.
+    bool unacked;
+    {
+      std::lock_guard<std::mutex> l(mu_);
+      unacked = !inflight_.empty();
+    }
+    return unacked ? Reconnect() : OpenStreamLocked();
+  }
   bool broken;
   {
     std::lock_guard<std::mutex> l(mu_);
@@ -293,9 +310,14 @@ Status IngestSession::Flush(bool server_flush) {
 }
 
 Status IngestSession::Drain(double timeout_s) {
-  LOCD_RETURN_IF_ERROR(Flush());
   const auto deadline = std::chrono::steady_clock::now() +
                         std::chrono::microseconds(static_cast<int64_t>(timeout_s * 1e6));
+  struct ClearDeadline {
+    std::optional<std::chrono::steady_clock::time_point>* d;
+    ~ClearDeadline() { d->reset(); }
+  } clear{&deadline_};
+  deadline_ = deadline;
+  LOCD_RETURN_IF_ERROR(Flush());
   for (;;) {
     {
       std::unique_lock<std::mutex> l(mu_);

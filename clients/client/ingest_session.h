@@ -19,6 +19,7 @@
 // The ack callback runs on the session's reader thread.
 #pragma once
 
+#include <chrono>
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
@@ -26,6 +27,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <thread>
@@ -92,9 +94,11 @@ class IngestSession {
   // full; reconnects and resends if the stream broke. Errors: UNAVAILABLE after
   // max_reconnects failed attempts, or the stream's permanent error (UNAUTHENTICATED, ...).
   Status Flush(bool server_flush = false);
-  // Flush(), then waits until every sent batch is acknowledged. DEADLINE: UNAVAILABLE.
+  // Flush(), then waits until every sent batch is acknowledged. Returns UNAVAILABLE when they
+  // are not acknowledged within `timeout_s`, reconnect attempts included (a server that is down
+  // does not hold Drain for the whole reconnect budget).
   Status Drain(double timeout_s = 60);
-  // Drain(), then half-closes the stream and waits for its status.
+  // Drain(), then half-closes the stream and waits for its status. Bounded by `timeout_s` too.
   Status Close(double timeout_s = 60);
 
   // Highest seq the server acknowledged as accepted for `device` (0 if none).
@@ -129,6 +133,8 @@ class IngestSession {
 
   Status EnsureStream();                 // opens a stream if none; resends after a break
   Status Reconnect();                    // closes a broken stream, opens a new one, resends
+  // Set by Drain() for its duration: reconnect attempts stop there.
+  std::optional<std::chrono::steady_clock::time_point> deadline_;
   void CloseStream(bool cancel, grpc::Status* status);
   Status OpenStreamLocked();             // mu_ not held
   bool WriteBatch(Inflight* f);          // false iff the stream broke

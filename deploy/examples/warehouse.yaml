@@ -35,7 +35,7 @@ sites:
       - id: agv-1
         kind: vehicle
         display_name: AGV 1
-        filter: cekf               # cekf (default) | qekf | pf:N | odometry
+        filter: cekf_mh            # cekf_mh (default) | cekf | cekf_pass | qekf | pf:N | odometry
         rfid_reader:
           antenna: [0, 0, 0]       # x_A, y_A (m), phi (rad) in the vehicle frame
           shape: circle            # circle (radius) | rectangle (width, height)

@@ -8,7 +8,8 @@
 //       [--restart-only]
 //
 // An in-process LocdServer with a fresh data dir; one site with a tag grid (the synthetic
-// warehouse of `locctl simulate`, clients/client/synthetic_fleet.h); N vehicles with the cekf.
+// warehouse of `locctl simulate`, clients/client/synthetic_fleet.h); N vehicles with --filter
+// (default: the vehicles' default, cekf_mh).
 // Events go through ValidateBatch and Engine::SubmitBatch, as the gRPC edge sends them (no
 // network). Phases:
 //   1. fill: every vehicle drives (odometry + RFID, as fast as the daemon takes them) until its
@@ -44,6 +45,7 @@
 #include <spdlog/spdlog.h>
 
 #include "clients/client/synthetic_fleet.h"
+#include "core/filters/filter_spec.h"
 #include "proto/convert/convert.h"
 #include "server/catalog.h"
 #include "server/ingest.h"
@@ -68,6 +70,7 @@ struct Flags {
   double growth_history_interval_s = 0.1;  // phase 3: the daemon's default --history-interval
   int restarts = 3;
   std::string sync = "none";
+  std::string filter = "cekf_mh";  // a filter spec (core/filters/filter_spec.h)
   int workers = 2;
   int batch_devices = 16;  // devices per ingest batch
   int inflight = 32;       // batches in flight
@@ -283,7 +286,10 @@ int Run(const Flags& f) {
     for (int i = 0; i < f.devices; ++i) {
       DeviceSpec spec;
       spec.kind = DeviceKind::kVehicle;
-      spec.config.filter.kind = "cekf";
+      if (Status fs = ParseFilterSpec(f.filter, &spec.config.filter); !fs.ok()) {
+        std::fprintf(stderr, "--filter: %s\n", fs.ToString().c_str());
+        return 1;
+      }
       spec.config.filter.seed = static_cast<uint64_t>(i + 1);
       auto d = cat.CreateDevice("bench", "hall", fleet[static_cast<size_t>(i)]->id, spec);
       if (!d.ok()) {
@@ -484,8 +490,8 @@ int Run(const Flags& f) {
     if (!f.keep) fs::remove_all(crash);
   }
 
-  std::printf("\n| figure (%d cekf devices, history %zu at %g s, %g Hz odometry + %g Hz RFID, --sync %s) | value |\n",
-              f.devices, f.history_size, f.history_interval_s, f.odometry_hz, f.rfid_hz, f.sync.c_str());
+  std::printf("\n| figure (%d %s vehicles, history %zu at %g s, %g Hz odometry + %g Hz RFID, --sync %s) | value |\n",
+              f.devices, f.filter.c_str(), f.history_size, f.history_interval_s, f.odometry_hz, f.rfid_hz, f.sync.c_str());
   std::printf("|---|---|\n");
   for (const auto& r : rows) std::printf("| %s | %s |\n", r.what.c_str(), r.value.c_str());
   return 0;
@@ -516,6 +522,7 @@ int main(int argc, char** argv) {
     else if (a == "--growth-history-interval") f.growth_history_interval_s = std::atof(next().c_str());
     else if (a == "--restarts") f.restarts = std::atoi(next().c_str());
     else if (a == "--sync") f.sync = next();
+    else if (a == "--filter") f.filter = next();
     else if (a == "--workers") f.workers = std::atoi(next().c_str());
     else if (a == "--batch-devices") f.batch_devices = std::max(1, std::atoi(next().c_str()));
     else if (a == "--inflight") f.inflight = std::max(1, std::atoi(next().c_str()));
@@ -526,7 +533,7 @@ int main(int argc, char** argv) {
       std::fprintf(stderr,
                    "usage: store_bench [--devices N] [--history-size N] [--history-interval S] [--odometry-hz HZ]\n"
                    "  [--rfid-hz HZ] [--snapshot-interval S] [--growth-seconds S] [--growth-devices N]\n"
-                   "  [--growth-history-interval S] [--restarts N] [--sync none|always]\n"
+                   "  [--growth-history-interval S] [--restarts N] [--sync none|always] [--filter SPEC]\n"
                    "  [--workers N] [--batch-devices N] [--inflight N] [--dir DIR] [--keep] [--restart-only]\n");
       return 2;
     }

@@ -401,6 +401,10 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
     client::IngestOptions io;
     io.site = site;
     io.max_batch_events = 50;
+    // The daemon is restarted only after this session gave up: a short reconnect budget
+    // (~0.35 s instead of the default ~31 s) keeps the test short; resending across sessions
+    // is what is tested here (riding out a restart: IngestSessionTest).
+    io.max_reconnects = 3;
     auto session = std::make_unique<client::IngestSession>(conn_, io);
     std::thread killer;
     const bool graceful = k % 5 == 2;
@@ -471,6 +475,7 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
 
 INSTANTIATE_TEST_SUITE_P(Scenarios, DeterminismTest,
                          ::testing::Values(Case{"paper1_reader2.json", "cekf", 3, 60},
+                                           Case{"paper1_reader2_miss20.json", "cekf_mh", 8, 60},
                                            Case{"paper1_reader2.json", "pf:200", 4, 30},
                                            Case{"paper2_warehouse.json", "ekf_wifi", 5, 120},
                                            Case{"paper2_warehouse.json", "pf_wifi:200", 6, 60},

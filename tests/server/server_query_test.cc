@@ -252,7 +252,7 @@ TEST_F(QueryTest, RealCoreFiltersRunBehindTheApi) {
     v1::Device d;
     grpc::Status st = admin_->CreateDevice(&c, r, &d);
     ASSERT_TRUE(st.ok()) << st.error_message();
-    EXPECT_EQ(d.effective_filter(), kind == v1::DEVICE_KIND_VEHICLE ? "cekf" : "ekf_wifi");
+    EXPECT_EQ(d.effective_filter(), kind == v1::DEVICE_KIND_VEHICLE ? "cekf_mh" : "ekf_wifi");
   }
   v1::EventBatch b;
   b.set_site(Site());
@@ -283,7 +283,7 @@ TEST_F(QueryTest, RealCoreFiltersRunBehindTheApi) {
   ASSERT_TRUE(st.ok()) << st.error_message();
   EXPECT_EQ(ack.rejected_count(), 0u) << (ack.rejected_size() ? ack.rejected(0).message() : "");
   const v1::Pose agv = GetPose(Dev("real-agv"));
-  EXPECT_EQ(agv.filter(), "cekf");
+  EXPECT_EQ(agv.filter(), "cekf_mh");
   EXPECT_NE(agv.status(), v1::TRACK_STATUS_UNSPECIFIED);
   const v1::Pose hh = GetPose(Dev("real-hh"));
   EXPECT_EQ(hh.filter(), "ekf_wifi");
