@@ -8,16 +8,18 @@
 #   DEVICES="100" DURATION=5 deploy/bench-ingest.sh
 #   MEM_DEVICES=200 deploy/bench-ingest.sh      # devices per filter kind for the RSS figures
 #   VEHICLE_FILTER=cekf deploy/bench-ingest.sh  # the vehicles' filter (default: the server's, cekf_mh)
+#   WARMUP=10 deploy/bench-ingest.sh            # steady state: the first 10 s (the fleet's start-up) not counted
 #
 #   LOCD_STATE="--data-dir DIR --sync always" deploy/bench-ingest.sh   # durable (DIR is replaced)
 #
-# Environment: LOCD_BUILD_DIR (default build), LOCD_STATE, DEVICES, DURATION, STREAMS, VEHICLE_FILTER, MEM_DEVICES,
+# Environment: LOCD_BUILD_DIR (default build), LOCD_STATE, DEVICES, DURATION, WARMUP, STREAMS, VEHICLE_FILTER, MEM_DEVICES,
 # SKIP_MEMORY=1. Everything listens on 127.0.0.1 only and stops by itself.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUILD=${LOCD_BUILD_DIR:-build}
 DEVICES=${DEVICES:-"100 1000"}
 DURATION=${DURATION:-10}
+WARMUP=${WARMUP:-0}
 STREAMS=${STREAMS:-4}
 MEM_DEVICES=${MEM_DEVICES:-200}
 OUT=${OUT:-/tmp/locd-bench-ingest}
@@ -58,7 +60,7 @@ SINK_PID=$!
 PIDS+=("$SINK_PID")
 wait_port "$SINK_PORT"
 
-echo "# Daemon ingest, $(date -u +%Y-%m-%dT%H:%M:%SZ), $(nproc) cores, duration ${DURATION}s, ${STREAMS} streams, vehicle filter ${VEHICLE_FILTER:-(server default)}"
+echo "# Daemon ingest, $(date -u +%Y-%m-%dT%H:%M:%SZ), $(nproc) cores, duration ${DURATION}s after a ${WARMUP}s warm-up, ${STREAMS} streams, vehicle filter ${VEHICLE_FILTER:-(server default)}"
 echo
 echo "| devices | offered ev/s | locd acked ev/s | sink acked ev/s | ratio | locd ack p50/p99 ms | sink ack p50/p99 ms | ingest->watch p50/p99 ms | locd CPU % | generator CPU % (locd run) | max gen lag ms |"
 echo "|---|---|---|---|---|---|---|---|---|---|---|"
@@ -66,14 +68,20 @@ for n in $DEVICES; do
   start_locd
   c0=$(cpu_s "$LOCD_PID")
   t0=$(date +%s.%N)
+  # locd's CPU from the end of the warm-up (approximately: provisioning comes before it).
+  rm -f "$OUT/warm"
+  if [ "$WARMUP" != 0 ]; then
+    (sleep "$WARMUP"; echo "$(cpu_s "$LOCD_PID") $(date +%s.%N)" > "$OUT/warm") &
+  fi
   "$LOCCTL" --server "127.0.0.1:$LOCD_PORT" --json simulate --vehicles "$n" --duration "$DURATION" \
-    --streams "$STREAMS" --watch-latency "${FILTER_ARGS[@]}" > "$OUT/locd_$n.json"
+    --warmup "$WARMUP" --streams "$STREAMS" --watch-latency "${FILTER_ARGS[@]}" > "$OUT/locd_$n.json"
   t1=$(date +%s.%N)
   c1=$(cpu_s "$LOCD_PID")
+  if [ -s "$OUT/warm" ]; then read -r c0 t0 < "$OUT/warm"; fi
   stop_locd
   locd_cpu=$("$PY" -c "print(round(100*($c1-$c0)/($t1-$t0)))")
   "$LOCCTL" --server "127.0.0.1:$SINK_PORT" --json simulate --vehicles "$n" --duration "$DURATION" \
-    --streams "$STREAMS" --no-provision --site "tenants/bench/sites/sink-$n" > "$OUT/sink_$n.json"
+    --warmup "$WARMUP" --streams "$STREAMS" --no-provision --site "tenants/bench/sites/sink-$n" > "$OUT/sink_$n.json"
   "$PY" - "$OUT/locd_$n.json" "$OUT/sink_$n.json" "$n" "$locd_cpu" <<'EOF'
 import json, sys
 d = json.load(open(sys.argv[1])); s = json.load(open(sys.argv[2]))

@@ -117,6 +117,7 @@ struct SimulateFlags {
   int vehicles = 10;
   int handhelds = 0;
   double duration_s = 10;
+  double warmup_s = 0;          // streamed before --duration, left out of the figures
   std::string tenant = "sim";
   std::string site;             // default tenants/<tenant>/sites/sim-<pid>
   bool no_provision = false;    // devices exist already (or the target is the bare sink)

@@ -129,6 +129,10 @@ int main(int argc, char** argv) {
   sim->add_option("--vehicles", mf.vehicles, "vehicles (odometry 333 Hz + RFID 50 Hz)")->capture_default_str();
   sim->add_option("--handhelds", mf.handhelds, "handhelds (IMU 10 Hz + Wi-Fi 1 Hz)")->capture_default_str();
   sim->add_option("--duration", mf.duration_s, "seconds of streaming (0 = provision only)")->capture_default_str();
+  sim->add_option("--warmup", mf.warmup_s,
+                  "seconds streamed first and left out of the rates and latencies (steady state: the fleet's "
+                  "start-up, e.g. every vehicle's global localization, is not in the figures)")
+      ->capture_default_str();
   sim->add_option("--tenant", mf.tenant, "tenant of the generated site (created if missing)")->capture_default_str();
   sim->add_option("--site", mf.site, "site name (default tenants/<tenant>/sites/sim-<pid>)");
   sim->add_flag("--no-provision", mf.no_provision, "do not create the site and devices (they exist, or the target is the bare sink)");

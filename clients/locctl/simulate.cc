@@ -173,6 +173,7 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
   if (f.vehicles < 0 || f.handhelds < 0 || f.vehicles + f.handhelds == 0)
     return Report(Status::InvalidArgument("simulate: need --vehicles and/or --handhelds > 0"));
   if (f.batch_interval_s <= 0) return Report(Status::InvalidArgument("--batch-interval: must be > 0"));
+  if (!(f.warmup_s >= 0)) return Report(Status::InvalidArgument("--warmup: must be >= 0"));
   {
     v1::Device check;
     Status fs = FilterFromFlag("--vehicle-filter", f.vehicle_filter, &check);
@@ -298,12 +299,36 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
     }
   }
 
-  const double cpu0 = CpuSeconds();
+  double cpu0 = CpuSeconds();
   const auto steady0 = std::chrono::steady_clock::now();
+  // At the end of --warmup: what was sent and acknowledged so far, and the latencies recorded,
+  // are left out of the figures.
+  bool warmed = f.warmup_s <= 0;
+  auto warm_at = steady0;
+  client::IngestStats warm_stats;
+  auto TakeWarmup = [&] {
+    warmed = true;
+    warm_at = std::chrono::steady_clock::now();
+    cpu0 = CpuSeconds();
+    for (Worker& w : workers) {
+      const client::IngestStats s = w.session->stats();
+      warm_stats.events_sent += s.events_sent;
+      warm_stats.events_accepted += s.events_accepted;
+      warm_stats.duplicates += s.duplicates;
+      warm_stats.events_refused += s.events_refused;
+      (void)w.session->TakeLatencies();
+    }
+    std::lock_guard<std::mutex> l(watch_mu);
+    watch_lat.clear();
+    estimate_lat.clear();
+  };
   const auto interval = std::chrono::microseconds(static_cast<int64_t>(f.batch_interval_s * 1e6));
-  const auto end = steady0 + std::chrono::microseconds(static_cast<int64_t>(f.duration_s * 1e6));
+  // --warmup: streamed like the rest; the figures start at warm_end.
+  const auto warm_end = steady0 + std::chrono::microseconds(static_cast<int64_t>(f.warmup_s * 1e6));
+  const auto end = warm_end + std::chrono::microseconds(static_cast<int64_t>(f.duration_s * 1e6));
+  const double total_s = f.warmup_s + f.duration_s;
   for (Worker& w : workers) {
-    w.thread = std::thread([&w, &f, steady0, interval, end, t_start] {
+    w.thread = std::thread([&w, &f, steady0, interval, warm_end, end, t_start] {
       struct MarkDone {
         std::atomic<bool>* done;
         ~MarkDone() { done->store(true); }
@@ -314,7 +339,7 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
         std::this_thread::sleep_until(next);
         const auto now = std::chrono::steady_clock::now();
         if (now >= end + interval) break;
-        w.max_lag_s = std::max(w.max_lag_s, std::chrono::duration<double>(now - next).count());
+        if (now >= warm_end) w.max_lag_s = std::max(w.max_lag_s, std::chrono::duration<double>(now - next).count());
         w.max_lag_us.store(static_cast<int64_t>(w.max_lag_s * 1e6), std::memory_order_relaxed);
         const int64_t until =
             t_start + std::chrono::duration_cast<std::chrono::nanoseconds>(std::min(now, end) - steady0).count();
@@ -362,8 +387,9 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
     };
     while (!all_done()) {
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      if (!warmed && std::chrono::steady_clock::now() >= warm_end) TakeWarmup();
       const double frac = std::chrono::duration<double>(std::chrono::steady_clock::now() - steady0).count() /
-                          std::max(1e-9, f.duration_s);
+                          std::max(1e-9, total_s);
       uint64_t sent = 0;
       const std::string tail = state(&sent);
       progress.Update(std::min(1.0, frac), sent, tail);
@@ -373,10 +399,11 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
     progress.Finish(1.0, sent, tail);
   }
   for (Worker& w : workers) w.thread.join();
-  const double gen_elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - steady0).count();
+  if (!warmed) TakeWarmup();  // (a run shorter than its warm-up: nothing left to count)
+  const double gen_elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - warm_at).count();
   for (Worker& w : workers)
     if (w.status.ok()) w.status = w.session->Drain(60);
-  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - steady0).count();
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - warm_at).count();
   const double cpu = CpuSeconds() - cpu0;
   for (Worker& w : workers) {
     Status cs = w.session->Close(10);
@@ -418,6 +445,10 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
     if (first.ok() && !w.status.ok()) first = w.status;
     if (first.ok() && !w.session->first_error().ok()) first = w.session->first_error();
   }
+  tot.events_sent -= warm_stats.events_sent;
+  tot.events_accepted -= warm_stats.events_accepted;
+  tot.duplicates -= warm_stats.duplicates;
+  tot.events_refused -= warm_stats.events_refused;
   // Sending took gen_elapsed (longer than --duration when the generator fell behind).
   const double window = std::max(gen_elapsed, 1e-9);
   nlohmann::ordered_json j;
@@ -428,6 +459,7 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
   j["streams"] = nstreams;
   j["batch_interval_s"] = f.batch_interval_s;
   j["duration_s"] = f.duration_s;
+  j["warmup_s"] = f.warmup_s;
   j["offered_events_per_s"] = offered;
   j["sent_events_per_s"] = tot.events_sent / window;
   j["acked_events_per_s"] = (tot.events_accepted + tot.duplicates + tot.events_refused) / elapsed;

@@ -313,6 +313,21 @@ Status CekfMh::ApplyLean(const ResolvedEvent& e, const RfidScan* z, const PoseFi
 
 Status CekfMh::ApplyFull(const ResolvedEvent& e, const RfidScan* z, const PoseFix* fix) {
   const size_t n = comps_.size();
+  if (n == 1) {
+    // The single filter (most of the time): what the general path below does for n = 1 — no
+    // likelihoods, nothing to drop or reweight — without rebuilding the bank.
+    CekfHt& f = *comps_[0].f;
+    const bool was_tracking = f.tracking_consistently();
+    const Status st = f.Apply(e);
+    if (!st.ok() && st.code() != StatusCode::kInternal) return st;  // input errors: unchanged
+    if (z) {
+      travel_ = 0;
+      prev_tags_.assign(z->tags.begin(), z->tags.end());
+    }
+    if (!st.ok()) return st;  // it failed and is diverged: re-runs global localization
+    AfterEvent(!was_tracking && f.tracking_consistently());
+    return Status::Ok();
+  }
   double dll[kHypotheses] = {};
   bool failed[kHypotheses] = {};
   bool was_tracking[kHypotheses] = {};

@@ -166,6 +166,26 @@ TEST_F(DemoCliTest, SimulateProvisionsStreamsAndReports) {
   EXPECT_GE(j["ack_latency_ms"]["p99"].get<double>(), j["ack_latency_ms"]["p50"].get<double>());
 }
 
+// --warmup: streamed first, left out of the figures: the events counted are those of
+// --duration alone (3 vehicles x 383 events/s x 1 s, not x 2 s).
+TEST_F(DemoCliTest, SimulateWarmupIsLeftOutOfTheFigures) {
+  std::string out;
+  ASSERT_EQ(Locctl({"--json", "simulate", "--tenant", "demo", "--vehicles", "3", "--warmup", "1", "--duration", "1"},
+                   &out),
+            0)
+      << out;
+  auto j = nlohmann::json::parse(out.substr(out.find('{')));
+  EXPECT_EQ(j["warmup_s"].get<double>(), 1.0) << out;
+  const double per_s = j["offered_events_per_s"].get<double>();
+  const double sent = j["events_sent"].get<double>();
+  EXPECT_GT(sent, 0.6 * per_s) << out;
+  EXPECT_LT(sent, 1.4 * per_s) << out;  // without the warm-up's second
+  EXPECT_EQ(j["refused"], 0) << out;
+  EXPECT_GT(j["ack_latency_ms"]["samples"].get<int>(), 5) << out;
+  EXPECT_NE(Locctl({"simulate", "--tenant", "demo", "--vehicles", "1", "--warmup", "-1", "--duration", "1"}, &out), 0);
+  EXPECT_NE(out.find("--warmup"), std::string::npos) << out;
+}
+
 TEST_F(DemoCliTest, UsageErrorsAreClear) {
   std::string out;
   EXPECT_NE(Locctl({"list", kSite, "--bbox", "1,2,3"}, &out), 0);
