@@ -31,6 +31,7 @@
 #include <string>
 #include <string_view>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include "clients/client/connection.h"
@@ -66,6 +67,21 @@ struct IngestStats {
   uint64_t batches_acked = 0;    // including refused ones
   uint64_t batches_refused = 0;
   uint64_t reconnects = 0;
+
+  // Field by field (sums over sessions; what happened between two readings of one session).
+  IngestStats& operator+=(const IngestStats& o) { return Combine(o, 1); }
+  IngestStats& operator-=(const IngestStats& o) { return Combine(o, -1); }
+
+ private:
+  IngestStats& Combine(const IngestStats& o, int sign) {
+    for (auto [a, b] : {std::pair{&events_sent, o.events_sent}, {&events_resent, o.events_resent},
+                        {&events_accepted, o.events_accepted}, {&duplicates, o.duplicates}, {&rejected, o.rejected},
+                        {&events_refused, o.events_refused}, {&batches_sent, o.batches_sent},
+                        {&batches_acked, o.batches_acked}, {&batches_refused, o.batches_refused},
+                        {&reconnects, o.reconnects}})
+      *a = sign > 0 ? *a + b : *a - b;
+    return *this;
+  }
 };
 
 class IngestSession {

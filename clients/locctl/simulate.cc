@@ -311,11 +311,7 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
     warm_at = std::chrono::steady_clock::now();
     cpu0 = CpuSeconds();
     for (Worker& w : workers) {
-      const client::IngestStats s = w.session->stats();
-      warm_stats.events_sent += s.events_sent;
-      warm_stats.events_accepted += s.events_accepted;
-      warm_stats.duplicates += s.duplicates;
-      warm_stats.events_refused += s.events_refused;
+      warm_stats += w.session->stats();
       (void)w.session->TakeLatencies();
     }
     std::lock_guard<std::mutex> l(watch_mu);
@@ -429,26 +425,14 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
   double max_lag = 0;
   Status first;
   for (Worker& w : workers) {
-    const client::IngestStats s = w.session->stats();
-    tot.events_sent += s.events_sent;
-    tot.events_resent += s.events_resent;
-    tot.events_accepted += s.events_accepted;
-    tot.duplicates += s.duplicates;
-    tot.rejected += s.rejected;
-    tot.events_refused += s.events_refused;
-    tot.batches_sent += s.batches_sent;
-    tot.batches_refused += s.batches_refused;
-    tot.reconnects += s.reconnects;
+    tot += w.session->stats();
     auto l = w.session->TakeLatencies();
     lat.insert(lat.end(), l.begin(), l.end());
     max_lag = std::max(max_lag, w.max_lag_s);
     if (first.ok() && !w.status.ok()) first = w.status;
     if (first.ok() && !w.session->first_error().ok()) first = w.session->first_error();
   }
-  tot.events_sent -= warm_stats.events_sent;
-  tot.events_accepted -= warm_stats.events_accepted;
-  tot.duplicates -= warm_stats.duplicates;
-  tot.events_refused -= warm_stats.events_refused;
+  tot -= warm_stats;
   // Sending took gen_elapsed (longer than --duration when the generator fell behind).
   const double window = std::max(gen_elapsed, 1e-9);
   nlohmann::ordered_json j;
