@@ -121,7 +121,9 @@ TEST_F(MetricsE2eTest, CountersMoveWithIngestAndLabelsStayBounded) {
   EXPECT_GE(Get(first, "locd_rpcs_total{tenant=\"acme\",method=\"/locd.v1.Admin/CreateDevice\",code=\"0\"}"), 3);
   EXPECT_GE(Get(first, "locd_ingest_apply_seconds_count"), batches);
   EXPECT_GE(Get(first, "locd_ingest_ack_seconds_count"), batches);
-  EXPECT_GT(Get(first, "locd_filter_update_seconds_count{filter=\"cekf\"}"), 0);
+  // The vehicles' default filter (server/device.cc) is timed under its own kind.
+  EXPECT_GT(Get(first, "locd_filter_update_seconds_count{filter=\"cekf_mh\"}"), 0);
+  EXPECT_EQ(Get(first, "locd_filter_update_seconds_count{filter=\"cekf\"}"), 0);
   EXPECT_EQ(Get(first, "locd_filter_update_seconds_count{filter=\"pf\"}"), 0);
   EXPECT_EQ(Get(first, "locd_ingest_apply_seconds_bucket{le=\"+Inf\"}"), Get(first, "locd_ingest_apply_seconds_count"));
   // Exported per tenant (vehicles only here: no Wi-Fi readings; the counting is tested in
