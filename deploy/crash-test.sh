@@ -5,7 +5,9 @@
 # restart), zero applied twice (events_applied + rejected_by_filter == events), and the final
 # pose, stats, whole trajectory and pose-at-time equal the offline replay to 1e-9 — for cekf,
 # cekf_mh (the vehicles' default, with 20% missed reads),
-# pf:200 and ekf_wifi. CI runs 4 cycles per filter (ctest); this runs as many as you ask.
+# pf:200, ekf_wifi, pf_wifi:200 and pf_wifi:200:radio_map. The client paces its stream over the
+# restarts, so that every kill lands while batches are in flight (the test counts them).
+# CI runs 4 cycles per filter (ctest); this runs as many as you ask.
 #
 #   deploy/crash-test.sh               # 100 cycles per filter, seed 1
 #   CYCLES=20 SEED=5 deploy/crash-test.sh

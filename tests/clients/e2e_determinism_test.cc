@@ -394,7 +394,7 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
   const int kRestarts = cycles_env ? std::max(1, std::atoi(cycles_env)) : 4;
   std::mt19937 rng(seed_env ? static_cast<unsigned>(std::atoi(seed_env)) : 7u);
   uint64_t acked = 0;
-  int kills = 0, terms = 0;
+  int kills = 0, terms = 0, mid_stream = 0;
   const auto t_start = std::chrono::steady_clock::now();
   auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count(); };
   for (int k = 0; k <= kRestarts; ++k) {
@@ -416,9 +416,18 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
         proc->process().Signal(graceful ? SIGTERM : SIGKILL);
       });
     }
+    // Paced so that the stream spans the restarts (~0.1 s of it per cycle): every kill lands
+    // while batches are in flight, also in a run of 100 cycles (unpaced, the whole log is
+    // acknowledged within the first few cycles and the later kills hit an idle daemon). The
+    // last cycle sends the rest at once.
+    const double rate = static_cast<double>(events.size()) / (kRestarts * 0.1);  // events/s
+    const auto cycle_start = std::chrono::steady_clock::now();
+    size_t sent_now = 0;
     for (const auto& e : events) {
       if (e.seq() <= acked) continue;
       if (!session->AddProto(v1::Event(e)).ok()) break;
+      if (k < kRestarts && ++sent_now % io.max_batch_events == 0)
+        std::this_thread::sleep_until(cycle_start + std::chrono::microseconds(static_cast<int64_t>(1e6 * sent_now / rate)));
     }
     const double t_sent = elapsed();
     (void)session->Flush(/*server_flush=*/k == kRestarts);
@@ -428,6 +437,7 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
     session.reset();
     if (killer.joinable()) killer.join();
     if (k == kRestarts) break;
+    if (acked < off.last_seq) ++mid_stream;  // the kill came before the log was acknowledged
     const int rc = proc->process().Wait(30);
     EXPECT_EQ(rc, graceful ? 0 : 128 + SIGKILL) << proc->Output();
     (graceful ? terms : kills)++;
@@ -450,7 +460,9 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
                 << ", the daemon holds " << st.accepted_seq() << " (sent " << t_sent << " s, closed " << t_closed
                 << " s, ready again " << t_ready << " s)" << std::endl;
   }
-  std::cout << kills << " kill -9 and " << terms << " SIGTERM restarts, " << events.size() << " events\n";
+  std::cout << kills << " kill -9 and " << terms << " SIGTERM restarts, " << mid_stream
+            << " of them before the whole log was acknowledged, " << events.size() << " events\n";
+  EXPECT_GE(mid_stream, kRestarts / 2) << "most restarts must hit the daemon while it ingests";
   EXPECT_EQ(acked, off.last_seq);
   WaitApplied(device, off.last_seq);
   // The retained history comes back from the store after serving started: wait for it.
