@@ -400,7 +400,9 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
   for (int k = 0; k <= kRestarts; ++k) {
     client::IngestOptions io;
     io.site = site;
-    io.max_batch_events = 50;
+    // Small batches for a short log over many restarts (e.g. 612 events, 100 cycles: 3 events),
+    // so that every cycle has batches in flight; 50 otherwise.
+    io.max_batch_events = std::clamp<size_t>(events.size() / (2 * kRestarts), 1, 50);
     // The daemon is restarted only after this session gave up: a short reconnect budget
     // (~0.35 s instead of the default ~31 s) keeps the test short; resending across sessions
     // is what is tested here (riding out a restart: IngestSessionTest).
