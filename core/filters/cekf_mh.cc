@@ -313,21 +313,6 @@ Status CekfMh::ApplyLean(const ResolvedEvent& e, const RfidScan* z, const PoseFi
 
 Status CekfMh::ApplyFull(const ResolvedEvent& e, const RfidScan* z, const PoseFix* fix) {
   const size_t n = comps_.size();
-  if (n == 1) {
-    // The single filter (most of the time): what the general path below does for n = 1 — no
-    // likelihoods, nothing to drop or reweight — without rebuilding the bank.
-    CekfHt& f = *comps_[0].f;
-    const bool was_tracking = f.tracking_consistently();
-    const Status st = f.Apply(e);
-    if (!st.ok() && st.code() != StatusCode::kInternal) return st;  // input errors: unchanged
-    if (z) {
-      travel_ = 0;
-      prev_tags_.assign(z->tags.begin(), z->tags.end());
-    }
-    if (!st.ok()) return st;  // it failed and is diverged: re-runs global localization
-    AfterEvent(!was_tracking && f.tracking_consistently());
-    return Status::Ok();
-  }
   double dll[kHypotheses] = {};
   bool failed[kHypotheses] = {};
   bool was_tracking[kHypotheses] = {};
@@ -380,13 +365,12 @@ Status CekfMh::ApplyFull(const ResolvedEvent& e, const RfidScan* z, const PoseFi
     return internal;
   }
   const bool single_started = n == 1 && !was_tracking[0] && consistent == 1;
-  std::vector<Component> next;
-  next.reserve(kHypotheses);
   size_t best_alive = n;
   for (size_t j = 0; j < n; ++j) {
     if (failed[j]) continue;
     if (best_alive == n || comps_[j].logw + dll[j] > comps_[best_alive].logw + dll[best_alive]) best_alive = j;
   }
+  size_t kept = 0;
   for (size_t j = 0; j < n; ++j) {
     if (failed[j]) continue;
     // While another hypothesis tracks consistently, one that does not is dropped; if none does,
@@ -394,9 +378,10 @@ Status CekfMh::ApplyFull(const ResolvedEvent& e, const RfidScan* z, const PoseFi
     const bool ok = comps_[j].f->tracking_consistently();
     if (consistent > 0 ? !ok : j != best_alive) continue;
     comps_[j].logw += dll[j];
-    next.push_back(std::move(comps_[j]));
+    if (kept != j) comps_[kept] = std::move(comps_[j]);  // in place, order kept
+    ++kept;
   }
-  comps_ = std::move(next);
+  comps_.erase(comps_.begin() + static_cast<std::ptrdiff_t>(kept), comps_.end());
   AfterEvent(single_started);
   return Status::Ok();
 }
