@@ -12,7 +12,7 @@
 #   SYNC="interval:100" deploy/bench-durable.sh
 #   DEVICES=1500 TENANTS=2 deploy/bench-durable.sh          # past one tenant's 500 k/s ingest quota
 #
-# Environment: LOCD_BUILD_DIR (default build), DEVICES, ROUNDS, DURATION, STREAMS, SYNC (default
+# Environment: LOCD_BUILD_DIR (default build), VEHICLE_FILTER (deploy/lib.sh), DEVICES, ROUNDS, DURATION, STREAMS, SYNC (default
 # always), TENANTS (default 1: generators in parallel, one tenant each, sharing the vehicles),
 # OUT (default /tmp/locd-bench-durable). Everything listens on 127.0.0.1 only.
 set -euo pipefail

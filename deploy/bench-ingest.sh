@@ -23,9 +23,6 @@ WARMUP=${WARMUP:-0}
 STREAMS=${STREAMS:-4}
 MEM_DEVICES=${MEM_DEVICES:-200}
 OUT=${OUT:-/tmp/locd-bench-ingest}
-VEHICLE_FILTER=${VEHICLE_FILTER:-}
-FILTER_ARGS=()
-[ -n "$VEHICLE_FILTER" ] && FILTER_ARGS=(--vehicle-filter "$VEHICLE_FILTER")
 LOCD=$BUILD/server/locd
 LOCCTL=$BUILD/clients/locctl
 SINK=$BUILD/clients/grpc_sink
@@ -74,7 +71,7 @@ for n in $DEVICES; do
     (sleep "$WARMUP"; echo "$(cpu_s "$LOCD_PID") $(date +%s.%N)" > "$OUT/warm") &
   fi
   "$LOCCTL" --server "127.0.0.1:$LOCD_PORT" --json simulate --vehicles "$n" --duration "$DURATION" \
-    --warmup "$WARMUP" --streams "$STREAMS" --watch-latency "${FILTER_ARGS[@]}" > "$OUT/locd_$n.json"
+    --warmup "$WARMUP" --streams "$STREAMS" --watch-latency "${VEHICLE_FILTER_ARGS[@]}" > "$OUT/locd_$n.json"
   t1=$(date +%s.%N)
   c1=$(cpu_s "$LOCD_PID")
   if [ -s "$OUT/warm" ]; then read -r c0 t0 < "$OUT/warm"; fi

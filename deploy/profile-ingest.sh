@@ -8,7 +8,7 @@
 #   VEHICLES=200 WATCHERS=100 deploy/profile-ingest.sh        # with 100 stalled watchers
 #   VEHICLES=200 deploy/profile-ingest.sh                     # ... and without, to compare
 #
-# Environment: LOCD_BUILD_DIR (default build), STATE (ephemeral | durable), VEHICLES (1500),
+# Environment: LOCD_BUILD_DIR (default build), VEHICLE_FILTER (deploy/lib.sh), STATE (ephemeral | durable), VEHICLES (1500),
 # WATCHERS (0: extra watchers that never read), DURATION (16 s), PERF_SECONDS (10), TOP (30),
 # OUT (/tmp/locd-profile). Needs `perf` (Debian linux-perf). Loopback only.
 set -euo pipefail

@@ -23,7 +23,8 @@
 #   TENANTS=20 deploy/scale-out-test.sh        # the ctest version (tests/deploy.cmake)
 #   MEASURE=1 MEASURE_VEHICLES=250 deploy/scale-out-test.sh   # <= 250: the per-tenant ingest quota (100 k ev/s)
 #
-# Environment: LOCD_BUILD_DIR (default build), OUT (default a fresh temporary directory),
+# Environment: LOCD_BUILD_DIR (default build), VEHICLE_FILTER (MEASURE vehicles' filter, deploy/lib.sh),
+# OUT (default a fresh temporary directory),
 # TENANTS, MEASURE, MEASURE_VEHICLES, MEASURE_SECONDS. Everything listens on 127.0.0.1 and stops
 # by itself. Exit 0 iff every check passed.
 set -euo pipefail
@@ -273,7 +274,7 @@ if [ "${MEASURE:-0}" = 1 ]; then
   for i in "${!PICK[@]}"; do
     t=${PICK[$i]}
     lc --json simulate --tenant "$t" --site "tenants/$t/sites/load" --vehicles "$V" --duration "$S" --streams 2 \
-      > "$OUT/measure-$i.json" 2> "$OUT/measure-$i.err" &
+      "${VEHICLE_FILTER_ARGS[@]}" > "$OUT/measure-$i.json" 2> "$OUT/measure-$i.err" &
     jobs+=($!)
   done
   for p in "${jobs[@]}"; do wait "$p" || fail "measure: locctl simulate failed"; done

@@ -9,7 +9,7 @@
 //
 // An in-process LocdServer with a fresh data dir; one site with a tag grid (the synthetic
 // warehouse of `locctl simulate`, clients/client/synthetic_fleet.h); N vehicles with --filter
-// (default: the vehicles' default, cekf_mh).
+// (default cekf: the filter of the runs in docs/performance.md; the daemon's default is cekf_mh).
 // Events go through ValidateBatch and Engine::SubmitBatch, as the gRPC edge sends them (no
 // network). Phases:
 //   1. fill: every vehicle drives (odometry + RFID, as fast as the daemon takes them) until its
@@ -70,7 +70,7 @@ struct Flags {
   double growth_history_interval_s = 0.1;  // phase 3: the daemon's default --history-interval
   int restarts = 3;
   std::string sync = "none";
-  std::string filter = "cekf_mh";  // a filter spec (core/filters/filter_spec.h)
+  std::string filter = "cekf";  // a filter spec (core/filters/filter_spec.h)
   int workers = 2;
   int batch_devices = 16;  // devices per ingest batch
   int inflight = 32;       // batches in flight
