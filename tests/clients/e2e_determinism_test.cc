@@ -410,18 +410,27 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
     auto session = std::make_unique<client::IngestSession>(conn_, io);
     std::thread killer;
     const bool graceful = k % 5 == 2;
+    bool in_flight = false;  // batches sent and not acknowledged when the signal went out
     if (k < kRestarts) {
-      // Mid-stream: the kill lands while batches are in flight.
+      // Mid-stream: after a random delay, the kill waits (bounded) for a moment when batches
+      // are sent and not yet acknowledged (on loopback an ack follows its batch within a
+      // fraction of a millisecond, so a kill at a random moment mostly meets none).
       const int delay_ms = std::uniform_int_distribution<int>(5, 150)(rng);
-      killer = std::thread([&proc, delay_ms, graceful] {
+      killer = std::thread([&proc, &session, &in_flight, delay_ms, graceful] {
         std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
+        const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(1);
+        for (;;) {
+          const client::IngestStats s = session->stats();  // thread-safe
+          in_flight = s.batches_sent > s.batches_acked;
+          if (in_flight || std::chrono::steady_clock::now() > give_up) break;
+          std::this_thread::sleep_for(std::chrono::microseconds(20));
+        }
         proc->process().Signal(graceful ? SIGTERM : SIGKILL);
       });
     }
-    // Paced so that the stream spans the restarts (~0.1 s of it per cycle): every kill lands
-    // while batches are in flight, also in a run of 100 cycles (unpaced, the whole log is
-    // acknowledged within the first few cycles and the later kills hit an idle daemon). The
-    // last cycle sends the rest at once.
+    // Paced so that the stream spans the restarts (~0.1 s of it per cycle), also in a run of
+    // 100 cycles (unpaced, the whole log is acknowledged within the first few cycles and the
+    // later kills find nothing in flight). The last cycle sends the rest at once.
     const double rate = static_cast<double>(events.size()) / (kRestarts * 0.1);  // events/s
     const auto cycle_start = std::chrono::steady_clock::now();
     size_t sent_now = 0;
@@ -436,10 +445,10 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
     (void)session->Close(k == kRestarts ? 60 : 2);
     const double t_closed = elapsed();
     acked = std::max(acked, session->AcceptedSeq(sc.device_id));
+    if (killer.joinable()) killer.join();  // before the session goes: the killer reads it
     session.reset();
-    if (killer.joinable()) killer.join();
     if (k == kRestarts) break;
-    if (acked < off.last_seq) ++mid_stream;  // the kill came before the log was acknowledged
+    if (in_flight) ++mid_stream;
     const int rc = proc->process().Wait(30);
     EXPECT_EQ(rc, graceful ? 0 : 128 + SIGKILL) << proc->Output();
     (graceful ? terms : kills)++;
@@ -463,7 +472,7 @@ TEST_P(DeterminismTest, KilledAndRestartedDaemonEndsInTheSameState) {
                 << " s, ready again " << t_ready << " s)" << std::endl;
   }
   std::cout << kills << " kill -9 and " << terms << " SIGTERM restarts, " << mid_stream
-            << " of them before the whole log was acknowledged, " << events.size() << " events\n";
+            << " of them with batches in flight, " << events.size() << " events\n";
   EXPECT_GE(mid_stream, kRestarts / 2) << "most restarts must hit the daemon while it ingests";
   EXPECT_EQ(acked, off.last_seq);
   WaitApplied(device, off.last_seq);
