@@ -174,6 +174,11 @@ bool IngestSession::WriteBatch(Inflight* f) {
   return true;
 }
 
+Status IngestSession::Lost(const std::string& why) const {
+  return Status::Unavailable("ingest stream to " + conn_->options().server + " lost; " + why + " (last: " +
+                             GrpcStatusString(last_stream_status_) + ")");
+}
+
 Status IngestSession::Reconnect() {
   grpc::Status st;
   CloseStream(/*cancel=*/true, &st);
@@ -205,9 +210,7 @@ Status IngestSession::Reconnect() {
       if (deadline_ && wake > *deadline_) {
         std::lock_guard<std::mutex> l(mu_);
         for (Inflight& g : resend) inflight_.push_back(std::move(g));  // kept for a later Flush()/Drain()
-        return Status::Unavailable("ingest stream to " + conn_->options().server + " lost; not reconnected within the " +
-                                   "drain timeout after " + std::to_string(attempt) + " attempts (last: " +
-                                   GrpcStatusString(last_stream_status_) + ")");
+        return Lost("not reconnected within the drain timeout after " + std::to_string(attempt) + " attempts");
       }
       std::this_thread::sleep_until(wake);
       delay = std::min(delay * 2, 2.0);
@@ -238,10 +241,7 @@ Status IngestSession::Reconnect() {
     if (!st.ok()) last_stream_status_ = st;
     if (!Retryable(st)) return FromGrpc(st);
   }
-  return Status::Unavailable("ingest stream to " + conn_->options().server + " lost; " +
-                             std::to_string(options_.max_reconnects) +
-                             " reconnect attempts failed (last: " +
-                             GrpcStatusString(last_stream_status_) + ")");
+  return Lost(std::to_string(options_.max_reconnects) + " reconnect attempts failed");
 }
 
 Status IngestSession::EnsureStream() {

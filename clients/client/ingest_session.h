@@ -149,8 +149,7 @@ class IngestSession {
 
   Status EnsureStream();                 // opens a stream if none; resends after a break
   Status Reconnect();                    // closes a broken stream, opens a new one, resends
-  // Set by Drain() for its duration: reconnect attempts stop there.
-  std::optional<std::chrono::steady_clock::time_point> deadline_;
+  Status Lost(const std::string& why) const;  // UNAVAILABLE naming the server, why, the last status
   void CloseStream(bool cancel, grpc::Status* status);
   Status OpenStreamLocked();             // mu_ not held
   bool WriteBatch(Inflight* f);          // false iff the stream broke
@@ -167,6 +166,8 @@ class IngestSession {
   std::unique_ptr<Stream> stream_;
   uint64_t next_batch_id_ = 1;
   grpc::Status last_stream_status_;
+  // Set by Drain() for its duration: reconnect attempts stop there.
+  std::optional<std::chrono::steady_clock::time_point> deadline_;
 
   mutable std::mutex mu_;
   std::condition_variable cv_;

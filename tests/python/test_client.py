@@ -281,6 +281,40 @@ def test_resend_after_server_restart(tmp_path):
         srv.stop()
 
 
+def test_drain_timeout_bounds_reconnects_and_keeps_unacknowledged(tmp_path):
+    """A server that is down does not hold drain() for the reconnect budget (40 attempts here,
+    over a minute): drain(timeout=1) raises UNAVAILABLE at about its timeout, keeps what was not
+    acknowledged, and the next drain() against the server back on its port resends it."""
+    srv = LocdProcess(["--insecure-dev", "--data-dir", str(tmp_path / "data"), "--sync", "always"])
+    srv.start()
+    try:
+        c, name, base, s = one_device_session(srv, "deadline")
+        s._set_drop_acks_for_test(True)  # these acks get lost with the server
+        drive(s, "agv-1", base, 20)
+        s.flush()
+        wait_until(lambda: c.device_stats(name).accepted_seq == 20, what="20 accepted")
+        srv.stop()
+        s._set_drop_acks_for_test(False)
+        start = time.monotonic()
+        with pytest.raises(locd.Error) as e:
+            s.drain(timeout=1.0)
+        took = time.monotonic() - start
+        assert e.value.code == "UNAVAILABLE"
+        assert took < 10.0, f"drain(timeout=1) took {took:.1f} s: {e.value}"
+        assert s.accepted_seq("agv-1") == 0 and s.inflight > 0
+        srv.start()
+        try:
+            s.drain(timeout=120)
+            s.close()
+        except locd.Error as err:
+            pytest.fail(f"{err}; stats {s.stats}; locd log: {srv.output()}")
+        assert s.accepted_seq("agv-1") == 20 and s.stats.events_resent >= 20
+        assert c.device_stats(name).accepted_seq == 20
+        c.close()
+    finally:
+        srv.stop()
+
+
 def test_api_key_and_unauthenticated():
     srv = LocdProcess(["--ephemeral", "--admin-key", ADMIN_KEY]).start()
     try:

@@ -85,6 +85,7 @@ class IngestSession:
         self.first_error: Optional[Error] = None
 
         self._cv = threading.Condition()
+        self._deadline: Optional[float] = None  # set by drain(): reconnect attempts stop there
         self._next_seq: Dict[str, int] = {}
         self._accepted: Dict[str, int] = {}
         self._pending: List[events_pb2.Event] = []
@@ -193,8 +194,17 @@ class IngestSession:
 
     def drain(self, timeout: float = 60.0) -> None:
         """flush(), then waits until every sent batch is acknowledged (reconnecting and
-        resending if the stream breaks). Error UNAVAILABLE after ``timeout`` s."""
+        resending if the stream breaks). Error UNAVAILABLE after ``timeout`` s, reconnect
+        attempts included (a server that is down does not hold drain() for the whole
+        reconnect budget); what was not acknowledged is kept for a later drain()."""
         deadline = _time.monotonic() + timeout
+        self._deadline = deadline
+        try:
+            self._drain(deadline, timeout)
+        finally:
+            self._deadline = None
+
+    def _drain(self, deadline: float, timeout: float) -> None:
         self.flush()
         while True:
             with self._cv:
@@ -257,7 +267,14 @@ class IngestSession:
 
     def _ensure_stream(self) -> None:
         if self._stream is None:
-            self._open_stream()
+            # The first stream, or the reconnect attempts gave up with batches unacknowledged,
+            # which the new stream resends first.
+            with self._cv:
+                unacked = bool(self._inflight)
+            if unacked:
+                self._reconnect()
+            else:
+                self._open_stream()
             return
         with self._cv:
             broken = self._broken
@@ -272,13 +289,21 @@ class IngestSession:
         for attempt in range(self.max_reconnects + 1):
             with self._cv:
                 self.stats.reconnects += 1
+            wait = max(delay, 1.0)  # for the channel, below
+            if self._deadline is not None:
+                left = self._deadline - _time.monotonic() - (delay if attempt > 0 else 0.0)
+                if left <= 0:
+                    raise Error("UNAVAILABLE",
+                                f"ingest stream to {self._client.address} lost; not reconnected within "
+                                f"the drain timeout after {attempt} attempts (last: {self._last_status})")
+                wait = min(wait, left)
             if attempt > 0:
                 _time.sleep(delay)
                 delay = min(delay * 2, 2.0)
             # A stream opened on a channel that is not connected may hang instead of failing
             # (grpcio 1.51): wait until the channel is ready, a failed attempt otherwise.
             try:
-                grpc.channel_ready_future(self._client._channel).result(timeout=max(delay, 1.0))
+                grpc.channel_ready_future(self._client._channel).result(timeout=wait)
             except grpc.FutureTimeoutError:
                 self._last_status = "UNAVAILABLE: channel not ready"
                 continue
