@@ -104,7 +104,7 @@ struct Worker {
   double max_lag_s = 0;
   Status status;
   std::atomic<bool> done{false};       // the generator thread has ended
-  std::atomic<int64_t> max_lag_us{0};  // max_lag_s, for the progress line while running
+  std::atomic<int64_t> max_lag_us{0};  // for the progress line while running (warm-up included)
 };
 
 
@@ -335,8 +335,10 @@ int RunSimulate(const GlobalFlags& g, const SimulateFlags& f) {
         std::this_thread::sleep_until(next);
         const auto now = std::chrono::steady_clock::now();
         if (now >= end + interval) break;
-        if (now >= warm_end) w.max_lag_s = std::max(w.max_lag_s, std::chrono::duration<double>(now - next).count());
-        w.max_lag_us.store(static_cast<int64_t>(w.max_lag_s * 1e6), std::memory_order_relaxed);
+        const double lag = std::chrono::duration<double>(now - next).count();
+        if (now >= warm_end) w.max_lag_s = std::max(w.max_lag_s, lag);  // the figure: after --warmup
+        w.max_lag_us.store(std::max(w.max_lag_us.load(std::memory_order_relaxed), static_cast<int64_t>(lag * 1e6)),
+                           std::memory_order_relaxed);
         const int64_t until =
             t_start + std::chrono::duration_cast<std::chrono::nanoseconds>(std::min(now, end) - steady0).count();
         for (SimDevice* d : w.devices) {

@@ -24,6 +24,8 @@
 namespace locd::fuzz {
 namespace {
 
+// The first byte of an input indexes this list; tests/fuzz/make_filter_events_seeds.py (KINDS)
+// encodes its seeds with the same order: change both together.
 constexpr const char* kKinds[] = {"odometry", "qekf", "cekf", "cekf_ht", "cekf_pass", "cekf_mh", "pf:30"};
 constexpr int kRows = 8, kCols = 8;
 constexpr double kPitch = 0.25;

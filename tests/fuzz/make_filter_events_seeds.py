@@ -9,6 +9,7 @@ import math
 import os
 import random
 
+# kKinds of filter_events_fuzzer.cc, in its order (the first byte of an input indexes it).
 KINDS = ["odometry", "qekf", "cekf", "cekf_ht", "cekf_pass", "cekf_mh", "pf:30"]
 OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "corpus", "filter_events")
 
