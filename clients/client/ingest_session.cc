@@ -283,11 +283,18 @@ Status IngestSession::Flush(bool server_flush) {
   pending_.set_site(options_.site);
   if (server_flush) batches.back().set_flush(true);
 
-  for (v1::EventBatch& b : batches) {
+  for (size_t i = 0; i < batches.size(); ++i) {
+    v1::EventBatch& b = batches[i];
     b.set_site(options_.site);
     b.set_batch_id(next_batch_id_++);
     for (;;) {
-      LOCD_RETURN_IF_ERROR(EnsureStream());
+      if (Status st = EnsureStream(); !st.ok()) {
+        // Not sent: the events go back to the queue, in order, for a later Flush()/Drain()
+        // (their seqs are assigned; dropping them would leave a gap the server never fills).
+        for (size_t k = i; k < batches.size(); ++k)
+          for (v1::Event& e : *batches[k].mutable_events()) *pending_.add_events() = std::move(e);
+        return st;
+      }
       std::unique_lock<std::mutex> l(mu_);
       cv_.wait(l, [&] { return inflight_.size() < options_.max_inflight_batches || broken_; });
       if (!broken_) break;

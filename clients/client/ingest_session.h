@@ -108,7 +108,8 @@ class IngestSession {
   // Sends the queued events. `server_flush` sets EventBatch.flush on the last batch (the
   // server applies the devices' buffered events at once). Blocks while the inflight window is
   // full; reconnects and resends if the stream broke. Errors: UNAVAILABLE after
-  // max_reconnects failed attempts, or the stream's permanent error (UNAUTHENTICATED, ...).
+  // max_reconnects failed attempts, or the stream's permanent error (UNAUTHENTICATED, ...);
+  // then what it could not send is queued again (pending()), in order.
   Status Flush(bool server_flush = false);
   // Flush(), then waits until every sent batch is acknowledged. Returns UNAVAILABLE when they
   // are not acknowledged within `timeout_s`, reconnect attempts included (a server that is down

@@ -168,8 +168,9 @@ TEST_F(IngestSessionTest, UnreachableServerIsUnavailable) {
 }
 
 // A server that goes away does not hold Drain()/Close() for the whole reconnect budget (20
-// attempts, ~31 s): they return UNAVAILABLE at their timeout, keep what was not acknowledged,
-// and a later Drain() against the server back on its address resends it.
+// attempts, ~31 s): they return UNAVAILABLE at their timeout, keep what was not acknowledged
+// and what they could not send, and a later Drain() against the server back on its address
+// sends all of it.
 TEST_F(IngestSessionTest, DrainTimeoutBoundsReconnectsAndKeepsUnacknowledgedEvents) {
   IngestOptions o;
   o.site = kSite;
@@ -184,19 +185,22 @@ TEST_F(IngestSessionTest, DrainTimeoutBoundsReconnectsAndKeepsUnacknowledgedEven
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   sink_.reset();
   s.SetDropAcksForTest(false);
+  // Five more, queued while the server is down (fewer than a batch: Drain sends them).
+  for (int i = 31; i <= 35; ++i) ASSERT_TRUE(s.Add("agv-1", Odo(i * 0.003)).ok());
   const auto t0 = std::chrono::steady_clock::now();
   Status st = s.Drain(1.0);
   const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   EXPECT_EQ(st.code(), StatusCode::kUnavailable) << st.ToString();
   EXPECT_LT(took, 10.0) << "Drain(1) waited for the reconnect budget: " << st.ToString();
   EXPECT_EQ(s.AcceptedSeq("agv-1"), 0u);
+  EXPECT_EQ(s.pending(), 5u) << "the events Drain could not send are queued again";
   // The server comes back on the same address (a restarted daemon): the events are resent.
   auto back = sink::SinkServer::Start(address);
   ASSERT_TRUE(back.ok()) << back.status().ToString();
   sink_ = std::move(*back);
   ASSERT_TRUE(s.Drain(20).ok());
-  EXPECT_EQ(s.AcceptedSeq("agv-1"), 30u);
-  EXPECT_EQ(sink_->service().AcceptedSeq(kSite, "agv-1"), 30u);
+  EXPECT_EQ(s.AcceptedSeq("agv-1"), 35u);
+  EXPECT_EQ(sink_->service().AcceptedSeq(kSite, "agv-1"), 35u);
   EXPECT_GE(s.stats().events_resent, 30u);
   ASSERT_TRUE(s.Close(10).ok());
 }

@@ -284,7 +284,8 @@ def test_resend_after_server_restart(tmp_path):
 def test_drain_timeout_bounds_reconnects_and_keeps_unacknowledged(tmp_path):
     """A server that is down does not hold drain() for the reconnect budget (40 attempts here,
     over a minute): drain(timeout=1) raises UNAVAILABLE at about its timeout, keeps what was not
-    acknowledged, and the next drain() against the server back on its port resends it."""
+    acknowledged and what it could not send, and the next drain() against the server back on
+    its port sends all of it."""
     srv = LocdProcess(["--insecure-dev", "--data-dir", str(tmp_path / "data"), "--sync", "always"])
     srv.start()
     try:
@@ -295,6 +296,7 @@ def test_drain_timeout_bounds_reconnects_and_keeps_unacknowledged(tmp_path):
         wait_until(lambda: c.device_stats(name).accepted_seq == 20, what="20 accepted")
         srv.stop()
         s._set_drop_acks_for_test(False)
+        drive(s, "agv-1", base + 1.0, 5)  # queued while the server is down (less than a batch)
         start = time.monotonic()
         with pytest.raises(locd.Error) as e:
             s.drain(timeout=1.0)
@@ -302,14 +304,15 @@ def test_drain_timeout_bounds_reconnects_and_keeps_unacknowledged(tmp_path):
         assert e.value.code == "UNAVAILABLE"
         assert took < 10.0, f"drain(timeout=1) took {took:.1f} s: {e.value}"
         assert s.accepted_seq("agv-1") == 0 and s.inflight > 0
+        assert s.pending == 5, "the events drain() could not send are queued again"
         srv.start()
         try:
             s.drain(timeout=120)
             s.close()
         except locd.Error as err:
             pytest.fail(f"{err}; stats {s.stats}; locd log: {srv.output()}")
-        assert s.accepted_seq("agv-1") == 20 and s.stats.events_resent >= 20
-        assert c.device_stats(name).accepted_seq == 20
+        assert s.accepted_seq("agv-1") == 25 and s.stats.events_resent >= 20
+        assert c.device_stats(name).accepted_seq == 25
         c.close()
     finally:
         srv.stop()

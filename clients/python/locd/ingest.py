@@ -178,7 +178,13 @@ class IngestSession:
                                       flush=server_flush and i == len(batches) - 1)
             self._next_batch_id += 1
             while True:
-                self._ensure_stream()
+                try:
+                    self._ensure_stream()
+                except Exception:
+                    # Not sent: the events go back to the queue, in order, for a later
+                    # flush()/drain() (their seqs are assigned; dropping them leaves a gap).
+                    self._pending = [e for rest in batches[i:] for e in rest] + self._pending
+                    raise
                 with self._cv:
                     self._cv.wait_for(lambda: len(self._inflight) < self.max_inflight_batches
                                       or self._broken)
