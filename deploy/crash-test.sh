@@ -6,7 +6,8 @@
 # pose, stats, whole trajectory and pose-at-time equal the offline replay to 1e-9 — for cekf,
 # cekf_mh (the vehicles' default, with 20% missed reads),
 # pf:200, ekf_wifi, pf_wifi:200 and pf_wifi:200:radio_map. The client paces its stream over the
-# restarts, so that every kill lands while batches are in flight (the test counts them).
+# restarts and each kill waits (bounded) for batches in flight; the test counts the kills that
+# met some and fails if fewer than half did.
 # CI runs 4 cycles per filter (ctest); this runs as many as you ask.
 #
 #   deploy/crash-test.sh               # 100 cycles per filter, seed 1
